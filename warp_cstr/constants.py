@@ -1,0 +1,78 @@
+"""Case-study constants and scaling (SPEC section 1).
+
+Every number of the CSTR case study lives here; the rest of the code imports it. Names follow the SPEC:
+states x = (c, T), controls u = (rho, F), storage S in hours of nominal production, time in hours.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+# --- plant parameters (SPEC 1) -------------------------------------------------------------------------
+V = 20.0
+k = 300.0  # 1/h
+N = 5.0  # dimensionless activation energy
+T_f = 0.3947
+T_c = 0.3816
+alpha_c = 1.95e-4
+
+# --- steady state ----------------------------------------------------------------------------------------
+c_ss = 0.1367
+T_ss = 0.7293
+rho_ss = 1.0
+F_ss = 390.0
+
+# --- bounds (physical units) -------------------------------------------------------------------------------
+X_LB = (0.9 * c_ss, 0.8 * T_ss)  # (c, T)
+X_UB = (1.1 * c_ss, 1.2 * T_ss)
+U_LB = (0.8, 0.0)  # (rho, F)
+U_UB = (1.2, 700.0)
+S_LB = 0.0
+S_UB = 6.0
+
+# --- time grid --------------------------------------------------------------------------------------------
+DT_CTRL = 1.0  # h, one control step (zero-order hold)
+N_QUARTERS = 4  # the simulator reports the state at the four 15-minute points of a control step
+DT_QUARTER = DT_CTRL / N_QUARTERS
+PRICE_HORIZON = 9  # the controller knows the prices of hours t .. t+8
+
+X_SS = (c_ss, T_ss)
+U_SS = (rho_ss, F_ss)
+OBS_DIM = 2 + 1 + PRICE_HORIZON  # [c~, T~, S, p_t .. p_{t+8}]
+
+
+def _like(ref, values):
+    """`values` as an array of the same kind, dtype and device as `ref` (torch tensor or numpy array)."""
+    if isinstance(ref, torch.Tensor):
+        return torch.as_tensor(values, dtype=ref.dtype, device=ref.device)
+    return np.asarray(values, dtype=np.asarray(ref).dtype if np.asarray(ref).dtype.kind == "f" else float)
+
+
+def to_scaled(value, lb, ub):
+    """Linear map of [lb, ub] to [-1, 1] along the last axis: x~ = 2 (x - lb) / (ub - lb) - 1."""
+    lb, ub = _like(value, lb), _like(value, ub)
+    return 2.0 * (value - lb) / (ub - lb) - 1.0
+
+
+def from_scaled(scaled, lb, ub):
+    """Inverse of :func:`to_scaled`."""
+    lb, ub = _like(scaled, lb), _like(scaled, ub)
+    return lb + 0.5 * (scaled + 1.0) * (ub - lb)
+
+
+def scale_x(x):
+    """Physical state (c, T) -> scaled state in [-1, 1] at the bounds."""
+    return to_scaled(x, X_LB, X_UB)
+
+
+def unscale_x(x_scaled):
+    return from_scaled(x_scaled, X_LB, X_UB)
+
+
+def scale_u(u):
+    """Physical controls (rho, F) -> scaled controls; rho = 1 + 0.2 u~0, F = 350 (u~1 + 1)."""
+    return to_scaled(u, U_LB, U_UB)
+
+
+def unscale_u(u_scaled):
+    return from_scaled(u_scaled, U_LB, U_UB)

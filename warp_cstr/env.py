@@ -1,0 +1,182 @@
+"""Batched, differentiable CSTR environment with product storage (SPEC section 3), on torch tensors.
+
+Observation ``[c~, T~, S, p_t .. p_{t+8}]`` (scaled state, storage in hours, prices in EUR/MWh); action the scaled
+controls ``u~`` in [-1, 1]^2 held for one hour; reward ``r_t = alpha * r_cost_t - r_con_t``. The next
+observation and the reward are differentiable with respect to the action and the previous state; call
+:meth:`CSTREnv.detach` to cut the graph (between SHAC windows).
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Optional
+
+import torch
+
+from . import constants as C
+from .plant import DEFAULT_SUBSTEPS, integrate
+from .prices import PriceSeries
+from .reference import integrate_torch
+
+_DTYPES = {"float64": torch.float64, "float32": torch.float32}
+
+
+@dataclasses.dataclass
+class EnvConfig:
+    """Environment settings; the reward weights are hyperparameters (SPEC 3, choice)."""
+
+    alpha: float = 1e-4  # weight of the cost reward r_cost [EUR/MWh * 1/h * h] -> about 1 per hour of savings
+    constraint_weight: float = 1e3  # weight on the squared violation, each relative to its variable's range
+    episode_length: int = 168  # hours per training episode (one week); test episodes cover the whole window
+    storage_init: tuple[float, float] = (1.0, 2.0)  # training resets draw S uniformly from this interval
+    substeps: int = DEFAULT_SUBSTEPS  # RK4 substeps per 15 minutes
+    plant: str = "warp"  # "warp" (the Warp kernels) or "torch" (the plain-PyTorch reference RK4)
+    dtype: str = "float64"
+    device: str = "cpu"
+
+    def __post_init__(self):
+        if self.plant not in ("warp", "torch"):
+            raise ValueError(f"plant must be 'warp' or 'torch', got {self.plant!r}")
+        if self.dtype not in _DTYPES:
+            raise ValueError(f"dtype must be one of {sorted(_DTYPES)}, got {self.dtype!r}")
+        if self.episode_length < 1:
+            raise ValueError(f"episode_length must be >= 1, got {self.episode_length}")
+        lo, hi = self.storage_init
+        if not C.S_LB <= lo <= hi <= C.S_UB:
+            raise ValueError(f"storage_init must satisfy {C.S_LB} <= low <= high <= {C.S_UB}, got {self.storage_init}")
+        if self.alpha < 0 or self.constraint_weight < 0:
+            raise ValueError("alpha and constraint_weight must be >= 0")
+
+
+class CSTREnv:
+    """`num_envs` CSTRs with product storage driven by one price series.
+
+    mode "train": steady-state start, S ~ U(storage_init), random start hour, episodes of `episode_length`.
+    mode "test": steady-state start, S = 0, hour 0, one episode over the whole price window.
+    Finished environments are reset automatically inside :meth:`step`; ``info["terminal_obs"]`` keeps the
+    observation they reached before the reset.
+    """
+
+    def __init__(self, num_envs: int, prices: PriceSeries, config: Optional[EnvConfig] = None,
+                 mode: str = "train", seed: Optional[int] = None):
+        if not isinstance(num_envs, int) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if mode not in ("train", "test"):
+            raise ValueError(f"mode must be 'train' or 'test', got {mode!r}")
+        if not isinstance(prices, PriceSeries):
+            raise TypeError(f"prices must be a warp_cstr.prices.PriceSeries, got {type(prices).__name__}")
+        self.config = config = config or EnvConfig()
+        self.num_envs, self.mode, self.price_series = num_envs, mode, prices
+        self.dtype, self.device = _DTYPES[config.dtype], torch.device(config.device)
+        self.episode_length = config.episode_length if mode == "train" else prices.n_hours
+        if self.episode_length > prices.n_hours:
+            raise ValueError(f"episode_length {self.episode_length} h exceeds the price window ({prices.n_hours} h)")
+        self.prices = torch.as_tensor(prices.prices, dtype=self.dtype, device=self.device)
+        self._horizon = torch.arange(C.PRICE_HORIZON, device=self.device)
+        self._x_lb = torch.tensor(C.X_LB + (C.S_LB,), dtype=self.dtype, device=self.device)
+        self._x_ub = torch.tensor(C.X_UB + (C.S_UB,), dtype=self.dtype, device=self.device)
+        self._x_ss = torch.tensor(C.X_SS, dtype=self.dtype, device=self.device)
+        self._generator = torch.Generator()
+        if seed is None:
+            self._generator.seed()
+        self.x = self.S = self.t = self.steps = None  # set by reset()
+        self.reset(seed)
+
+    # --- state ----------------------------------------------------------------------------------------------
+    def reset(self, seed: Optional[int] = None) -> torch.Tensor:
+        """Reset every environment; a `seed` restarts the draws (later resets and auto-resets continue them)."""
+        if seed is not None:
+            self._generator.manual_seed(seed)
+        x, S, t = self._initial_states(self.num_envs)
+        self.x, self.S, self.t = x, S, t
+        self.steps = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
+        return self.observation()
+
+    def _initial_states(self, n: int):
+        x = self._x_ss.expand(n, 2).clone()
+        if self.mode == "test":
+            S = torch.zeros(n, dtype=self.dtype, device=self.device)
+            t = torch.zeros(n, dtype=torch.long, device=self.device)
+        else:
+            lo, hi = self.config.storage_init
+            S = lo + (hi - lo) * torch.rand(n, generator=self._generator, dtype=self.dtype)
+            t = torch.randint(0, self.price_series.n_hours - self.episode_length + 1, (n,), generator=self._generator)
+            S, t = S.to(self.device), t.to(self.device)
+        return x, S, t
+
+    def detach(self) -> None:
+        """Cut the autograd graph of the state (between SHAC windows)."""
+        self.x, self.S = self.x.detach(), self.S.detach()
+
+    def observation(self) -> torch.Tensor:
+        return self._observe(self.x, self.S, self.t)
+
+    def _observe(self, x, S, t) -> torch.Tensor:
+        forecast = self.prices[t[:, None] + self._horizon]
+        return torch.cat([C.scale_x(x), S[:, None], forecast], dim=1)
+
+    # --- dynamics -------------------------------------------------------------------------------------------
+    def simulate(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
+        """One control step with the configured plant: physical x, u [N, 2] -> quarter-hour states [N, 4, 2]."""
+        if self.config.plant == "warp":
+            return integrate(x, u, self.config.substeps)
+        return integrate_torch(x, u, self.config.substeps)
+
+    def step(self, action: torch.Tensor):
+        """Apply scaled controls `action` [N, 2] (clipped to [-1, 1]) for one hour.
+
+        Returns (obs [N, 12], reward [N], done [N] bool, info). info holds, per environment: ``cost`` (p F dt),
+        ``steady_state_cost`` (p F_ss dt), ``r_cost``, ``r_con``, ``violation`` [N, 3] (distance outside the
+        bounds of c, T, S over each variable's range), ``terminal_obs`` (the observation reached, before any
+        automatic reset), ``x_quarters`` [N, 4, 2] (physical states at the quarter hours), ``u`` (physical
+        controls applied), ``price`` and ``hour`` (index into the price window) of the step.
+        """
+        action = self._check_action(action)
+        u_scaled = action.clamp(-1.0, 1.0)
+        u = C.unscale_u(u_scaled)
+        rho, F = u[:, 0], u[:, 1]
+        x_quarters = self.simulate(self.x, u)
+        x_next = x_quarters[:, -1]
+        S_next = self.S + (rho - C.rho_ss) / C.rho_ss * C.DT_CTRL
+        price = self.prices[self.t]
+        cost = price * F * C.DT_CTRL
+        steady_state_cost = price * C.F_ss * C.DT_CTRL
+        r_cost = steady_state_cost - cost
+        violation = self.violation(x_next, S_next)
+        r_con = self.config.constraint_weight * (violation**2).sum(dim=1)
+        reward = self.config.alpha * r_cost - r_con
+
+        hour = self.t
+        self.x, self.S, self.t = x_next, S_next, self.t + 1
+        self.steps = self.steps + 1
+        terminal_obs = self.observation()
+        done = self.steps >= self.episode_length
+        obs = terminal_obs
+        if bool(done.any()):
+            x0, S0, t0 = self._initial_states(self.num_envs)
+            self.x = torch.where(done[:, None], x0, self.x)
+            self.S = torch.where(done, S0, self.S)
+            self.t = torch.where(done, t0, self.t)
+            self.steps = torch.where(done, torch.zeros_like(self.steps), self.steps)
+            obs = self.observation()
+        info = {
+            "cost": cost, "steady_state_cost": steady_state_cost, "r_cost": r_cost, "r_con": r_con,
+            "violation": violation, "terminal_obs": terminal_obs, "x_quarters": x_quarters, "u": u,
+            "price": price, "hour": hour,
+        }
+        return obs, reward, done, info
+
+    def violation(self, x: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
+        """Distance outside the bounds of (c, T, S), each over its feasible range: [N, 3], zero inside."""
+        v = torch.cat([x, S[:, None]], dim=1)
+        span = self._x_ub - self._x_lb
+        return (torch.relu(self._x_lb - v) + torch.relu(v - self._x_ub)) / span
+
+    def _check_action(self, action) -> torch.Tensor:
+        if not isinstance(action, torch.Tensor):
+            raise TypeError(f"action must be a torch.Tensor, got {type(action).__name__}")
+        if action.shape != (self.num_envs, 2):
+            raise ValueError(f"action must have shape [{self.num_envs}, 2], got {list(action.shape)}")
+        if not torch.isfinite(action).all():
+            bad = (~torch.isfinite(action)).any(dim=1).nonzero().flatten().tolist()
+            raise ValueError(f"action holds NaN or inf (environments {bad[:10]})")
+        return action.to(dtype=self.dtype, device=self.device)

@@ -1,0 +1,141 @@
+"""Warp kernels for the CSTR (SPEC section 1) and their bridge to torch.
+
+One thread integrates one environment over one control step (1 h, zero-order hold) with explicit RK4 and a
+static number of substeps per 15 minutes, writing the state at the four quarter-hour points. The loops are
+unrolled (``wp.static``) so that Warp's adjoint is exact.
+"""
+from typing import Optional
+
+import functools
+
+import torch
+import warp as wp
+
+from . import constants as C
+
+# RK4 substeps per 15 minutes. Measured error after one hour against solve_ivp (rtol 1e-10), states within
+# 1.2x the bounds, controls within bounds: see docs/plant.md and benchmarks/plant_error.py.
+DEFAULT_SUBSTEPS = 4
+# Warp unrolls a static loop only up to wp.config.max_unroll (16) iterations; beyond that the adjoint of the
+# loop-carried state would be wrong, so larger counts are refused.
+MAX_SUBSTEPS = 16
+
+_SCALARS = {torch.float32: wp.float32, torch.float64: wp.float64}
+
+
+@functools.lru_cache(maxsize=None)
+def _kernel(scalar, substeps: int):
+    """Build (once per dtype and substep count) the kernel integrating one control step."""
+    vec2 = wp.types.vector(length=2, dtype=scalar)
+
+    @wp.func
+    def cstr_rhs(x: vec2, rho: scalar, F: scalar) -> vec2:
+        # reaction rate c * k * exp(-N / T)
+        r = x[0] * scalar(C.k) * wp.exp(-scalar(C.N) / x[1])
+        dc = (scalar(1.0) - x[0]) * rho / scalar(C.V) - r
+        dT = (scalar(C.T_f) - x[1]) * rho / scalar(C.V) + r - F * scalar(C.alpha_c) * (x[1] - scalar(C.T_c))
+        return vec2(dc, dT)
+
+    @wp.func
+    def rk4_step(x: vec2, rho: scalar, F: scalar, h: scalar) -> vec2:
+        k1 = cstr_rhs(x, rho, F)
+        k2 = cstr_rhs(x + (h * scalar(0.5)) * k1, rho, F)
+        k3 = cstr_rhs(x + (h * scalar(0.5)) * k2, rho, F)
+        k4 = cstr_rhs(x + h * k3, rho, F)
+        return x + (h / scalar(6.0)) * (k1 + scalar(2.0) * k2 + scalar(2.0) * k3 + k4)
+
+    @wp.kernel(module="unique")
+    def integrate_control_step(
+        x0: wp.array2d(dtype=scalar), u: wp.array2d(dtype=scalar), out: wp.array3d(dtype=scalar)
+    ):
+        i = wp.tid()
+        h = scalar(C.DT_QUARTER / float(substeps))
+        rho = u[i, 0]
+        F = u[i, 1]
+        x = vec2(x0[i, 0], x0[i, 1])
+        for q in range(wp.static(C.N_QUARTERS)):
+            for _s in range(wp.static(substeps)):
+                x = rk4_step(x, rho, F, h)
+            out[i, q, 0] = x[0]
+            out[i, q, 1] = x[1]
+
+    return integrate_control_step
+
+
+def _check_inputs(x: torch.Tensor, u: torch.Tensor) -> None:
+    for name, t in (("x", x), ("u", u)):
+        if not isinstance(t, torch.Tensor):
+            raise TypeError(f"integrate: {name} must be a torch.Tensor, got {type(t).__name__}")
+        if t.ndim != 2 or t.shape[1] != 2:
+            raise ValueError(f"integrate: {name} must have shape [N, 2], got {list(t.shape)}")
+        if t.dtype not in _SCALARS:
+            raise TypeError(f"integrate: {name} must be float32 or float64, got {t.dtype}")
+    if x.shape[0] != u.shape[0]:
+        raise ValueError(f"integrate: x and u must have the same batch size, got {x.shape[0]} and {u.shape[0]}")
+    if x.dtype != u.dtype or x.device != u.device:
+        raise ValueError(f"integrate: x and u must share dtype and device, got {x.dtype}/{x.device} "
+                         f"and {u.dtype}/{u.device}")
+    if not (torch.isfinite(x).all() and torch.isfinite(u).all()):
+        raise ValueError("integrate: x and u must be finite (found NaN or inf)")
+
+
+def _wrap(t: torch.Tensor, requires_grad: bool):
+    # Own, zeroed gradient buffers so that tape.zero() never touches a tensor the caller holds.
+    grad = torch.zeros_like(t) if requires_grad else None
+    return wp.from_torch(t, requires_grad=requires_grad, grad=grad)
+
+
+class IntegrateFunction(torch.autograd.Function):
+    """x [N, 2], u [N, 2] (physical units) -> states at the quarter hours [N, 4, 2], via a recorded wp.Tape."""
+
+    @staticmethod
+    def forward(ctx, x: torch.Tensor, u: torch.Tensor, substeps: int):
+        x_in = x.detach().contiguous().clone()
+        u_in = u.detach().contiguous().clone()
+        out = torch.empty((x.shape[0], C.N_QUARTERS, 2), dtype=x.dtype, device=x.device)
+        needs_grad = x.requires_grad or u.requires_grad
+        x_w, u_w, out_w = _wrap(x_in, needs_grad), _wrap(u_in, needs_grad), _wrap(out, needs_grad)
+        kernel = _kernel(_SCALARS[x.dtype], substeps)
+        device = wp.device_from_torch(x.device)
+        tape = wp.Tape()
+        with tape:
+            wp.launch(kernel, dim=x.shape[0], inputs=[x_w, u_w], outputs=[out_w], device=device)
+        if needs_grad:
+            ctx.tape, ctx.arrays = tape, (x_w, u_w, out_w)
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out: torch.Tensor):
+        x_w, u_w, out_w = ctx.arrays
+        ctx.tape.zero()  # repeated backward calls (retain_graph) must not accumulate
+        ctx.tape.backward(grads={out_w: wp.from_torch(grad_out.contiguous())})
+        grad_x = wp.to_torch(x_w.grad).clone()
+        grad_u = wp.to_torch(u_w.grad).clone()
+        return grad_x, grad_u, None
+
+
+def integrate(x: torch.Tensor, u: torch.Tensor, substeps: Optional[int] = None) -> torch.Tensor:
+    """Simulate one control step (1 h) of the CSTR with Warp.
+
+    Args:
+        x: [N, 2] states (c, T) in physical units.
+        u: [N, 2] controls (rho, F) in physical units, held for the hour.
+        substeps: RK4 substeps per 15 minutes (default :data:`DEFAULT_SUBSTEPS`).
+
+    Returns:
+        [N, 4, 2] states at 15, 30, 45 and 60 minutes; ``[:, -1]`` is the state after the hour.
+        Differentiable with respect to ``x`` and ``u``.
+    """
+    _check_inputs(x, u)
+    substeps = DEFAULT_SUBSTEPS if substeps is None else int(substeps)
+    if not 1 <= substeps <= MAX_SUBSTEPS:
+        raise ValueError(f"integrate: substeps must be in 1..{MAX_SUBSTEPS}, got {substeps}")
+    init()
+    return IntegrateFunction.apply(x, u, substeps)
+
+
+@functools.lru_cache(maxsize=None)
+def init() -> None:
+    """Initialise Warp once (quietly); needed before wp.from_torch."""
+    wp.config.log_level = wp.LOG_WARNING
+    wp.init()

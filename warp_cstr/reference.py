@@ -1,0 +1,48 @@
+"""Independent implementations of the plant: plain-PyTorch RK4 (same scheme as the Warp kernel, used by the
+tests and the benchmark) and a tight-tolerance scipy reference."""
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from . import constants as C
+
+
+def cstr_rhs(x, rho, F):
+    """dx/dt of SPEC section 1 for x = (c, T) along the last axis; works on torch tensors and numpy arrays."""
+    c, T = x[..., 0], x[..., 1]
+    exp = torch.exp if isinstance(x, torch.Tensor) else np.exp
+    r = c * C.k * exp(-C.N / T)
+    dc = (1.0 - c) * rho / C.V - r
+    dT = (C.T_f - T) * rho / C.V + r - F * C.alpha_c * (T - C.T_c)
+    stack = torch.stack if isinstance(x, torch.Tensor) else np.stack
+    return stack([dc, dT], -1)
+
+
+def integrate_torch(x: torch.Tensor, u: torch.Tensor, substeps: int) -> torch.Tensor:
+    """The Warp kernel's scheme in plain PyTorch: [N, 2], [N, 2] -> [N, 4, 2]."""
+    rho, F = u[:, 0], u[:, 1]
+    h = C.DT_QUARTER / substeps
+    out = []
+    for _q in range(C.N_QUARTERS):
+        for _s in range(substeps):
+            k1 = cstr_rhs(x, rho, F)
+            k2 = cstr_rhs(x + 0.5 * h * k1, rho, F)
+            k3 = cstr_rhs(x + 0.5 * h * k2, rho, F)
+            k4 = cstr_rhs(x + h * k3, rho, F)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        out.append(x)
+    return torch.stack(out, 1)
+
+
+def integrate_scipy(x: np.ndarray, u: np.ndarray, rtol: float = 1e-10, atol: float = 1e-13) -> np.ndarray:
+    """Tight-tolerance reference (solve_ivp, DOP853): [N, 2], [N, 2] -> [N, 4, 2]."""
+    from scipy.integrate import solve_ivp
+
+    t_eval = C.DT_QUARTER * np.arange(1, C.N_QUARTERS + 1)
+    out = np.empty((len(x), C.N_QUARTERS, 2))
+    for i, (xi, ui) in enumerate(zip(np.asarray(x, float), np.asarray(u, float))):
+        sol = solve_ivp(lambda _t, y: cstr_rhs(y, ui[0], ui[1]), (0.0, C.DT_CTRL), xi, method="DOP853",
+                        t_eval=t_eval, rtol=rtol, atol=atol)
+        out[i] = sol.y.T
+    return out
