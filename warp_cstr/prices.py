@@ -1,8 +1,8 @@
 """Hourly day-ahead electricity prices (SPEC section 2): OPSD CSV loader, named windows, gap filling, and a
 synthetic generator that serves as the embedded default when no file is given.
 
-A :class:`PriceSeries` holds the prices of a window plus the ``PRICE_HORIZON - 1`` hours after it, so that the
-forecast ``p_t .. p_{t+8}`` exists for every hour ``t`` of the window.
+A :class:`PriceSeries` holds the prices of a window plus the ``PRICE_HORIZON`` hours after it, so that the
+forecast ``p_t .. p_{t+8}`` exists for every hour ``t`` of the window and for the observation reached at its end.
 """
 from __future__ import annotations
 
@@ -34,14 +34,14 @@ class PriceDataError(ValueError):
 class PriceSeries:
     """Prices of a window [EUR/MWh] with the lookahead needed for the last hour's forecast."""
 
-    prices: np.ndarray  # [n_hours + PRICE_HORIZON - 1], float64
+    prices: np.ndarray  # [n_hours + PRICE_HORIZON], float64
     start: np.datetime64  # first hour of the window (UTC, hour resolution)
     n_hours: int
     source: str
 
     def __post_init__(self):
-        if self.prices.shape != (self.n_hours + PRICE_HORIZON - 1,):
-            raise ValueError(f"PriceSeries: expected {self.n_hours + PRICE_HORIZON - 1} prices, "
+        if self.prices.shape != (self.n_hours + PRICE_HORIZON,):
+            raise ValueError(f"PriceSeries: expected {self.n_hours + PRICE_HORIZON} prices, "
                              f"got shape {self.prices.shape}")
         if not np.isfinite(self.prices).all():
             raise ValueError("PriceSeries: prices must be finite")
@@ -154,7 +154,7 @@ def load_prices(path: Union[str, pathlib.Path], window: Window = "train", *, col
     if start < t[0] or end > t[-1]:
         raise PriceDataError(f"{path}: window {start} .. {end} lies outside the data ({t[0]} .. {t[-1]})")
     # A regular hourly grid over the window and its lookahead; rows absent from the file count as missing.
-    grid = start + np.arange(int((end - start).astype(int)) + PRICE_HORIZON).astype("timedelta64[h]")
+    grid = start + np.arange(int((end - start).astype(int)) + 1 + PRICE_HORIZON).astype("timedelta64[h]")
     in_data = grid <= t[-1]
     values = np.full(grid.shape, np.nan)
     pos = np.searchsorted(t, grid[in_data])
@@ -214,7 +214,7 @@ def synthetic_prices(window: Window = "train", seed: int = 0) -> PriceSeries:
     """Synthetic hourly prices for `window`: daily and weekly pattern of the training window plus AR noise."""
     start, end = resolve_window(window)
     n_hours = int((end - start).astype(int)) + 1
-    hours = start + np.arange(n_hours + PRICE_HORIZON - 1).astype("timedelta64[h]")
+    hours = start + np.arange(n_hours + PRICE_HORIZON).astype("timedelta64[h]")
     hour_of_day = hours.astype(int) % 24
     weekday = (hours.astype("datetime64[D]").astype(int) + 3) % 7  # 0 = Monday (1970-01-01 was a Thursday)
     profile = np.where(weekday[:, None] == 5, SYNTH_PROFILE["saturday"],

@@ -1,0 +1,220 @@
+import pathlib
+
+import pytest
+import torch
+
+from warp_cstr import CSTREnv, ConfigError, EnvConfig, load_config, synthetic_prices
+from warp_cstr import constants as C
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+PRICES = synthetic_prices("2018-01-01..2018-01-14", seed=3)
+
+
+def make_env(n=4, seed=0, **kw):
+    mode = kw.pop("mode", "train")
+    return CSTREnv(n, PRICES, EnvConfig(**kw), mode=mode, seed=seed)
+
+
+def test_observation_layout_and_reset_distribution():
+    env = make_env(n=256, episode_length=24)
+    obs = env.observation()
+    assert obs.shape == (256, C.OBS_DIM) and obs.dtype == torch.float64
+    assert torch.allclose(obs[:, :2], C.scale_x(torch.tensor(C.X_SS, dtype=torch.float64)).expand(256, 2))
+    assert (obs[:, 2] >= 1).all() and (obs[:, 2] <= 2).all() and obs[:, 2].std() > 0.2
+    prices = torch.as_tensor(PRICES.prices)
+    for i in range(5):
+        t = int(env.t[i])
+        assert 0 <= t <= PRICES.n_hours - 24
+        assert torch.equal(obs[i, 3:], prices[t:t + C.PRICE_HORIZON])
+
+
+def test_storage_cost_and_reward_by_hand():
+    env = make_env(n=3, alpha=2e-4, constraint_weight=50.0)
+    S0, t0 = env.S.clone(), env.t.clone()
+    action = torch.tensor([[0.5, -1.0], [-1.0, 1.0], [0.0, 0.2]], dtype=torch.float64)
+    obs, reward, done, info = env.step(action)
+    rho = 1 + 0.2 * action[:, 0]
+    F = 350 * (action[:, 1] + 1)
+    p = torch.as_tensor(PRICES.prices)[t0]
+    assert torch.allclose(info["u"], torch.stack([rho, F], 1))
+    assert torch.allclose(obs[:, 2], S0 + (rho - 1.0))  # S+ = S + (rho - rho_ss)/rho_ss * 1 h
+    assert torch.allclose(info["cost"], p * F)
+    assert torch.allclose(info["steady_state_cost"], p * 390.0)
+    assert torch.allclose(info["r_cost"], (390.0 - F) * p)
+    x_next = C.unscale_x(obs[:, :2])
+    assert torch.allclose(info["x_quarters"][:, -1], x_next)
+    assert torch.allclose(info["violation"], env.violation(x_next, obs[:, 2]))
+    assert torch.allclose(info["r_con"], 50.0 * (info["violation"] ** 2).sum(1))
+    assert torch.allclose(reward, 2e-4 * info["r_cost"] - info["r_con"])
+    assert torch.equal(obs[:, 3:], torch.as_tensor(PRICES.prices)[(t0 + 1)[:, None] + torch.arange(9)])
+    assert not done.any()
+
+
+def test_violation_is_relative_to_the_feasible_range():
+    env = make_env(n=1)
+    c_range, T_range = C.X_UB[0] - C.X_LB[0], C.X_UB[1] - C.X_LB[1]
+    x = torch.tensor([[C.X_UB[0] + 0.1 * c_range, C.X_LB[1] - 0.05 * T_range]], dtype=torch.float64)
+    v = env.violation(x, torch.tensor([-0.6], dtype=torch.float64))
+    assert torch.allclose(v, torch.tensor([[0.1, 0.05, 0.1]], dtype=torch.float64))
+    inside = env.violation(torch.tensor([C.X_SS], dtype=torch.float64), torch.tensor([3.0], dtype=torch.float64))
+    assert torch.equal(inside, torch.zeros(1, 3, dtype=torch.float64))
+
+
+def test_constraint_penalty_when_storage_overflows():
+    env = make_env(n=2, constraint_weight=10.0)
+    env.S = torch.tensor([5.95, 3.0], dtype=torch.float64)
+    _, reward, _, info = env.step(torch.tensor([[1.0, 0.1143], [1.0, 0.1143]], dtype=torch.float64))
+    assert info["violation"][0, 2] == pytest.approx(0.15 / 6.0)  # S = 6.15, range 6
+    assert info["violation"][1, 2] == 0.0
+    assert info["r_con"][0] >= 10.0 * (0.15 / 6.0) ** 2
+
+
+def test_auto_reset_keeps_terminal_observation():
+    env = make_env(n=4, episode_length=3)
+    a = torch.zeros(4, 2, dtype=torch.float64)
+    for _ in range(2):
+        obs, _, done, info = env.step(a)
+        assert not done.any() and torch.equal(obs, info["terminal_obs"])
+    S_before = env.S.clone()
+    obs, _, done, info = env.step(a)
+    assert done.all()
+    assert torch.allclose(info["terminal_obs"][:, 2], S_before)  # u~0 = 0: storage unchanged
+    assert not torch.allclose(info["terminal_obs"][:, :2], obs[:, :2])
+    assert torch.allclose(C.unscale_x(obs[:, :2]), torch.tensor(C.X_SS, dtype=torch.float64).expand(4, 2))
+    assert ((obs[:, 2] >= 1) & (obs[:, 2] <= 2)).all()
+    assert (env.steps == 0).all()
+    _, _, done, _ = env.step(a)
+    assert not done.any()
+
+
+def test_test_mode_runs_the_whole_window_from_empty_storage():
+    env = make_env(n=2, mode="test")
+    assert env.episode_length == PRICES.n_hours
+    assert (env.S == 0).all() and (env.t == 0).all()
+    a = torch.zeros(2, 2, dtype=torch.float64)
+    for h in range(PRICES.n_hours):
+        _, _, done, info = env.step(a)
+        assert int(info["hour"][0]) == h
+    assert done.all() and (env.t == 0).all() and (env.S == 0).all()
+
+
+def test_same_seed_same_trajectory():
+    def rollout(seed):
+        env = make_env(n=8, seed=seed, episode_length=5)
+        g = torch.Generator().manual_seed(0)
+        obs_seq = [env.observation()]
+        for _ in range(12):  # crosses two automatic resets
+            obs, _, _, _ = env.step(2 * torch.rand(8, 2, generator=g, dtype=torch.float64) - 1)
+            obs_seq.append(obs)
+        return torch.stack(obs_seq)
+
+    assert torch.equal(rollout(7), rollout(7))
+    assert not torch.equal(rollout(7), rollout(8))
+    env = make_env(n=8, seed=7)
+    first = env.observation()
+    env.step(torch.zeros(8, 2, dtype=torch.float64))
+    assert torch.equal(env.reset(seed=7), first)
+
+
+def test_warp_and_torch_plants_agree():
+    envs = [make_env(n=6, seed=1, plant=p) for p in ("warp", "torch")]
+    a = torch.tensor([[0.3, -0.7]], dtype=torch.float64).expand(6, 2)
+    for _ in range(5):
+        (o1, r1, _, _), (o2, r2, _, _) = (e.step(a) for e in envs)
+        assert torch.allclose(o1, o2, rtol=1e-12, atol=1e-12) and torch.allclose(r1, r2, rtol=1e-10, atol=1e-12)
+
+
+def reward_sum(env, actions, x0, S0, seed=5):
+    env.reset(seed=seed)
+    env.x, env.S = C.unscale_x(x0), S0
+    total = 0.0
+    for a in actions:
+        _, r, _, _ = env.step(a)
+        total = total + r.sum()
+    return total
+
+
+def test_reward_gradient_matches_central_differences():
+    # start near the bounds so that the constraint penalty is active and differentiated too
+    env = make_env(n=2, alpha=1e-4, constraint_weight=1e3, seed=5)
+    actions = torch.tensor([[[0.9, -0.8], [-0.95, 0.6]], [[0.7, -0.9], [-0.9, 0.3]], [[0.2, 0.5], [-0.8, -0.4]]],
+                           dtype=torch.float64, requires_grad=True)
+    x0 = torch.tensor([[0.9, 0.95], [-0.9, -0.95]], dtype=torch.float64, requires_grad=True)
+    S0 = torch.tensor([5.8, 0.3], dtype=torch.float64, requires_grad=True)
+    inputs = (actions, x0, S0)
+    grads = torch.autograd.grad(reward_sum(env, *inputs), inputs)
+    assert all(g.abs().max() > 0 for g in grads)
+    eps = 1e-6
+    for k, grad in enumerate(grads):
+        for i in range(grad.numel()):
+            def f(delta):
+                args = [v.detach().clone() for v in inputs]
+                args[k].view(-1)[i] += delta
+                return float(reward_sum(env, *args))
+            fd = (f(eps) - f(-eps)) / (2 * eps)
+            assert grad.flatten()[i].item() == pytest.approx(fd, rel=1e-5, abs=1e-7)
+
+
+def test_penalty_is_active_in_the_gradient_check():
+    env = make_env(n=2, seed=5)
+    env.x = C.unscale_x(torch.tensor([[0.9, 0.95], [-0.9, -0.95]], dtype=torch.float64))
+    env.S = torch.tensor([5.8, 0.3], dtype=torch.float64)
+    _, _, _, info = env.step(torch.tensor([[0.9, -0.8], [-0.95, 0.6]], dtype=torch.float64))
+    assert (info["r_con"] > 0).all()
+
+
+def test_actions_are_clipped():
+    e1, e2 = make_env(n=2, seed=2), make_env(n=2, seed=2)
+    a = torch.tensor([[3.0, -2.0], [1.5, 0.5]], dtype=torch.float64, requires_grad=True)
+    o1, r1, _, _ = e1.step(a)
+    o2, r2, _, _ = e2.step(a.detach().clamp(-1, 1))
+    assert torch.equal(o1, o2) and torch.equal(r1, r2)
+    r1.sum().backward()
+    assert a.grad[0].eq(0).all() and a.grad[1, 0] == 0 and a.grad[1, 1] != 0
+
+
+@pytest.mark.parametrize(
+    "action, err, match",
+    [
+        (torch.zeros(3, 2), ValueError, r"shape \[2, 2\]"),
+        (torch.tensor([[0.0, float("nan")], [0.0, 0.0]]), ValueError, r"NaN or inf \(environments \[0\]\)"),
+        (torch.tensor([[0.0, 0.0], [float("inf"), 0.0]]), ValueError, r"NaN or inf \(environments \[1\]\)"),
+        ([[0.0, 0.0], [0.0, 0.0]], TypeError, "torch.Tensor"),
+    ],
+)
+def test_bad_actions_raise(action, err, match):
+    with pytest.raises(err, match=match):
+        make_env(n=2).step(action)
+
+
+def test_detach_cuts_the_graph():
+    env = make_env(n=2)
+    a = torch.zeros(2, 2, dtype=torch.float64, requires_grad=True)
+    env.step(a)
+    assert env.x.requires_grad and env.S.requires_grad
+    env.detach()
+    assert not env.x.requires_grad and not env.S.requires_grad
+    _, r, _, _ = env.step(torch.zeros(2, 2, dtype=torch.float64))
+    assert not r.requires_grad
+
+
+def test_config_file_matches_defaults_and_refuses_unknown_keys(tmp_path):
+    assert load_config(EnvConfig, REPO / "configs" / "env.yaml") == EnvConfig()
+    assert load_config(EnvConfig, None, ["alpha=0.5", "storage_init=[0.5, 1.5]"]).storage_init == (0.5, 1.5)
+    bad = tmp_path / "env.yaml"
+    bad.write_text("alpha: 1.0\nconstraint_wieght: 3\n")
+    with pytest.raises(ConfigError, match="unknown key.*constraint_wieght"):
+        load_config(EnvConfig, bad)
+    with pytest.raises(ConfigError, match="alpha: expected a number"):
+        load_config(EnvConfig, None, ["alpha=lots"])
+    with pytest.raises(ConfigError, match="plant must be"):
+        load_config(EnvConfig, None, ["plant=jax"])
+
+
+def test_bad_env_arguments():
+    with pytest.raises(ValueError, match="episode_length 999 h exceeds"):
+        CSTREnv(2, PRICES, EnvConfig(episode_length=999))
+    with pytest.raises(ValueError, match="num_envs"):
+        CSTREnv(0, PRICES)
+    with pytest.raises(TypeError, match="PriceSeries"):
+        CSTREnv(2, [1.0, 2.0])

@@ -1,0 +1,130 @@
+import numpy as np
+import pytest
+import torch
+
+from warp_cstr import DEFAULT_SUBSTEPS, integrate
+from warp_cstr import constants as C
+from warp_cstr.reference import integrate_scipy, integrate_torch
+
+
+def random_batch(n, seed=0, margin=1.2, dtype=torch.float64):
+    """States within `margin` times the bounds (scaled units), controls within bounds, physical units."""
+    g = torch.Generator().manual_seed(seed)
+    x = C.unscale_x(margin * (2 * torch.rand(n, 2, generator=g, dtype=torch.float64) - 1))
+    u = C.unscale_u(2 * torch.rand(n, 2, generator=g, dtype=torch.float64) - 1)
+    return x.to(dtype), u.to(dtype)
+
+
+def test_matches_solve_ivp_float64():
+    x, u = random_batch(120)
+    out = integrate(x, u)
+    assert out.shape == (120, 4, 2) and out.dtype == torch.float64
+    ref = integrate_scipy(x.numpy(), u.numpy(), rtol=1e-10)
+    rel = np.abs(out.numpy() - ref) / np.abs(ref)
+    assert rel[:, -1].max() < 1e-6
+    assert rel.max() < 1e-6  # every quarter-hour point, not only the last
+
+
+def test_float32_close_to_float64():
+    x, u = random_batch(64, seed=1)
+    out32 = integrate(x.float(), u.float())
+    assert out32.dtype == torch.float32
+    assert torch.allclose(out32.double(), integrate(x, u), rtol=1e-5, atol=0)
+
+
+def test_matches_plain_torch_rk4():
+    x, u = random_batch(50, seed=2)
+    for substeps in (1, DEFAULT_SUBSTEPS):
+        assert torch.allclose(integrate(x, u, substeps), integrate_torch(x, u, substeps), rtol=1e-13, atol=0)
+
+
+def test_gradcheck_float64():
+    x, u = random_batch(3, seed=3)
+    x.requires_grad_()
+    u.requires_grad_()
+    assert torch.autograd.gradcheck(lambda a, b: integrate(a, b, 2), (x, u), eps=1e-6, atol=1e-8, rtol=1e-6)
+
+
+def test_gradients_match_plain_torch_autograd():
+    x, u = random_batch(17, seed=4)
+    w = torch.randn(17, 4, 2, dtype=torch.float64)
+    grads = []
+    for f in (integrate, lambda a, b: integrate_torch(a, b, DEFAULT_SUBSTEPS)):
+        a, b = x.clone().requires_grad_(), u.clone().requires_grad_()
+        (f(a, b) * w).sum().backward()
+        grads.append((a.grad, b.grad))
+    for gw, gt in zip(*grads):
+        assert torch.allclose(gw, gt, rtol=1e-10, atol=1e-14)
+
+
+def test_repeated_backward_does_not_accumulate_or_share_buffers():
+    x, u = random_batch(5, seed=5)
+    x.requires_grad_()
+    u.requires_grad_()
+    out = integrate(x, u)
+    g1 = torch.autograd.grad(out.sum(), (x, u), retain_graph=True)
+    g2 = torch.autograd.grad(out.sum(), (x, u), retain_graph=True)
+    g3 = torch.autograd.grad((2 * out).sum(), (x, u))
+    for a, b, c in zip(g1, g2, g3):
+        assert torch.equal(a, b)
+        assert torch.allclose(c, 2 * a)
+    # a second, independent call leaves the first call's gradients untouched
+    out2 = integrate(x, u)
+    torch.autograd.grad(out2[:, -1, 0].sum(), (x, u))
+    assert torch.equal(g1[0], g2[0])
+    assert x.grad is None and u.grad is None
+
+
+@pytest.mark.parametrize("n", [1, 7, 1000])
+def test_any_batch_size(n):
+    x, u = random_batch(n, seed=n)
+    out = integrate(x, u)
+    assert out.shape == (n, 4, 2)
+    assert torch.isfinite(out).all()
+
+
+def test_gradient_only_for_inputs_that_need_it():
+    x, u = random_batch(4)
+    u.requires_grad_()
+    integrate(x, u)[:, -1].sum().backward()
+    assert u.grad is not None and torch.isfinite(u.grad).all() and x.grad is None
+
+
+@pytest.mark.parametrize(
+    "x, u, match",
+    [
+        (torch.zeros(3, 3), torch.zeros(3, 2), r"x must have shape \[N, 2\]"),
+        (torch.zeros(3, 2), torch.zeros(4, 2), "same batch size"),
+        (torch.zeros(3, 2, dtype=torch.int64), torch.zeros(3, 2, dtype=torch.int64), "float32 or float64"),
+        (torch.full((2, 2), float("nan")), torch.zeros(2, 2), "finite"),
+        (torch.zeros(2, 2), torch.zeros(2, 2, dtype=torch.float64), "share dtype"),
+    ],
+)
+def test_bad_inputs_raise_clear_errors(x, u, match):
+    with pytest.raises((ValueError, TypeError), match=match):
+        integrate(x, u)
+
+
+def test_bad_substeps():
+    x, u = random_batch(2)
+    with pytest.raises(ValueError, match="substeps"):
+        integrate(x, u, substeps=0)
+    with pytest.raises(ValueError, match="substeps"):
+        integrate(x, u, substeps=17)
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_cuda_matches_cpu():
+    for dtype, tol in ((torch.float64, 1e-12), (torch.float32, 1e-5)):
+        x, u = random_batch(256, seed=6, dtype=dtype)
+        xc, uc = x.cuda().requires_grad_(), u.cuda().requires_grad_()
+        out = integrate(xc, uc)
+        assert out.device.type == "cuda"
+        out.sum().backward()
+        xr, ur = x.clone().requires_grad_(), u.clone().requires_grad_()
+        ref = integrate(xr, ur)
+        ref.sum().backward()
+        assert torch.allclose(out.cpu(), ref, rtol=tol, atol=0)
+        assert torch.allclose(xc.grad.cpu(), xr.grad, rtol=tol * 10, atol=tol)
+        assert torch.allclose(uc.grad.cpu(), ur.grad, rtol=tol * 10, atol=tol)
