@@ -218,3 +218,20 @@ def test_bad_env_arguments():
         CSTREnv(0, PRICES)
     with pytest.raises(TypeError, match="PriceSeries"):
         CSTREnv(2, [1.0, 2.0])
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_cuda_env_matches_cpu_env_with_gradients():
+    results = []
+    for device in ("cpu", "cuda"):
+        env = make_env(n=64, seed=4, device=device)
+        a = torch.linspace(-1, 1, 128, dtype=torch.float64).view(64, 2).to(device).requires_grad_()
+        total = 0.0
+        for _ in range(3):
+            obs, r, _, _ = env.step(a)
+            total = total + r.sum() + obs[:, :3].sum()
+        (grad,) = torch.autograd.grad(total, a)
+        results.append((obs.cpu(), grad.cpu()))
+    (o1, g1), (o2, g2) = results
+    assert torch.allclose(o1, o2, rtol=1e-12, atol=1e-12) and torch.allclose(g1, g2, rtol=1e-9, atol=1e-12)
