@@ -1,0 +1,60 @@
+"""Step the batched environment with a simple policy and print what happened.
+
+    python -m warp_cstr --num-envs 64 --hours 168 --policy steady
+    python -m warp_cstr --prices ../shared/data/at_day_ahead_2015_2018.csv --mode test --policy random
+"""
+from __future__ import annotations
+
+import argparse
+import time
+
+import torch
+
+from . import constants as C
+from .config import load_config
+from .env import CSTREnv, EnvConfig
+from .prices import get_prices
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(prog="python -m warp_cstr", description=__doc__,
+                                formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--hours", type=int, default=168, help="control steps to run")
+    p.add_argument("--policy", choices=["steady", "random"], default="steady",
+                   help="steady: steady-state controls; random: uniform scaled controls")
+    p.add_argument("--mode", choices=["train", "test"], default="train")
+    p.add_argument("--prices", default=None, help="OPSD CSV; default: synthetic prices")
+    p.add_argument("--config", default=None, help="env YAML (default: built-in defaults = configs/env.yaml)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("overrides", nargs="*", help="config overrides KEY=VALUE, e.g. plant=torch")
+    a = p.parse_args(argv)
+    cfg = load_config(EnvConfig, a.config, a.overrides)
+    prices = get_prices(a.prices, a.mode, seed=a.seed)
+    env = CSTREnv(a.num_envs, prices, cfg, mode=a.mode, seed=a.seed)
+    dtype, device = env.dtype, env.device
+    steady = C.scale_u(torch.tensor(C.U_SS, dtype=dtype, device=device)).expand(a.num_envs, 2)
+    g = torch.Generator(device=device).manual_seed(a.seed)
+    reward = cost = ss_cost = 0.0
+    violated = 0
+    start = time.perf_counter()
+    with torch.no_grad():
+        for _ in range(a.hours):
+            action = steady if a.policy == "steady" else 2 * torch.rand(a.num_envs, 2, generator=g, dtype=dtype,
+                                                                       device=device) - 1
+            _, r, _, info = env.step(action)
+            reward += float(r.sum())
+            cost += float(info["cost"].sum())
+            ss_cost += float(info["steady_state_cost"].sum())
+            violated += int((info["violation"] > 0).any(dim=1).sum())
+    elapsed = time.perf_counter() - start
+    steps = a.hours * a.num_envs
+    print(f"prices: {prices.source}, {a.mode} window from {prices.start}, {prices.n_hours} h")
+    print(f"{a.num_envs} envs x {a.hours} h, policy {a.policy}, plant {cfg.plant} ({cfg.dtype}, {cfg.device})")
+    print(f"mean reward per step {reward / steps:+.4f}  economic cost {cost / ss_cost:.4f}  "
+          f"violating steps {100 * violated / steps:.2f} %")
+    print(f"{steps / elapsed:,.0f} env-steps/s")
+
+
+if __name__ == "__main__":
+    main()
