@@ -82,7 +82,7 @@ def test_auto_reset_keeps_terminal_observation():
     assert not torch.allclose(info["terminal_obs"][:, :2], obs[:, :2])
     assert torch.allclose(C.unscale_x(obs[:, :2]), torch.tensor(C.X_SS, dtype=torch.float64).expand(4, 2))
     assert ((obs[:, 2] >= 1) & (obs[:, 2] <= 2)).all()
-    assert (env.steps == 0).all()
+    assert env.steps == 0
     _, _, done, _ = env.step(a)
     assert not done.any()
 

@@ -34,7 +34,7 @@ def test_float32_close_to_float64():
 
 def test_matches_plain_torch_rk4():
     x, u = random_batch(50, seed=2)
-    for substeps in (1, DEFAULT_SUBSTEPS):
+    for substeps in (1, 3, DEFAULT_SUBSTEPS):  # 3: a step size that is not a power of two
         assert torch.allclose(integrate(x, u, substeps), integrate_torch(x, u, substeps), rtol=1e-13, atol=0)
 
 

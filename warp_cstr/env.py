@@ -13,7 +13,7 @@ from typing import Optional
 import torch
 
 from . import constants as C
-from .plant import DEFAULT_SUBSTEPS, integrate
+from .plant import DEFAULT_SUBSTEPS, check_substeps, integrate_unchecked
 from .prices import PriceSeries
 from .reference import integrate_torch
 
@@ -45,6 +45,7 @@ class EnvConfig:
             raise ValueError(f"storage_init must satisfy {C.S_LB} <= low <= high <= {C.S_UB}, got {self.storage_init}")
         if self.alpha < 0 or self.constraint_weight < 0:
             raise ValueError("alpha and constraint_weight must be >= 0")
+        check_substeps(self.substeps)
 
 
 class CSTREnv:
@@ -52,8 +53,9 @@ class CSTREnv:
 
     mode "train": steady-state start, S ~ U(storage_init), random start hour, episodes of `episode_length`.
     mode "test": steady-state start, S = 0, hour 0, one episode over the whole price window.
-    Finished environments are reset automatically inside :meth:`step`; ``info["terminal_obs"]`` keeps the
-    observation they reached before the reset.
+    The environments run in lockstep (one episode length, no early termination), so they finish together; they
+    are then reset automatically inside :meth:`step`, and ``info["terminal_obs"]`` keeps the observation reached
+    before the reset.
     """
 
     def __init__(self, num_envs: int, prices: PriceSeries, config: Optional[EnvConfig] = None,
@@ -72,13 +74,17 @@ class CSTREnv:
             raise ValueError(f"episode_length {self.episode_length} h exceeds the price window ({prices.n_hours} h)")
         self.prices = torch.as_tensor(prices.prices, dtype=self.dtype, device=self.device)
         self._horizon = torch.arange(C.PRICE_HORIZON, device=self.device)
-        self._x_lb = torch.tensor(C.X_LB + (C.S_LB,), dtype=self.dtype, device=self.device)
-        self._x_ub = torch.tensor(C.X_UB + (C.S_UB,), dtype=self.dtype, device=self.device)
-        self._x_ss = torch.tensor(C.X_SS, dtype=self.dtype, device=self.device)
+        # Bounds as device tensors, made once: a per-step host-to-device copy would stall a GPU.
+        tensor = lambda v: torch.tensor(v, dtype=self.dtype, device=self.device)  # noqa: E731
+        self._x_lb, self._x_ub = tensor(C.X_LB), tensor(C.X_UB)
+        self._u_lb, self._u_ub = tensor(C.U_LB), tensor(C.U_UB)
+        self._v_lb, self._v_ub = tensor(C.X_LB + (C.S_LB,)), tensor(C.X_UB + (C.S_UB,))  # (c, T, S)
+        self._x_ss = tensor(C.X_SS)
         self._generator = torch.Generator()
         if seed is None:
             self._generator.seed()
-        self.x = self.S = self.t = self.steps = None  # set by reset()
+        self.x = self.S = self.t = None  # set by reset()
+        self.steps = 0  # hours into the current episode; all environments step in lockstep
         self.reset(seed)
 
     # --- state ----------------------------------------------------------------------------------------------
@@ -86,12 +92,7 @@ class CSTREnv:
         """Reset every environment; a `seed` restarts the draws (later resets and auto-resets continue them)."""
         if seed is not None:
             self._generator.manual_seed(seed)
-        x, S, t = self._initial_states(self.num_envs)
-        self.x, self.S, self.t = x, S, t
-        self.steps = torch.zeros(self.num_envs, dtype=torch.long, device=self.device)
-        return self.observation()
-
-    def _initial_states(self, n: int):
+        n = self.num_envs
         x = self._x_ss.expand(n, 2).clone()
         if self.mode == "test":
             S = torch.zeros(n, dtype=self.dtype, device=self.device)
@@ -101,7 +102,9 @@ class CSTREnv:
             S = lo + (hi - lo) * torch.rand(n, generator=self._generator, dtype=self.dtype)
             t = torch.randint(0, self.price_series.n_hours - self.episode_length + 1, (n,), generator=self._generator)
             S, t = S.to(self.device), t.to(self.device)
-        return x, S, t
+        self.x, self.S, self.t = x, S, t
+        self.steps = 0
+        return self.observation()
 
     def detach(self) -> None:
         """Cut the autograd graph of the state (between SHAC windows)."""
@@ -112,13 +115,13 @@ class CSTREnv:
 
     def _observe(self, x, S, t) -> torch.Tensor:
         forecast = self.prices[t[:, None] + self._horizon]
-        return torch.cat([C.scale_x(x), S[:, None], forecast], dim=1)
+        return torch.cat([C.to_scaled(x, self._x_lb, self._x_ub), S[:, None], forecast], dim=1)
 
     # --- dynamics -------------------------------------------------------------------------------------------
     def simulate(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """One control step with the configured plant: physical x, u [N, 2] -> quarter-hour states [N, 4, 2]."""
         if self.config.plant == "warp":
-            return integrate(x, u, self.config.substeps)
+            return integrate_unchecked(x, u, self.config.substeps)
         return integrate_torch(x, u, self.config.substeps)
 
     def step(self, action: torch.Tensor):
@@ -132,7 +135,7 @@ class CSTREnv:
         """
         action = self._check_action(action)
         u_scaled = action.clamp(-1.0, 1.0)
-        u = C.unscale_u(u_scaled)
+        u = C.from_scaled(u_scaled, self._u_lb, self._u_ub)
         rho, F = u[:, 0], u[:, 1]
         x_quarters = self.simulate(self.x, u)
         x_next = x_quarters[:, -1]
@@ -147,17 +150,13 @@ class CSTREnv:
 
         hour = self.t
         self.x, self.S, self.t = x_next, S_next, self.t + 1
-        self.steps = self.steps + 1
-        terminal_obs = self.observation()
-        done = self.steps >= self.episode_length
-        obs = terminal_obs
-        if bool(done.any()):
-            x0, S0, t0 = self._initial_states(self.num_envs)
-            self.x = torch.where(done[:, None], x0, self.x)
-            self.S = torch.where(done, S0, self.S)
-            self.t = torch.where(done, t0, self.t)
-            self.steps = torch.where(done, torch.zeros_like(self.steps), self.steps)
-            obs = self.observation()
+        self.steps += 1
+        terminal_obs = obs = self.observation()
+        # Episodes start together and have one length, so they end together (no device sync needed).
+        finished = self.steps >= self.episode_length
+        done = torch.full((self.num_envs,), finished, dtype=torch.bool, device=self.device)
+        if finished:
+            obs = self.reset()
         info = {
             "cost": cost, "steady_state_cost": steady_state_cost, "r_cost": r_cost, "r_con": r_con,
             "violation": violation, "terminal_obs": terminal_obs, "x_quarters": x_quarters, "u": u,
@@ -168,8 +167,7 @@ class CSTREnv:
     def violation(self, x: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
         """Distance outside the bounds of (c, T, S), each over its feasible range: [N, 3], zero inside."""
         v = torch.cat([x, S[:, None]], dim=1)
-        span = self._x_ub - self._x_lb
-        return (torch.relu(self._x_lb - v) + torch.relu(v - self._x_ub)) / span
+        return (torch.relu(self._v_lb - v) + torch.relu(v - self._v_ub)) / (self._v_ub - self._v_lb)
 
     def _check_action(self, action) -> torch.Tensor:
         if not isinstance(action, torch.Tensor):

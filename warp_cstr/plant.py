@@ -27,13 +27,18 @@ _SCALARS = {torch.float32: wp.float32, torch.float64: wp.float64}
 def _kernel(scalar, substeps: int):
     """Build (once per dtype and substep count) the kernel integrating one control step."""
     vec2 = wp.types.vector(length=2, dtype=scalar)
+    # Derived constants are computed here, in Python double precision: arithmetic on Python numbers inside a
+    # kernel runs in float32 (Warp's default literal type), even in a float64 kernel.
+    inv_V = 1.0 / C.V
+    h_sub = C.DT_QUARTER / substeps
 
     @wp.func
     def cstr_rhs(x: vec2, rho: scalar, F: scalar) -> vec2:
-        # reaction rate c * k * exp(-N / T)
+        # reaction rate c * k * exp(-N / T); dilution rho / V as a product (one division per evaluation)
         r = x[0] * scalar(C.k) * wp.exp(-scalar(C.N) / x[1])
-        dc = (scalar(1.0) - x[0]) * rho / scalar(C.V) - r
-        dT = (scalar(C.T_f) - x[1]) * rho / scalar(C.V) + r - F * scalar(C.alpha_c) * (x[1] - scalar(C.T_c))
+        dilution = rho * scalar(inv_V)
+        dc = (scalar(1.0) - x[0]) * dilution - r
+        dT = (scalar(C.T_f) - x[1]) * dilution + r - F * scalar(C.alpha_c) * (x[1] - scalar(C.T_c))
         return vec2(dc, dT)
 
     @wp.func
@@ -49,7 +54,7 @@ def _kernel(scalar, substeps: int):
         x0: wp.array2d(dtype=scalar), u: wp.array2d(dtype=scalar), out: wp.array3d(dtype=scalar)
     ):
         i = wp.tid()
-        h = scalar(C.DT_QUARTER / float(substeps))
+        h = scalar(h_sub)
         rho = u[i, 0]
         F = u[i, 1]
         x = vec2(x0[i, 0], x0[i, 1])
@@ -79,10 +84,9 @@ def _check_inputs(x: torch.Tensor, u: torch.Tensor) -> None:
         raise ValueError("integrate: x and u must be finite (found NaN or inf)")
 
 
-def _wrap(t: torch.Tensor, requires_grad: bool):
+def _wrap(t: torch.Tensor):
     # Own, zeroed gradient buffers so that tape.zero() never touches a tensor the caller holds.
-    grad = torch.zeros_like(t) if requires_grad else None
-    return wp.from_torch(t, requires_grad=requires_grad, grad=grad)
+    return wp.from_torch(t, requires_grad=True, grad=torch.zeros_like(t))
 
 
 class IntegrateFunction(torch.autograd.Function):
@@ -90,18 +94,22 @@ class IntegrateFunction(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, x: torch.Tensor, u: torch.Tensor, substeps: int):
-        x_in = x.detach().contiguous().clone()
-        u_in = u.detach().contiguous().clone()
-        out = torch.empty((x.shape[0], C.N_QUARTERS, 2), dtype=x.dtype, device=x.device)
-        needs_grad = x.requires_grad or u.requires_grad
-        x_w, u_w, out_w = _wrap(x_in, needs_grad), _wrap(u_in, needs_grad), _wrap(out, needs_grad)
         kernel = _kernel(_SCALARS[x.dtype], substeps)
         device = wp.device_from_torch(x.device)
+        out = torch.empty((x.shape[0], C.N_QUARTERS, 2), dtype=x.dtype, device=x.device)
+        if not (x.requires_grad or u.requires_grad):
+            # No backward will come: launch on views of the inputs, no tape, no gradient buffers.
+            args = [wp.from_torch(t.detach().contiguous(), return_ctype=True) for t in (x, u)]
+            wp.launch(kernel, dim=x.shape[0], inputs=args, outputs=[wp.from_torch(out, return_ctype=True)],
+                      device=device)
+            return out
+        # Private copies of the inputs: the tape replays them in backward, whatever the caller does meanwhile.
+        x_w, u_w = (_wrap(t.detach().contiguous().clone()) for t in (x, u))
+        out_w = _wrap(out)
         tape = wp.Tape()
         with tape:
             wp.launch(kernel, dim=x.shape[0], inputs=[x_w, u_w], outputs=[out_w], device=device)
-        if needs_grad:
-            ctx.tape, ctx.arrays = tape, (x_w, u_w, out_w)
+        ctx.tape, ctx.arrays = tape, (x_w, u_w, out_w)
         return out
 
     @staticmethod
@@ -128,8 +136,17 @@ def integrate(x: torch.Tensor, u: torch.Tensor, substeps: Optional[int] = None) 
     """
     _check_inputs(x, u)
     substeps = DEFAULT_SUBSTEPS if substeps is None else int(substeps)
+    check_substeps(substeps)
+    return integrate_unchecked(x, u, substeps)
+
+
+def check_substeps(substeps: int) -> None:
     if not 1 <= substeps <= MAX_SUBSTEPS:
         raise ValueError(f"integrate: substeps must be in 1..{MAX_SUBSTEPS}, got {substeps}")
+
+
+def integrate_unchecked(x: torch.Tensor, u: torch.Tensor, substeps: int) -> torch.Tensor:
+    """:func:`integrate` without input validation (no device sync), for callers that validated already."""
     init()
     return IntegrateFunction.apply(x, u, substeps)
 

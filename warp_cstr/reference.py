@@ -13,8 +13,9 @@ def cstr_rhs(x, rho, F):
     c, T = x[..., 0], x[..., 1]
     exp = torch.exp if isinstance(x, torch.Tensor) else np.exp
     r = c * C.k * exp(-C.N / T)
-    dc = (1.0 - c) * rho / C.V - r
-    dT = (C.T_f - T) * rho / C.V + r - F * C.alpha_c * (T - C.T_c)
+    dilution = rho * (1.0 / C.V)  # as in the Warp kernel, so that both round alike
+    dc = (1.0 - c) * dilution - r
+    dT = (C.T_f - T) * dilution + r - F * C.alpha_c * (T - C.T_c)
     stack = torch.stack if isinstance(x, torch.Tensor) else np.stack
     return stack([dc, dT], -1)
 
