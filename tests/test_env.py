@@ -235,3 +235,7 @@ def test_cuda_env_matches_cpu_env_with_gradients():
         results.append((obs.cpu(), grad.cpu()))
     (o1, g1), (o2, g2) = results
     assert torch.allclose(o1, o2, rtol=1e-12, atol=1e-12) and torch.allclose(g1, g2, rtol=1e-9, atol=1e-12)
+
+
+def test_exponent_without_dot_is_a_number():
+    assert load_config(EnvConfig, None, ["alpha=3e-3"]).alpha == 3e-3

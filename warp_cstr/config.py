@@ -52,6 +52,11 @@ def _convert(hint, value, where: str):
         hint = next(a for a in args if a is not type(None))
         return _convert(hint, value, where)
     if hint is float:
+        if isinstance(value, str):  # YAML 1.1 reads 3e-3 (no dot) as a string
+            try:
+                value = float(value)
+            except ValueError:
+                pass
         if isinstance(value, bool) or not isinstance(value, (int, float)):
             raise ConfigError(f"{where}: expected a number, got {value!r}")
         return float(value)

@@ -1,0 +1,129 @@
+import json
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from warp_cstr import ConfigError, integrate, load_config
+from warp_cstr import constants as C
+
+from training.koopman import KoopmanConfig, KoopmanModel
+from training.sysid import SysIdConfig, run, train_seed
+from training.sysid_data import DataConfig, generate, load, load_or_generate, save
+from training.sysid_loss import LossConfig, prediction_rmse, windows
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+SMALL = DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1)
+
+
+@pytest.fixture(scope="module")
+def small_data():
+    return generate(SMALL)
+
+
+def test_model_shapes_and_rollout():
+    m = KoopmanModel(seed=0)
+    x0, u = torch.zeros(5, 2, dtype=torch.float64), torch.zeros(5, 7, 2, dtype=torch.float64)
+    assert m.encode(x0).shape == (5, 8) and m.decode(m.encode(x0)).shape == (5, 2)
+    assert m.rollout_latent(m.encode(x0), u).shape == (5, 7, 8) and m.rollout(x0, u).shape == (5, 7, 2)
+    assert m.A.shape == (8, 8) and m.B.shape == (8, 2) and m.C.shape == (2, 8)
+    assert (m.A - torch.eye(8, dtype=torch.float64)).abs().max() < 0.1  # near identity
+    sizes = [l.out_features for l in m.encoder if isinstance(l, torch.nn.Linear)]
+    assert sizes == [4, 6, 8]
+    z = m.encode(x0)
+    assert torch.allclose(m.step(z, u[:, 0]), z @ m.A.T + u[:, 0] @ m.B.T)
+
+
+def test_save_load_round_trip(tmp_path):
+    m = KoopmanModel(KoopmanConfig(hidden=(5, 3)), seed=3)
+    m.save(tmp_path / "m.pt", seed=3)
+    m2 = KoopmanModel.load(tmp_path / "m.pt")
+    assert m2.config == m.config and m2.extra == {"seed": 3}
+    for (k, a), (_, b) in zip(m.state_dict().items(), m2.state_dict().items()):
+        assert torch.equal(a, b), k
+    torch.save({"kind": "other"}, tmp_path / "x.pt")
+    with pytest.raises(ValueError, match="not a Koopman model"):
+        KoopmanModel.load(tmp_path / "x.pt")
+    with pytest.raises(FileNotFoundError):
+        KoopmanModel.load(tmp_path / "missing.pt")
+
+
+def test_same_seed_same_model(small_data):
+    cfg = load_config(SysIdConfig, None, ["train.max_epochs=2", "train.batches_per_epoch=5", "loss.rollout_steps=3"])
+    cfg.data = SMALL
+    a, _ = train_seed(cfg, small_data, seed=4, log=lambda *_: None)
+    b, _ = train_seed(cfg, small_data, seed=4, log=lambda *_: None)
+    c, _ = train_seed(cfg, small_data, seed=5, log=lambda *_: None)
+    assert all(torch.equal(p, q) for p, q in zip(a.parameters(), b.parameters()))
+    assert not torch.equal(a.A, c.A)
+
+
+def test_data_generation_matches_the_plant(small_data):
+    d = small_data
+    assert d.x.shape == (12, 97, 2) and d.u.shape == (12, 96, 2)
+    assert np.abs(d.u).max() <= 1.0
+    assert np.array_equal(d.u[:, ::4], d.u[:, 1::4]) and np.array_equal(d.u[:, ::4], d.u[:, 3::4])  # held 1 h
+    assert np.allclose(d.x[:, 0], C.scale_x(np.array(C.X_SS)))
+    # replay three hours of trajectory 2 through warp_cstr.integrate
+    x = C.unscale_x(torch.as_tensor(d.x[2:3, 0]))
+    for h in range(3):
+        q = integrate(x, C.unscale_u(torch.as_tensor(d.u[2:3, 4 * h])))
+        assert torch.allclose(C.scale_x(q[0]), torch.as_tensor(d.x[2, 4 * h + 1:4 * h + 5]), rtol=0, atol=1e-12)
+        x = q[:, -1]
+    assert d.train[0].shape[0] == 9 and d.val[0].shape[0] == 3
+
+
+def test_data_file_reuse_and_mismatch(tmp_path, small_data):
+    path = tmp_path / "d.npz"
+    save(small_data, path)
+    assert np.array_equal(load(path, SMALL).x, small_data.x)
+    other = DataConfig(num_trajectories=12, hours=24, num_train=9, seed=2)
+    with pytest.raises(ValueError, match=r"different config: seed: file 1, config 2"):
+        load(path, other)
+    d, p = load_or_generate(DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1, path=str(path)),
+                            log=lambda *_: None)
+    assert p == path and np.array_equal(d.x, small_data.x)
+    (tmp_path / "junk.npz").write_text("no")
+    with pytest.raises(ValueError, match="not a system-identification data file"):
+        load(tmp_path / "junk.npz", SMALL)
+
+
+def test_unknown_config_key_is_refused(tmp_path):
+    bad = tmp_path / "s.yaml"
+    bad.write_text("loss:\n  rollout_stpes: 3\n")
+    with pytest.raises(ConfigError, match=r"loss: unknown key\(s\) rollout_stpes"):
+        load_config(SysIdConfig, bad)
+    assert load_config(SysIdConfig, REPO / "configs" / "sysid.yaml") == SysIdConfig()
+
+
+def test_training_lowers_validation_loss_and_beats_untrained_prediction(small_data):
+    cfg = load_config(SysIdConfig, None, ["train.max_epochs=30", "train.patience=30", "train.lr=3e-3",
+                                          "loss.rollout_steps=4"])
+    cfg.data = SMALL
+    untrained = KoopmanModel(cfg.model, seed=0)
+    x_va, u_va = windows(*small_data.val, 4)
+    from training.sysid_loss import sysid_loss
+    with torch.no_grad():
+        loss0 = float(sysid_loss(untrained, x_va, u_va, cfg.loss)["total"])
+    model, info = train_seed(cfg, small_data, seed=0, log=lambda *_: None)
+    assert info["val_loss"] < 0.2 * loss0
+    bound = 0.5  # scaled RMSE after 1 h, averaged over c and T (untrained: about 1.7, trained: about 0.26)
+    err = lambda m: np.mean(list(prediction_rmse(m, *small_data.val, {"1h": 4})["1h"].values()))  # noqa: E731
+    assert err(model) < bound < err(untrained)
+
+
+def test_run_writes_everything(tmp_path):
+    cfg = load_config(SysIdConfig, None, [f"out_dir={tmp_path}", "name=t", "num_seeds=2", "train.max_epochs=2",
+                                          "train.batches_per_epoch=3", "loss.rollout_steps=2"])
+    cfg.data = DataConfig(num_trajectories=6, hours=10, num_train=4)
+    metrics = run(cfg, log=lambda *_: None)
+    out = tmp_path / "t"
+    for f in ("model.pt", "seeds.json", "metrics.json", "prediction.png", "config.yaml"):
+        assert (out / f).is_file(), f
+    seeds = json.loads((out / "seeds.json").read_text())
+    assert set(seeds) == {"0", "1"}
+    assert metrics["val_loss"] == min(s["val_loss"] for s in seeds.values())
+    assert set(metrics["prediction_rmse_scaled"]) >= {"1h", "3h", "9h"}
+    assert len(list((out / "tb").glob("seed_*/events.out.tfevents.*"))) == 2
+    assert KoopmanModel.load(out / "model.pt").extra["seed"] == metrics["best_seed"]

@@ -1,0 +1,121 @@
+"""System-identification data (SPEC section 4): the Warp plant driven by random controls, all trajectories in
+one batch. Scaled states at the 15-minute points and the scaled control held over each quarter hour."""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import pathlib
+from typing import Optional
+
+import numpy as np
+import torch
+
+from warp_cstr import DEFAULT_SUBSTEPS, integrate
+from warp_cstr import constants as C
+
+
+@dataclasses.dataclass
+class DataConfig:
+    num_trajectories: int = 84
+    hours: int = 120  # 5 days: 480 transitions of 15 minutes per trajectory
+    num_train: int = 63  # the first 63 train, the remaining 21 validate
+    seed: int = 0
+    substeps: int = DEFAULT_SUBSTEPS
+    path: Optional[str] = None  # default: runs/sysid/data/sysid_data_<config hash>.npz
+
+    def __post_init__(self):
+        if not 0 < self.num_train < self.num_trajectories:
+            raise ValueError(f"num_train must be in 1..num_trajectories-1, got {self.num_train} "
+                             f"of {self.num_trajectories}")
+        if self.hours < 1:
+            raise ValueError(f"hours must be >= 1, got {self.hours}")
+
+    def generating(self) -> dict:
+        """The fields that determine the data (everything but where it is stored)."""
+        d = dataclasses.asdict(self)
+        d.pop("path")
+        return d
+
+    def default_path(self, root: str | pathlib.Path = "runs/sysid/data") -> pathlib.Path:
+        digest = hashlib.sha256(json.dumps(self.generating(), sort_keys=True).encode()).hexdigest()[:12]
+        return pathlib.Path(root) / f"sysid_data_{digest}.npz"
+
+
+@dataclasses.dataclass
+class SysIdData:
+    x: np.ndarray  # [n_traj, 4 * hours + 1, 2] scaled states, 15-minute grid, x[:, 0] the steady state
+    u: np.ndarray  # [n_traj, 4 * hours, 2] scaled control over each quarter hour (held for 4 quarters)
+    config: DataConfig
+
+    @property
+    def train(self) -> tuple[np.ndarray, np.ndarray]:
+        n = self.config.num_train
+        return self.x[:n], self.u[:n]
+
+    @property
+    def val(self) -> tuple[np.ndarray, np.ndarray]:
+        n = self.config.num_train
+        return self.x[n:], self.u[n:]
+
+
+def generate(config: DataConfig) -> SysIdData:
+    """Simulate all trajectories at once: steady-state start, u~ ~ U[-1, 1]^2 held for one hour, seeded."""
+    g = torch.Generator().manual_seed(config.seed)
+    n = config.num_trajectories
+    u_hourly = 2 * torch.rand(n, config.hours, 2, generator=g, dtype=torch.float64) - 1
+    x = torch.tensor(C.X_SS, dtype=torch.float64).expand(n, 2).contiguous()
+    states = [C.scale_x(x)[:, None]]
+    for h in range(config.hours):
+        quarters = integrate(x, C.unscale_u(u_hourly[:, h]), config.substeps)
+        states.append(C.scale_x(quarters))
+        x = quarters[:, -1]
+    xs = torch.cat(states, 1)
+    us = u_hourly.repeat_interleave(C.N_QUARTERS, dim=1)
+    if not torch.isfinite(xs).all():
+        raise RuntimeError("system-identification data: the simulation produced non-finite states")
+    return SysIdData(xs.numpy(), us.numpy(), config)
+
+
+def save(data: SysIdData, path: str | pathlib.Path) -> None:
+    path = pathlib.Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, x=data.x, u=data.u, config=json.dumps(data.config.generating(), sort_keys=True))
+    tmp.replace(path)
+
+
+def load(path: str | pathlib.Path, config: DataConfig) -> SysIdData:
+    """Load a data file, refusing one whose generating config differs from `config`."""
+    path = pathlib.Path(path)
+    try:
+        with np.load(path) as f:
+            stored = json.loads(str(f["config"]))
+            x, u = f["x"], f["u"]
+    except (OSError, KeyError, ValueError) as e:
+        raise ValueError(f"{path}: not a system-identification data file ({e})") from None
+    wanted = config.generating()
+    if stored != wanted:
+        diff = {k: (stored.get(k), wanted.get(k)) for k in sorted(set(stored) | set(wanted))
+                if stored.get(k) != wanted.get(k)}
+        raise ValueError(f"{path} was generated with a different config: "
+                         + ", ".join(f"{k}: file {a!r}, config {b!r}" for k, (a, b) in diff.items())
+                         + " (remove the file, or point data.path elsewhere, to regenerate)")
+    expected = (config.num_trajectories, C.N_QUARTERS * config.hours + 1, 2)
+    if x.shape != expected or u.shape != (expected[0], expected[1] - 1, 2):
+        raise ValueError(f"{path}: arrays of shape {x.shape} and {u.shape} do not match the config "
+                         f"(expected {expected})")
+    return SysIdData(x, u, config)
+
+
+def load_or_generate(config: DataConfig, root: str | pathlib.Path = "runs/sysid/data",
+                     log=print) -> tuple[SysIdData, pathlib.Path]:
+    """Reuse the data file of this config if it exists, else simulate and save it."""
+    path = pathlib.Path(config.path) if config.path else config.default_path(root)
+    if path.exists():
+        log(f"data: reusing {path}")
+        return load(path, config), path
+    data = generate(config)
+    save(data, path)
+    log(f"data: simulated {config.num_trajectories} trajectories x {config.hours} h -> {path}")
+    return data, path

@@ -1,0 +1,69 @@
+"""The system-identification loss of SPEC section 5 and open-loop prediction errors."""
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import torch
+
+from .koopman import KoopmanModel
+
+
+@dataclasses.dataclass
+class LossConfig:
+    rollout_steps: int = 12  # steps of 15 minutes the prediction terms roll out over (docs/sysid.md: the choice)
+    w_reconstruction: float = 1.0  # |C psi(x) - x|^2
+    w_latent: float = 1.0  # |z_pred - psi(x_next)|^2
+    w_prediction: float = 1.0  # |C z_pred - x_next|^2
+
+    def __post_init__(self):
+        if self.rollout_steps < 1:
+            raise ValueError(f"rollout_steps must be >= 1, got {self.rollout_steps}")
+
+
+def windows(x: np.ndarray, u: np.ndarray, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """All windows of `steps` transitions: x [n, T+1, 2], u [n, T, 2] -> [W, steps+1, 2], [W, steps, 2]."""
+    n, T = u.shape[:2]
+    if steps > T:
+        raise ValueError(f"rollout of {steps} steps is longer than the trajectories ({T} steps)")
+    xw = np.lib.stride_tricks.sliding_window_view(x, steps + 1, axis=1)  # [n, T-steps+1, 2, steps+1]
+    uw = np.lib.stride_tricks.sliding_window_view(u, steps, axis=1)[:, : T - steps + 1]
+    to = lambda a: torch.as_tensor(np.ascontiguousarray(a.transpose(0, 1, 3, 2).reshape(-1, a.shape[-1], 2)))  # noqa: E731
+    return to(xw), to(uw)
+
+
+def sysid_loss(model: KoopmanModel, x: torch.Tensor, u: torch.Tensor, cfg: LossConfig) -> dict[str, torch.Tensor]:
+    """Weighted SPEC loss on windows x [B, K+1, 2], u [B, K, 2]; the terms are means over windows and steps."""
+    z_true = model.encode(x)  # psi of every state in the window
+    z_pred = model.rollout_latent(z_true[:, 0], u)
+    terms = {
+        "reconstruction": ((model.decode(z_true) - x) ** 2).sum(-1).mean(),
+        "latent": ((z_pred - z_true[:, 1:]) ** 2).sum(-1).mean(),
+        "prediction": ((model.decode(z_pred) - x[:, 1:]) ** 2).sum(-1).mean(),
+    }
+    terms["total"] = (cfg.w_reconstruction * terms["reconstruction"] + cfg.w_latent * terms["latent"]
+                      + cfg.w_prediction * terms["prediction"])
+    return terms
+
+
+@torch.no_grad()
+def prediction_rmse(model: KoopmanModel, x: np.ndarray, u: np.ndarray, horizons: dict[str, int],
+                    start_every: int = 4, in_bounds_only: bool = False) -> dict[str, dict[str, float]]:
+    """Open-loop prediction error: from every `start_every`-th state, encode and roll out with the true controls;
+    scaled RMSE of c and T at each horizon (in model steps). `in_bounds_only` keeps starts with |x~| <= 1."""
+    K = max(horizons.values())
+    xw, uw = windows(x, u, K)
+    n_starts = u.shape[1] - K + 1
+    keep = (torch.arange(xw.shape[0]) % n_starts) % start_every == 0
+    if in_bounds_only:
+        keep &= (xw[:, 0].abs() <= 1).all(-1)
+    xw, uw = xw[keep], uw[keep]
+    out = {"n_starts": int(keep.sum())}
+    if out["n_starts"] == 0:
+        return out
+    pred = model.rollout(xw[:, 0], uw)
+    for name, k in horizons.items():
+        err = pred[:, k - 1] - xw[:, k]
+        rmse = err.pow(2).mean(0).sqrt()
+        out[name] = {"c": float(rmse[0]), "T": float(rmse[1])}
+    return out
