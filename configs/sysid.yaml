@@ -19,7 +19,7 @@ model:
   A_init_std: 0.01
   BC_init_std: 0.1
 loss:
-  rollout_steps: 12   # docs/sysid.md: chosen by the validation error at the 9-hour horizon
+  rollout_steps: 36   # docs/sysid.md: chosen by the validation error at the 9-hour horizon
   w_reconstruction: 1.0
   w_latent: 1.0
   w_prediction: 1.0

@@ -9,7 +9,6 @@ config.yaml (the resolved config) and TensorBoard scalars per seed under tb/seed
 from __future__ import annotations
 
 import argparse
-import copy
 import dataclasses
 import json
 import pathlib
@@ -52,53 +51,93 @@ class SysIdConfig:
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
 
 
-def train_seed(cfg: SysIdConfig, data: SysIdData, seed: int, writer=None, log=print) -> tuple[KoopmanModel, dict]:
-    """Train one model; returns the parameters with the lowest validation loss and its history."""
-    torch.manual_seed(seed)
-    model = KoopmanModel(cfg.model, seed=seed)
-    opt = torch.optim.Adam(model.parameters(), lr=cfg.train.lr)
-    K = cfg.loss.rollout_steps
+class _LossModule(torch.nn.Module):
+    """The SI loss as a module, so that torch.func can evaluate it for stacked parameters of many seeds."""
+
+    def __init__(self, model: KoopmanModel, loss_cfg: LossConfig):
+        super().__init__()
+        self.model, self.loss_cfg = model, loss_cfg
+
+    def forward(self, x, u):
+        terms = sysid_loss(self.model, x, u, self.loss_cfg)
+        return torch.stack([terms[k] for k in ("total", "reconstruction", "latent", "prediction")])
+
+
+def train_seeds(cfg: SysIdConfig, data: SysIdData, seeds: list[int], writers=None,
+                log=print) -> list[tuple[KoopmanModel, dict]]:
+    """Train one model per seed, all seeds at once (torch.func.vmap over stacked parameters).
+
+    Each seed has its own initialisation, minibatch order and early stopping; Adam is elementwise, so one Adam
+    over the stacked parameters is the same as one per seed. Returns, per seed, the parameters with the lowest
+    validation loss and their record.
+    """
+    from torch.func import functional_call, stack_module_state, vmap
+
+    models = [KoopmanModel(cfg.model, seed=s) for s in seeds]
+    params, buffers = stack_module_state([_LossModule(m, cfg.loss) for m in models])
+    base = _LossModule(KoopmanModel(cfg.model), cfg.loss).to("meta")
+    batched_loss = vmap(lambda p, b, x, u: functional_call(base, (p, b), (x, u)), in_dims=(0, 0, 0, 0))
+    opt = torch.optim.Adam(params.values(), lr=cfg.train.lr)
+    K, bs = cfg.loss.rollout_steps, cfg.train.batch_size
     x_tr, u_tr = windows(*data.train, K)
     x_va, u_va = windows(*data.val, K)
-    g = torch.Generator().manual_seed(seed)
-    n_batches = cfg.train.batches_per_epoch or -(-len(x_tr) // cfg.train.batch_size)
-    best = {"val_loss": float("inf"), "epoch": -1}
-    best_state = copy.deepcopy(model.state_dict())
+    gens = [torch.Generator().manual_seed(s) for s in seeds]
+    n_batches = cfg.train.batches_per_epoch or -(-len(x_tr) // bs)
+    S = len(seeds)
+    best = [{"val_loss": float("inf"), "epoch": -1, "stopped": False} for _ in seeds]
+    best_params = [{k: v[i].detach().clone() for k, v in params.items()} for i in range(S)]
     start = time.perf_counter()
+    expand = lambda t: t.expand(S, *t.shape)  # noqa: E731  (the same validation windows for every seed)
     for epoch in range(cfg.train.max_epochs):
-        perm = torch.randperm(len(x_tr), generator=g)
-        train_loss = 0.0
+        perms = torch.stack([torch.randperm(len(x_tr), generator=g) for g in gens])
+        train_loss = torch.zeros(S, dtype=torch.float64)
         for b in range(n_batches):
-            idx = perm[(b * cfg.train.batch_size) % len(x_tr):][: cfg.train.batch_size]
-            loss = sysid_loss(model, x_tr[idx], u_tr[idx], cfg.loss)["total"]
+            idx = perms[:, (b * bs) % len(x_tr):][:, :bs]
+            losses = batched_loss(params, buffers, x_tr[idx], u_tr[idx])[:, 0]
             opt.zero_grad()
-            loss.backward()
+            losses.sum().backward()  # seeds do not interact: each one's gradient is its own loss's
             opt.step()
-            train_loss += float(loss.detach()) / n_batches
+            train_loss += losses.detach() / n_batches
         with torch.no_grad():
-            val = sysid_loss(model, x_va, u_va, cfg.loss)
-        val_loss = float(val["total"])
-        if not np.isfinite(val_loss):
-            log(f"  seed {seed}: validation loss is {val_loss} at epoch {epoch}; stopping this seed")
+            val = batched_loss(params, buffers, expand(x_va), expand(u_va))
+        for i, seed in enumerate(seeds):
+            rec, v = best[i], float(val[i, 0])
+            if rec["stopped"]:
+                continue
+            if np.isfinite(v) and v < rec["val_loss"]:
+                rec.update(val_loss=v, epoch=epoch)
+                best_params[i] = {k: p[i].detach().clone() for k, p in params.items()}
+            if writers is not None:
+                w = writers[i]
+                w.add_scalar("losses/train", float(train_loss[i]), epoch)
+                w.add_scalar("losses/val", v, epoch)
+                for j, name in enumerate(("reconstruction", "latent", "prediction"), start=1):
+                    w.add_scalar(f"losses/val_{name}", float(val[i, j]), epoch)
+            if not np.isfinite(v) or epoch - rec["epoch"] >= cfg.train.patience:
+                rec.update(stopped=True, epochs_run=epoch + 1)
+                log(f"  seed {seed}: stopped at epoch {epoch} (best val {rec['val_loss']:.3e} at epoch {rec['epoch']}"
+                    + ("" if np.isfinite(v) else f"; validation loss {v}") + ")")
+        if epoch % 5 == 0:
+            active = [i for i in range(S) if not best[i]["stopped"]]
+            log(f"  epoch {epoch:3d}  {len(active)}/{S} seeds training  best val "
+                f"{min(r['val_loss'] for r in best):.3e}  median train {float(train_loss.median()):.3e}  "
+                f"{time.perf_counter() - start:.0f} s")
+        if all(r["stopped"] for r in best):
             break
-        if val_loss < best["val_loss"]:
-            best = {"val_loss": val_loss, "epoch": epoch}
-            best_state = copy.deepcopy(model.state_dict())
-        if writer is not None:
-            writer.add_scalar("losses/train", train_loss, epoch)
-            writer.add_scalar("losses/val", val_loss, epoch)
-            for k in ("reconstruction", "latent", "prediction"):
-                writer.add_scalar(f"losses/val_{k}", float(val[k]), epoch)
-        if epoch % 5 == 0 or epoch == cfg.train.max_epochs - 1:
-            log(f"  seed {seed} epoch {epoch:3d}  train {train_loss:.3e}  val {val_loss:.3e}  "
-                f"best {best['val_loss']:.3e} (epoch {best['epoch']})  {time.perf_counter() - start:.0f} s")
-        if epoch - best["epoch"] >= cfg.train.patience:
-            log(f"  seed {seed}: early stop at epoch {epoch} (best {best['val_loss']:.3e} at epoch {best['epoch']})")
-            break
-    model.load_state_dict(best_state)
-    best["epochs_run"] = epoch + 1
-    best["seconds"] = time.perf_counter() - start
-    return model, best
+    out = []
+    for i, m in enumerate(models):
+        m.load_state_dict({k[len("model."):]: v for k, v in best_params[i].items()})
+        rec = best[i]
+        rec.setdefault("epochs_run", epoch + 1)
+        rec.pop("stopped")
+        rec["seconds"] = time.perf_counter() - start  # shared: all seeds trained together
+        out.append((m, rec))
+    return out
+
+
+def train_seed(cfg: SysIdConfig, data: SysIdData, seed: int, writer=None, log=print) -> tuple[KoopmanModel, dict]:
+    """Train one model (see :func:`train_seeds`)."""
+    return train_seeds(cfg, data, [seed], None if writer is None else [writer], log)[0]
 
 
 def run(cfg: SysIdConfig, log=print) -> dict:
@@ -112,16 +151,16 @@ def run(cfg: SysIdConfig, log=print) -> dict:
     run_dir.mkdir(parents=True, exist_ok=True)
     (run_dir / "config.yaml").write_text(yaml.safe_dump(to_dict(cfg), sort_keys=False))
     data, data_path = load_or_generate(cfg.data, pathlib.Path(cfg.out_dir) / "data", log=log)
-    seeds, best_model, best_seed = {}, None, None
-    for seed in range(cfg.first_seed, cfg.first_seed + cfg.num_seeds):
-        log(f"seed {seed} ({seed - cfg.first_seed + 1}/{cfg.num_seeds})")
-        writer = SummaryWriter(str(run_dir / "tb" / f"seed_{seed}"))
-        model, info = train_seed(cfg, data, seed, writer, log)
-        writer.close()
-        seeds[str(seed)] = info
-        if best_model is None or info["val_loss"] < seeds[str(best_seed)]["val_loss"]:
-            best_model, best_seed = model, seed
-        (run_dir / "seeds.json").write_text(json.dumps(seeds, indent=2))
+    seed_list = list(range(cfg.first_seed, cfg.first_seed + cfg.num_seeds))
+    log(f"training {len(seed_list)} seeds at once: {seed_list}")
+    writers = [SummaryWriter(str(run_dir / "tb" / f"seed_{s}")) for s in seed_list]
+    results = train_seeds(cfg, data, seed_list, writers, log)
+    for w in writers:
+        w.close()
+    seeds = {str(s): info for s, (_, info) in zip(seed_list, results)}
+    (run_dir / "seeds.json").write_text(json.dumps(seeds, indent=2))
+    i_best = int(np.argmin([info["val_loss"] for _, info in results]))
+    best_model, best_seed = results[i_best][0], seed_list[i_best]
     metrics = {
         "best_seed": best_seed,
         "val_loss": seeds[str(best_seed)]["val_loss"],

@@ -11,7 +11,7 @@ from .koopman import KoopmanModel
 
 @dataclasses.dataclass
 class LossConfig:
-    rollout_steps: int = 12  # steps of 15 minutes the prediction terms roll out over (docs/sysid.md: the choice)
+    rollout_steps: int = 36  # steps of 15 minutes the prediction terms roll out over (docs/sysid.md: the choice)
     w_reconstruction: float = 1.0  # |C psi(x) - x|^2
     w_latent: float = 1.0  # |z_pred - psi(x_next)|^2
     w_prediction: float = 1.0  # |C z_pred - x_next|^2
