@@ -1,0 +1,229 @@
+"""A batched primal-dual interior-point method for the condensed QP, with implicit differentiation.
+
+Mehrotra predictor-corrector on  min c^T v + (u_reg/2)|v|^2 + M sum s^2 (+ M sum s)  over the moves v and the
+slacks s. The outputs w = (v, y) = (v, Phi v + y0) each have an upper and a lower row,
+
+    w_j - sigma_j <= upper_j,   -w_j - sigma_j <= -lower_j     (sigma = 0 on the moves, = s on the outputs y)
+
+and, for the exact penalty, -s <= 0. Each slack enters only its own output's rows, so it is eliminated from the
+Newton system in closed form: every step solves one batched 18x18 Cholesky system
+
+    (u_reg I + diag(W_u + W_l)_moves + Phi^T diag(omega) Phi) dv = r,
+    omega = ((W_u + W_l)(2M + W_n) + 4 W_u W_l) / (2M + W_u + W_l + W_n),
+
+with row weights W = lambda / t; the form has no cancellation, even where a weight is huge.
+
+The backward pass differentiates the KKT conditions at the solution (as OptNet does). Its adjoint system has the
+same matrix, and gradients flow to Phi, y0 and c.
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+import torch.nn.functional as F
+
+from .problem import N_V, CondensedQP
+
+
+@dataclasses.dataclass
+class IPMResult:
+    v: torch.Tensor  # [B, 18] moves
+    s: torch.Tensor  # [B, n_y] slacks
+    t: torch.Tensor  # [B, R, n_w] row slacks h - G x (R = 2 rows per output, 3 with the exact penalty)
+    lam: torch.Tensor  # [B, R, n_w] multipliers
+    converged: torch.Tensor  # [B] bool
+    iterations: torch.Tensor  # [B]
+    rel_gap: torch.Tensor  # [B]
+
+
+class _Structure:
+    """The rows of one batch: signs of w and right-hand sides per row kind (upper, lower[, nonneg])."""
+
+    def __init__(self, qp: CondensedQP):
+        self.qp, self.Phi = qp, qp.Phi
+        self.exact = qp.config.penalty == "exact"
+        dtype, device = qp.y0.dtype, qp.y0.device
+        ones = torch.ones(N_V, dtype=dtype, device=device)
+        upper = torch.cat([ones, qp.upper]) - F.pad(qp.y0, (N_V, 0))  # [B, n_w]: bounds on J v
+        lower = torch.cat([-ones, qp.lower]) - F.pad(qp.y0, (N_V, 0))
+        h = [upper, -lower]
+        sign = [1.0, -1.0]
+        if self.exact:  # -s <= 0; on the moves a row 0 <= 1 that never binds keeps the layout uniform
+            h.append(F.pad(torch.zeros_like(qp.y0), (N_V, 0), value=1.0))
+            sign.append(0.0)
+        self.h = torch.stack(h, 1)  # [B, R, n_w]
+        self.sign = torch.tensor(sign, dtype=dtype, device=device)[None, :, None]
+        self.m = self.h.shape[1] * self.h.shape[2]
+
+    def J(self, v):  # (v, Phi v)
+        Phi = self.Phi
+        pv = v @ Phi[0].T if Phi.shape[0] == 1 else torch.bmm(Phi, v.unsqueeze(-1)).squeeze(-1)
+        return torch.cat([v, pv], 1)
+
+    def J_T(self, d):  # d_v + Phi^T d_y
+        Phi, dv, dy = self.Phi, d[:, :N_V], d[:, N_V:]
+        return dv + (dy @ Phi[0] if Phi.shape[0] == 1 else torch.bmm(dy.unsqueeze(1), Phi).squeeze(1))
+
+    def G(self, v, s):  # row activities [B, R, n_w]
+        return torch.mul(self.J(v)[:, None], self.sign).sub_(F.pad(s, (N_V, 0))[:, None])
+
+    def G_T(self, r):  # (v part, s part) of G^T r
+        return self.J_T(r[:, 0] - r[:, 1]), r[:, :, N_V:].sum(1).neg_()
+
+
+class _Newton:
+    """The reduced Newton matrix for row weights W = lambda / t, factorised once, solved for any right-hand side."""
+
+    def __init__(self, rows: _Structure, W: torch.Tensor):
+        cfg = rows.qp.config
+        self.rows = rows
+        W_u, W_l = W[:, 0], W[:, 1]
+        W_n = W[:, 2, N_V:] if rows.exact else 0.0
+        two_M = 2.0 * cfg.M
+        Wu_y, Wl_y = W_u[:, N_V:], W_l[:, N_V:]
+        self.h_s = two_M + Wu_y + Wl_y + W_n
+        self.beta = Wu_y - Wl_y
+        omega = ((Wu_y + Wl_y) * (two_M + W_n) + 4.0 * Wu_y * Wl_y) / self.h_s
+        Phi = rows.Phi.expand(W.shape[0], -1, -1)
+        K = torch.bmm((Phi * omega[..., None]).transpose(1, 2), Phi)
+        K = K + torch.diag_embed(cfg.u_reg + W_u[:, :N_V] + W_l[:, :N_V])
+        self.L, self.info = torch.linalg.cholesky_ex(K)
+
+    def solve(self, R_v, R_s):
+        """Solve (P + G^T W G) [dv; ds] = [R_v; R_s]."""
+        rhs = R_v + self.rows.J_T(F.pad(self.beta * R_s / self.h_s, (N_V, 0)))
+        dv = torch.cholesky_solve(rhs.unsqueeze(-1), self.L).squeeze(-1)
+        ds = (R_s + self.beta * self.rows.J(dv)[:, N_V:]) / self.h_s
+        return dv, ds
+
+
+def _max_step(x, dx):
+    """Largest alpha in (0, 1] with x + alpha dx >= 0 (x > 0), per instance: 1 / max(1, max(-dx / x))."""
+    ratio = torch.where(dx < 0, -x / dx, torch.ones_like(x))
+    return ratio.flatten(1).amin(1).clamp(max=1.0)
+
+
+def solve(qp: CondensedQP) -> IPMResult:
+    """Solve the batch until relative residuals < config.tol_feas and relative gap < config.tol, per instance."""
+    cfg = qp.config
+    with torch.no_grad():
+        rows = _Structure(qp)
+        B, dtype, device = qp.batch, qp.y0.dtype, qp.y0.device
+        # Start: zero moves, slacks 1 beyond each output's violation, so every row holds with a margin >= 1, and
+        # complementarity M (the slack multipliers are of order 2 M s).
+        v = torch.zeros(B, N_V, dtype=dtype, device=device)
+        s = torch.clamp(torch.maximum(qp.y0 - qp.upper, qp.lower - qp.y0), min=0.0) + 1.0
+        t = rows.h - rows.G(v, s)
+        lam = cfg.M / t
+        return _iterate(qp, rows, v, s, t, lam, first_iteration=0)
+
+
+def _iterate(qp: CondensedQP, rows: _Structure, v, s, t, lam, first_iteration: int) -> IPMResult:
+    """Mehrotra iterations from the given point. Once at most half of a batch is still running, the rest continue
+    as a smaller batch (the converged instances cost nothing more)."""
+    cfg = qp.config
+    B, dtype, device = qp.batch, qp.y0.dtype, qp.y0.device
+    q_s = cfg.M if rows.exact else 0.0
+    h_scale = 1.0 + rows.h.flatten(1).abs().amax(1)
+    c_scale = qp.c.abs().amax(1)
+    converged = torch.zeros(B, dtype=torch.bool, device=device)
+    rel_gap = torch.full((B,), float("inf"), dtype=dtype, device=device)
+    iterations = torch.full((B,), first_iteration, dtype=torch.long, device=device)
+    for it in range(first_iteration, cfg.max_iter + 1):
+        r_p = rows.G(v, s) + t - rows.h
+        gv, gs = rows.G_T(lam)
+        r_v = cfg.u_reg * v + qp.c + gv
+        two_M_s = 2.0 * cfg.M * s
+        r_s = two_M_s + q_s + gs
+        gap = (t * lam).flatten(1).sum(1)
+        if it < MIN_ITERATIONS:  # no instance converges this early: skip the checks (and their cost)
+            active = torch.ones(B, dtype=torch.bool, device=device)
+        else:
+            converged, rel_gap = _converged(qp, cfg, v, s, r_p, r_v, r_s, gv, gs, two_M_s, gap, h_scale, c_scale, q_s)
+            active = ~converged
+            n_active = int(active.sum())
+            if it == cfg.max_iter or n_active == 0:
+                break
+            if B >= 8 and n_active <= B // 2:
+                idx = active.nonzero().squeeze(1)
+                sub_qp = CondensedQP(qp.Phi if qp.Phi.shape[0] == 1 else qp.Phi[idx], qp.y0[idx], qp.c[idx],
+                                     qp.lower, qp.upper, cfg)
+                sub = _iterate(sub_qp, _Structure(sub_qp), v[idx], s[idx], t[idx], lam[idx], it)
+                v, s, t, lam = (x.index_copy(0, idx, y) for x, y in ((v, sub.v), (s, sub.s), (t, sub.t),
+                                                                     (lam, sub.lam)))
+                return IPMResult(v, s, t, lam, converged.index_copy(0, idx, sub.converged),
+                                 iterations.index_copy(0, idx, sub.iterations), rel_gap.index_copy(0, idx, sub.rel_gap))
+        iterations += active.long()
+        W = lam / t
+        newton = _Newton(rows, W)
+        mu = gap / rows.m
+        Wr_p = W * r_p
+        R_v0, R_s0 = r_v.neg_(), r_s.neg_()  # the Newton right-hand sides start from -r_d
+
+        def direction(r_c):
+            gr_v, gr_s = rows.G_T(torch.addcdiv(Wr_p, r_c, t, value=-1.0))
+            dv, ds = newton.solve(R_v0 - gr_v, R_s0 - gr_s)
+            dt = rows.G(dv, ds).add_(r_p).neg_()
+            return dv, ds, dt, torch.addcmul(r_c, lam, dt).div_(t).neg_()
+
+        # predictor (affine scaling), then Mehrotra's centring and second-order correction
+        tl = t * lam
+        dv, ds, dt, dlam = direction(tl)
+        alpha = torch.minimum(_max_step(t, dt), _max_step(lam, dlam))[:, None, None]
+        mu_aff = (torch.addcmul(t, alpha, dt) * torch.addcmul(lam, alpha, dlam)).flatten(1).sum(1) / rows.m
+        sigma = (mu_aff / mu).clamp(0.0, 1.0) ** 3
+        dv, ds, dt, dlam = direction(torch.addcmul(tl, dt, dlam).sub_((sigma * mu)[:, None, None]))
+        alpha = 0.99 * torch.minimum(_max_step(t, dt), _max_step(lam, dlam))
+        alpha = torch.where(active & (newton.info == 0), alpha, torch.zeros_like(alpha))
+        v = torch.addcmul(v, alpha[:, None], dv)
+        s = torch.addcmul(s, alpha[:, None], ds)
+        a3 = alpha[:, None, None]
+        t, lam = torch.addcmul(t, a3, dt), torch.addcmul(lam, a3, dlam)
+    return IPMResult(v, s, t, lam, converged, iterations, rel_gap)
+
+
+MIN_ITERATIONS = 10  # measured: no instance converged in fewer than 11
+
+
+def _converged(qp, cfg, v, s, r_p, r_v, r_s, gv, gs, two_M_s, gap, h_scale, c_scale, q_s):
+    """Per instance: relative primal and dual residuals below tol_feas and relative duality gap below tol."""
+    obj = (qp.c * v).sum(1) + 0.5 * cfg.u_reg * (v * v).sum(1) + 0.5 * (two_M_s * s).sum(1) + q_s * s.sum(1)
+    rel_gap = gap / (1.0 + obj.abs())
+    pres = r_p.flatten(1).abs().amax(1) / h_scale
+    # the dual residual relative to the terms it is made of (the slack multipliers are of order 2 M s)
+    d_scale = 1.0 + torch.stack([c_scale, gv.abs().amax(1), gs.abs().amax(1), two_M_s.amax(1)]).amax(0) + q_s
+    dres = torch.maximum(r_v.abs().amax(1), r_s.abs().amax(1)) / d_scale
+    return (pres < cfg.tol_feas) & (dres < cfg.tol_feas) & (rel_gap < cfg.tol), rel_gap
+
+
+class IPMFunction(torch.autograd.Function):
+    """(Phi, y0, c) -> optimal moves v [B, 18]; backward by implicit differentiation of the KKT conditions."""
+
+    @staticmethod
+    def forward(ctx, Phi, y0, c, lower, upper, config):
+        qp = CondensedQP(Phi, y0, c, lower, upper, config)
+        res = solve(qp)
+        ctx.qp, ctx.res = qp, res
+        ctx.mark_non_differentiable(res.converged, res.iterations)
+        return res.v, res.converged, res.iterations
+
+    @staticmethod
+    def backward(ctx, grad_v, _grad_converged, _grad_iterations):
+        qp, res = ctx.qp, ctx.res
+        rows = _Structure(qp)
+        newton = _Newton(rows, res.lam / res.t)
+        a_v, a_s = newton.solve(grad_v.contiguous(), torch.zeros_like(res.s))
+        a_lam = rows.G(a_v, a_s) / res.t  # adjoint of the multipliers, [B, R, n_w]
+        g_h = res.lam * a_lam  # d loss / d h
+        # h_upper = upper - y0 and h_lower = y0 - lower on the outputs
+        grad_y0 = (-g_h[:, 0] + g_h[:, 1])[:, N_V:]
+        grad_c = -a_v
+        # d loss / d G_r = -lam_r (a_x + a_lam_r x): the v part of the output rows is sign * Phi
+        lam_y, alam_y = res.lam[:, :2, N_V:], a_lam[:, :2, N_V:]  # [B, 2, n_y]
+        sign = rows.sign[:, :2]
+        coef = -(sign * lam_y)  # [B, 2, n_y]
+        grad_Phi = (coef.sum(1)[..., None] * a_v[:, None] + (coef * alam_y).sum(1)[..., None] * res.v[:, None])
+        if qp.Phi.shape[0] == 1 and grad_Phi.shape[0] != 1:
+            grad_Phi = grad_Phi.sum(0, keepdim=True)
+        return grad_Phi, grad_y0, grad_c, None, None, None

@@ -1,0 +1,147 @@
+"""The condensed Koopman-eNMPC QP of SPEC section 6.
+
+Horizon 9 h on the 15-minute grid: points k = 0..35, transitions k = 0..34 with z_{k+1} = A z_k + B u_k and
+u_k = v_{hour(k)}, hour(k) = min(k // 4, 8): nine hourly moves v (18 unknowns), the last one covering the final
+three transitions. Every soft bound pairs one slack with one output y_j, affine in the moves:
+
+    y = Phi v + y0,   lower_j - s_j <= y_j <= upper_j + s_j
+
+with y the 70 outputs C z_k (k = 1..35, bounds +-1) and the 35 storages S_k = S_0 + 0.05 sum_{i<k} u_i[0]
+(bounds [0, 6]; at k = 35 the terminal target S_35 >= 1 replaces the redundant S_35 >= 0). The objective is
+c^T v + (u_reg / 2) |v|^2 + M sum_j s_j^2 (``quadratic``) or M sum_j (s_j + s_j^2) with s >= 0 (``exact``), where
+c holds the hourly prices times the quarter hours each move covers: sum_k (u_k[1] + 1) p_k up to a constant.
+In all: 123 unknowns and 246 inequality rows (351 with ``exact``).
+"""
+from __future__ import annotations
+
+import dataclasses
+
+import torch
+
+from warp_cstr import constants as C
+
+N_POINTS = 36  # k = 0..35
+N_TRANSITIONS = N_POINTS - 1
+N_MOVES = C.PRICE_HORIZON  # 9 hourly moves
+N_U = 2
+N_V = N_MOVES * N_U  # 18
+STORAGE_RATE = C.DT_QUARTER / C.rho_ss * (C.U_UB[0] - C.U_LB[0]) / 2  # dS per quarter hour and unit of u~0: 0.05
+TERMINAL_STORAGE = 1.0
+
+
+def hour_of(k: int) -> int:
+    return min(k // C.N_QUARTERS, N_MOVES - 1)
+
+
+@dataclasses.dataclass
+class MPCConfig:
+    M: float = 1e4  # slack penalty
+    penalty: str = "quadratic"  # "quadratic": M s^2 (the paper's); "exact": M (s + s^2), s >= 0
+    u_reg: float = 1e-6  # (u_reg / 2) |v|^2 makes the objective strictly convex (docs/mpc.md: its measured effect)
+    backend: str = "ipm"  # "ipm" (default, fast), "qpth", "cvxpylayers" (the reference formulation)
+    tol: float = 1e-10  # IPM: relative duality gap at which an instance has converged ...
+    tol_feas: float = 1e-9  # ... with relative primal and dual residuals below this (1e-10 is round-off level)
+    max_iter: int = 60  # IPM iterations
+    fallback: str = "cvxpylayers"  # what solves an instance the IPM did not converge on: "cvxpylayers", "qpth", "none"
+
+    def __post_init__(self):
+        if self.penalty not in ("quadratic", "exact"):
+            raise ValueError(f"penalty must be 'quadratic' or 'exact', got {self.penalty!r}")
+        if self.backend not in ("ipm", "qpth", "cvxpylayers"):
+            raise ValueError(f"backend must be 'ipm', 'qpth' or 'cvxpylayers', got {self.backend!r}")
+        if self.fallback not in ("cvxpylayers", "qpth", "none"):
+            raise ValueError(f"fallback must be 'cvxpylayers', 'qpth' or 'none', got {self.fallback!r}")
+        if self.M <= 0 or self.u_reg <= 0:
+            raise ValueError("M and u_reg must be positive")
+
+
+@dataclasses.dataclass
+class CondensedQP:
+    """A batch of condensed QPs. Phi may be shared by the batch (leading dimension 1)."""
+
+    Phi: torch.Tensor  # [B or 1, 105, 18] output sensitivities to the moves
+    y0: torch.Tensor  # [B, 105] outputs under zero moves
+    c: torch.Tensor  # [B, 18] linear cost of the moves
+    lower: torch.Tensor  # [105]
+    upper: torch.Tensor  # [105]
+    config: MPCConfig
+
+    @property
+    def batch(self) -> int:
+        return self.y0.shape[0]
+
+
+def storage_matrix(dtype, device) -> torch.Tensor:
+    """H [35, 18]: S_k - S_0 = H v for k = 1..35 (only the u~0 component of each move enters)."""
+    H = torch.zeros(N_TRANSITIONS, N_V, dtype=dtype, device=device)
+    for k in range(1, N_POINTS):
+        for i in range(k):
+            H[k - 1, N_U * hour_of(i)] += STORAGE_RATE
+    return H
+
+
+def quarter_counts() -> list[int]:
+    """How many of the 35 transitions each hourly move covers: 4, ..., 4, 3."""
+    counts = [0] * N_MOVES
+    for k in range(N_TRANSITIONS):
+        counts[hour_of(k)] += 1
+    return counts
+
+
+def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Tensor, S0: torch.Tensor,
+             prices: torch.Tensor, config: MPCConfig) -> CondensedQP:
+    """Build the condensed QP (differentiable in A, B, C, z0, S0 and the prices).
+
+    A [8, 8], B [8, 2], C_out [2, 8] (shared by the batch), z0 [B, 8], S0 [B], prices [B, 9] (EUR/MWh).
+    """
+    dtype, device = z0.dtype, z0.device
+    nz = A.shape[0]
+    E = torch.eye(N_V, dtype=dtype, device=device).view(N_MOVES, N_U, N_V)  # E[j] selects move j
+    z_free, Z = z0, torch.zeros(nz, N_V, dtype=dtype, device=device)
+    y_free, G_y = [], []
+    for k in range(N_TRANSITIONS):
+        z_free = z_free @ A.T
+        Z = A @ Z + B @ E[hour_of(k)]
+        y_free.append(z_free @ C_out.T)  # [B, 2]
+        G_y.append(C_out @ Z)  # [2, 18]
+    Y0 = torch.stack(y_free, 1).reshape(z0.shape[0], -1)  # [B, 70], ordered (k, output)
+    Phi_y = torch.stack(G_y, 0).reshape(-1, N_V)  # [70, 18]
+    H = storage_matrix(dtype, device)
+    Phi = torch.cat([Phi_y, H], 0).unsqueeze(0)  # [1, 105, 18]
+    y0 = torch.cat([Y0, S0[:, None].expand(-1, N_TRANSITIONS)], 1)
+    counts = torch.tensor(quarter_counts(), dtype=dtype, device=device)
+    # only the coolant move u~1 costs: sum_k (u_k[1] + 1) p_k = sum_j counts_j p_j v_j[1] + const
+    c = torch.stack([torch.zeros_like(prices), prices * counts], -1).reshape(-1, N_V)
+    lower, upper = bounds(dtype, device)
+    return CondensedQP(Phi, y0, c, lower, upper, config)
+
+
+def bounds(dtype, device) -> tuple[torch.Tensor, torch.Tensor]:
+    n_y = N_TRANSITIONS * 2
+    lower = torch.cat([torch.full((n_y,), -1.0), torch.full((N_TRANSITIONS,), C.S_LB)]).to(dtype=dtype, device=device)
+    lower[-1] = TERMINAL_STORAGE
+    upper = torch.cat([torch.full((n_y,), 1.0), torch.full((N_TRANSITIONS,), C.S_UB)]).to(dtype=dtype, device=device)
+    return lower, upper
+
+
+def dense(qp: CondensedQP) -> tuple[torch.Tensor, ...]:
+    """The same QP as min 0.5 x^T Q x + p^T x s.t. G x <= h over x = (v, s), for generic solvers (batched)."""
+    cfg, B = qp.config, qp.batch
+    Phi = qp.Phi.expand(B, -1, -1)
+    n_s = Phi.shape[1]
+    dtype, device = qp.y0.dtype, qp.y0.device
+    q_diag = torch.cat([torch.full((N_V,), cfg.u_reg), torch.full((n_s,), 2 * cfg.M)]).to(dtype=dtype, device=device)
+    Q = torch.diag(q_diag).expand(B, -1, -1)
+    p = torch.cat([qp.c, torch.full((B, n_s), cfg.M if cfg.penalty == "exact" else 0.0, dtype=dtype,
+                                    device=device)], 1)
+    I_v = torch.eye(N_V, dtype=dtype, device=device).expand(B, -1, -1)
+    I_s = torch.eye(n_s, dtype=dtype, device=device).expand(B, -1, -1)
+    Z_vs = torch.zeros(B, N_V, n_s, dtype=dtype, device=device)
+    rows = [torch.cat([I_v, Z_vs], 2), torch.cat([-I_v, Z_vs], 2), torch.cat([Phi, -I_s], 2),
+            torch.cat([-Phi, -I_s], 2)]
+    ones = torch.ones(B, N_V, dtype=dtype, device=device)
+    h = [ones, ones, qp.upper - qp.y0, qp.y0 - qp.lower]
+    if cfg.penalty == "exact":
+        rows.append(torch.cat([Z_vs.transpose(1, 2), -I_s], 2))
+        h.append(torch.zeros(B, n_s, dtype=dtype, device=device))
+    return Q, p, torch.cat(rows, 1), torch.cat(h, 1)
