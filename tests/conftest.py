@@ -2,7 +2,6 @@ import os
 import pathlib
 
 import pytest
-import torch
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 PRICE_FILE = pathlib.Path(os.environ.get("WARP_CSTR_PRICE_FILE",
@@ -15,6 +14,3 @@ def price_file() -> pathlib.Path:
         pytest.skip(f"real price data not found at {PRICE_FILE} (set WARP_CSTR_PRICE_FILE to its path)")
     return PRICE_FILE
 
-
-def pytest_configure(config):
-    torch.set_num_threads(min(2, torch.get_num_threads()))

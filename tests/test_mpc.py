@@ -1,0 +1,204 @@
+"""The Koopman-eNMPC QP layer against a tight independent reference (Clarabel) and finite differences."""
+import numpy as np
+import pytest
+import torch
+
+from warp_cstr import load_config, synthetic_prices
+from warp_cstr import constants as C
+from warp_cstr.prices import load_prices
+
+from training.mpc import MPCConfig, condense
+from training.mpc.backends import _slice, solve_cvxpylayers, solve_ipm, solve_qpth
+from training.mpc.policy import KoopmanMPC
+from training.mpc.reference import solve_clarabel
+from training.sysid import SysIdConfig, train_seed
+from training.sysid_data import DataConfig, generate
+
+from conftest import PRICE_FILE
+
+N_INSTANCES = 200
+QPTH_INSTANCES = N_INSTANCES
+
+
+def _subset(ref, n):
+    return type(ref)(ref.x[:n], ref.row_slack[:n], ref.objective[:n], ref.solved[:n])
+
+
+@pytest.fixture(scope="module")
+def model():
+    """A Koopman model fitted briefly to a small SI data set (realistic dynamics, seconds to make)."""
+    data = generate(DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1))
+    cfg = load_config(SysIdConfig, None, ["train.max_epochs=20", "train.patience=20", "train.lr=3e-3",
+                                          "loss.rollout_steps=8"])
+    m, _ = train_seed(cfg, data, seed=0, log=lambda *_: None)
+    for p in m.parameters():
+        p.requires_grad_(False)
+    return m
+
+
+def instances(n, seed=0):
+    """States near and beyond the bounds, storage at 0, 6 and in between, 9-hour windows of real prices (of the
+    synthetic ones when the data file is absent)."""
+    g = torch.Generator().manual_seed(seed)
+    x = 1.4 * (2 * torch.rand(n, 2, generator=g, dtype=torch.float64) - 1)
+    S0 = torch.where(torch.arange(n) % 3 == 0, torch.zeros(n, dtype=torch.float64),
+                     torch.where(torch.arange(n) % 3 == 1, torch.full((n,), 6.0, dtype=torch.float64),
+                                 6 * torch.rand(n, generator=g, dtype=torch.float64)))
+    series = load_prices(PRICE_FILE, "train") if PRICE_FILE.is_file() else synthetic_prices("train")
+    starts = torch.randint(0, series.n_hours - 9, (n,), generator=g)
+    prices = torch.as_tensor(series.prices)[starts[:, None] + torch.arange(9)]
+    return x, S0, prices
+
+
+def build(model, x, S0, prices, cfg=None, **kw):
+    cfg = cfg or MPCConfig(**kw)
+    return condense(model.A, model.B, model.C, model.encode(x), S0, prices, cfg)
+
+
+@pytest.fixture(scope="module")
+def problem(model):
+    x, S0, prices = instances(N_INSTANCES)
+    with torch.no_grad():
+        qp = build(model, x, S0, prices)
+    return x, S0, prices, qp, solve_clarabel(qp)
+
+
+def test_instances_exercise_the_slacks(problem):
+    *_, qp, ref = problem
+    assert ref.solved.all()
+    s = ref.x[:, 18:]
+    assert (s.max(1) > 1e-6).mean() > 0.3  # many instances violate a soft bound
+    assert ((np.abs(ref.v) > 1 - 1e-6).any(1)).mean() > 0.5  # and many have moves at their bounds
+
+
+@pytest.mark.parametrize("backend", ["ipm", "qpth", "cvxpylayers"])
+def test_first_move_matches_reference(model, problem, backend):
+    x, S0, prices, qp, ref = problem
+    with torch.no_grad():
+        if backend == "ipm":
+            v, converged, _ = solve_ipm(qp)
+        elif backend == "qpth":
+            n = QPTH_INSTANCES
+            x, S0, prices, ref = x[:n], S0[:n], prices[:n], _subset(ref, n)
+            v, converged, _ = solve_qpth(_slice(qp, slice(0, n)))
+        else:
+            v, converged, _ = solve_cvxpylayers(model.A, model.B, model.C, model.encode(x), S0, prices, qp.config)
+    assert converged.all()
+    err = np.abs(v[:, :2].numpy() - ref.v[:, :2])
+    assert err.max() < 1e-4, f"{backend}: worst first-move error {err.max():.2e}"
+
+
+def test_exact_penalty_matches_reference(model):
+    x, S0, prices = instances(64, seed=3)
+    with torch.no_grad():
+        qp = build(model, x, S0, prices, penalty="exact")
+        v, converged, _ = solve_ipm(qp)
+    ref = solve_clarabel(qp)
+    assert converged.all() and np.abs(v[:, :2].numpy() - ref.v[:, :2]).max() < 1e-4
+
+
+def test_regulariser_effect_is_small(problem, model):
+    *_, qp, ref = problem
+    unreg = solve_clarabel(qp, u_reg=0.0)
+    obj_without_reg = ref.objective - 0.5 * qp.config.u_reg * (ref.v ** 2).sum(1)
+    rel_gap = (obj_without_reg - unreg.objective) / np.maximum(1.0, np.abs(unreg.objective))
+    assert rel_gap.max() < 1e-6
+    assert np.abs(ref.v[:, :2] - unreg.v[:, :2]).max() < 1e-3
+
+
+# --- gradients --------------------------------------------------------------------------------------------------
+def _params(model):
+    return {"A": model.A, "B": model.B, "C": model.C, **{f"enc{i}": p for i, p in enumerate(model.encoder.parameters())}}
+
+
+def _first_move_ref(model, params, x, S0, prices):
+    """First move of the Clarabel reference for a parameter set, plus its active rows."""
+    saved = {k: p.detach().clone() for k, p in _params(model).items()}
+    with torch.no_grad():
+        for k, p in _params(model).items():
+            p.copy_(params[k])
+        qp = build(model, x, S0, prices)
+        for k, p in _params(model).items():
+            p.copy_(saved[k])
+    ref = solve_clarabel(qp)
+    return ref.v[:, :2], ref.row_slack < 1e-7
+
+
+def test_gradients_match_finite_differences(model):
+    n = 40
+    x, S0, prices = instances(n, seed=7)
+    g = torch.Generator().manual_seed(11)
+    w = torch.randn(n, 2, generator=g, dtype=torch.float64)
+    params = {k: p.detach().clone() for k, p in _params(model).items()}
+    directions = {k: torch.randn(p.shape, generator=g, dtype=torch.float64) for k, p in params.items()}
+    d_prices = torch.randn(n, 9, generator=g, dtype=torch.float64)
+    d_x = torch.randn(n, 2, generator=g, dtype=torch.float64)
+    for p in _params(model).values():
+        p.requires_grad_(True)
+    try:
+        xg, pg = x.clone().requires_grad_(), prices.clone().requires_grad_()
+        v, converged, _ = solve_ipm(build(model, xg, S0, pg))
+        assert converged.all()
+        per_instance = []  # analytical directional derivatives per instance need one backward each
+        for i in range(n):
+            grads = torch.autograd.grad((v[i, :2] * w[i]).sum(), [xg, pg, *_params(model).values()],
+                                        retain_graph=True, allow_unused=True)
+            gx, gp, *gparams = [torch.zeros(()) if t is None else t for t in grads]
+            per_instance.append({"x": float((gx[i] * d_x[i]).sum()), "prices": float((gp[i] * d_prices[i]).sum()),
+                                 "theta": float(sum((gq * directions[k]).sum() for gq, k in zip(gparams, params)))})
+    finally:
+        for p in _params(model).values():
+            p.requires_grad_(False)
+    eps = 1e-6
+    base, active0 = _first_move_ref(model, params, x, S0, prices)
+    checked, total = 0, 0
+    for name in ("x", "prices", "theta"):
+        plus_p = {k: params[k] + (eps * directions[k] if name == "theta" else 0) for k in params}
+        minus_p = {k: params[k] - (eps * directions[k] if name == "theta" else 0) for k in params}
+        dx = eps * d_x if name == "x" else 0.0
+        dp = eps * d_prices if name == "prices" else 0.0
+        up, act_up = _first_move_ref(model, plus_p, x + dx, S0, prices + dp)
+        dn, act_dn = _first_move_ref(model, minus_p, x - dx, S0, prices - dp)
+        fd = ((up - dn) * w.numpy()).sum(1) / (2 * eps)
+        stable = (act_up == active0).all(1) & (act_dn == active0).all(1)
+        for i in range(n):
+            total += 1
+            if not stable[i]:
+                continue
+            checked += 1
+            an = per_instance[i][name]
+            # absolute floor: directional derivatives are O(1) here; a saturated move gives ~0 (barrier noise 1e-6)
+            assert an == pytest.approx(fd[i], rel=1e-3, abs=1e-5), (name, i, an, fd[i])
+    assert checked >= 0.8 * total, f"only {checked} of {total} instances kept their active set"
+
+
+def test_backends_agree_on_gradients(model):
+    n = 12
+    x, S0, prices = instances(n, seed=5)
+    # cvxpylayers (Clarabel + diffcp) is left out: its gradients disagree on these instances (docs/mpc.md, open)
+    grads = {}
+    for backend in ("ipm", "qpth"):
+        pol = KoopmanMPC(model, MPCConfig(backend=backend))
+        pg = prices.clone().requires_grad_()
+        xg = x.clone().requires_grad_()
+        obs = torch.cat([xg, S0[:, None], pg], 1)
+        u, info = pol(obs)
+        grads[backend] = torch.autograd.grad(u.sum(), (xg, pg))
+    for a, b in zip(grads["ipm"], grads["qpth"]):
+        assert torch.allclose(a, b, rtol=1e-3, atol=1e-4)
+
+
+def test_bad_observations_and_batch_sizes(model):
+    pol = KoopmanMPC(model)
+    x, S0, prices = instances(1)
+    obs = torch.cat([x, S0[:, None], prices], 1)
+    u, info = pol(obs)
+    assert u.shape == (1, 2) and info["converged"].all()
+    with pytest.raises(ValueError, match="NaN or inf"):
+        pol(torch.where(torch.arange(12) == 4, float("nan"), obs))
+    with pytest.raises(ValueError, match=r"shape \[B, 12\]"):
+        pol(obs[:, :11])
+    x, S0, prices = instances(4096, seed=9)
+    with torch.no_grad():
+        u, info = pol(torch.cat([x, S0[:, None], prices], 1))
+    assert u.shape == (4096, 2) and info["not_converged"] == 0 and u.abs().max() <= 1 + 1e-9

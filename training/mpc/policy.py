@@ -1,0 +1,73 @@
+"""The Koopman-eNMPC policy: observation [B, 12] -> first move u~_0 [B, 2], differentiable in the observation and
+in the Koopman model's parameters (encoder, A, B, C)."""
+from __future__ import annotations
+
+import logging
+
+import torch
+from torch import nn
+
+from warp_cstr import constants as C
+
+from ..koopman import KoopmanModel
+from . import backends
+from .problem import N_U, MPCConfig, condense
+
+log = logging.getLogger(__name__)
+
+
+class KoopmanMPC(nn.Module):
+    """Solve the SPEC section 6 QP for every observation of the batch and return the first hourly move.
+
+    Instances the IPM does not converge on are re-solved with ``config.fallback`` (cvxpylayers with Clarabel by
+    default) and counted in :attr:`stats`; with ``fallback="none"`` they are returned as they are, flagged in
+    ``info["converged"]``.
+    """
+
+    def __init__(self, model: KoopmanModel, config: MPCConfig | None = None):
+        super().__init__()
+        self.model, self.config = model, config or MPCConfig()
+        self.stats = {"solves": 0, "not_converged": 0, "fallbacks": 0}
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        _check_obs(obs)
+        x_scaled, S0, prices = obs[:, :2], obs[:, 2], obs[:, 3:3 + C.PRICE_HORIZON]
+        m, cfg = self.model, self.config
+        z0 = m.encode(x_scaled)
+        if cfg.backend == "cvxpylayers":
+            v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg)
+        else:
+            qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg)
+            solve = backends.solve_ipm if cfg.backend == "ipm" else backends.solve_qpth
+            v, converged, iterations = solve(qp)
+            v = self._fallback(v, converged, z0, S0, prices)
+        n_bad = int((~converged).sum())
+        self.stats["solves"] += obs.shape[0]
+        self.stats["not_converged"] += n_bad
+        return v[:, :N_U], {"converged": converged, "iterations": iterations, "not_converged": n_bad}
+
+    def _fallback(self, v, converged, z0, S0, prices):
+        bad = (~converged).nonzero().squeeze(1)
+        if len(bad) == 0 or self.config.fallback == "none":
+            if len(bad):
+                log.warning("MPC: %d of %d instances did not converge (no fallback)", len(bad), len(v))
+            return v
+        m, cfg = self.model, self.config
+        log.warning("MPC: %d of %d instances did not converge; re-solving them with %s", len(bad), len(v),
+                    cfg.fallback)
+        self.stats["fallbacks"] += len(bad)
+        if cfg.fallback == "cvxpylayers":
+            v_bad = backends.solve_cvxpylayers(m.A, m.B, m.C, z0[bad], S0[bad], prices[bad], cfg)[0]
+        else:
+            v_bad = backends.solve_qpth(condense(m.A, m.B, m.C, z0[bad], S0[bad], prices[bad], cfg))[0]
+        return v.index_copy(0, bad, v_bad)
+
+
+def _check_obs(obs) -> None:
+    if not isinstance(obs, torch.Tensor):
+        raise TypeError(f"KoopmanMPC: observation must be a torch.Tensor, got {type(obs).__name__}")
+    if obs.ndim != 2 or obs.shape[1] != C.OBS_DIM:
+        raise ValueError(f"KoopmanMPC: observation must have shape [B, {C.OBS_DIM}], got {list(obs.shape)}")
+    if not torch.isfinite(obs).all():
+        bad = (~torch.isfinite(obs)).any(1).nonzero().flatten().tolist()
+        raise ValueError(f"KoopmanMPC: observation holds NaN or inf (rows {bad[:10]})")
