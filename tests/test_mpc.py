@@ -4,7 +4,6 @@ import pytest
 import torch
 
 from warp_cstr import load_config, synthetic_prices
-from warp_cstr import constants as C
 from warp_cstr.prices import load_prices
 
 from training.mpc import MPCConfig, condense

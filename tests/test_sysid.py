@@ -11,7 +11,7 @@ from warp_cstr import constants as C
 from training.koopman import KoopmanConfig, KoopmanModel
 from training.sysid import SysIdConfig, run, train_seed
 from training.sysid_data import DataConfig, generate, load, load_or_generate, save
-from training.sysid_loss import LossConfig, prediction_rmse, windows
+from training.sysid_loss import prediction_rmse, windows
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SMALL = DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1)
