@@ -15,7 +15,9 @@ In all: 123 unknowns and 246 inequality rows (351 with ``exact``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 
+import numpy as np
 import torch
 
 from warp_cstr import constants as C
@@ -71,13 +73,15 @@ class CondensedQP:
         return self.y0.shape[0]
 
 
+@functools.lru_cache(maxsize=None)
 def storage_matrix(dtype, device) -> torch.Tensor:
-    """H [35, 18]: S_k - S_0 = H v for k = 1..35 (only the u~0 component of each move enters)."""
-    H = torch.zeros(N_TRANSITIONS, N_V, dtype=dtype, device=device)
+    """H [35, 18]: S_k - S_0 = H v for k = 1..35 (only the u~0 component of each move enters). Cached: it is
+    constant, and built element by element."""
+    H = np.zeros((N_TRANSITIONS, N_V))
     for k in range(1, N_POINTS):
         for i in range(k):
             H[k - 1, N_U * hour_of(i)] += STORAGE_RATE
-    return H
+    return torch.as_tensor(H, dtype=dtype, device=device)
 
 
 def quarter_counts() -> list[int]:

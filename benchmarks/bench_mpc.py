@@ -1,0 +1,97 @@
+"""Forward and forward+backward time of the Koopman-eNMPC QP layer per backend, side by side in one run.
+
+    python benchmarks/bench_mpc.py [--batches 1 64 512] [--backends ipm qpth cvxpylayers] [--device cpu]
+
+Instances: a Koopman model (runs/sysid/default/model.pt if present, else a seeded untrained one), states within
+1.3 times the bounds, storage uniform in [0, 6], prices uniform in [20, 60]. The loss of the backward pass is the
+sum of the first moves; gradients flow to the observation and the model. Prints a table with ratios against qpth
+and cvxpylayers, the share of converged instances and the IPM's iterations, and writes JSON
+(default runs/bench/bench_mpc_<device>.json).
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import time
+import warnings
+
+import torch
+
+from training.koopman import KoopmanModel
+from training.mpc import MPCConfig
+from training.mpc.policy import KoopmanMPC
+
+
+def instances(n, device, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    x = 1.3 * (2 * torch.rand(n, 2, generator=g, dtype=torch.float64) - 1)
+    S0 = 6 * torch.rand(n, 1, generator=g, dtype=torch.float64)
+    prices = 20 + 40 * torch.rand(n, 9, generator=g, dtype=torch.float64)
+    return torch.cat([x, S0, prices], 1).to(device)
+
+
+def timed(fn, device, reps):
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
+    fn()
+    sync()
+    start = time.perf_counter()
+    for _ in range(reps):
+        out = fn()
+    sync()
+    return (time.perf_counter() - start) / reps, out
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
+    p.add_argument("--backends", nargs="+", default=["ipm", "qpth", "cvxpylayers"])
+    p.add_argument("--device", default="cpu")
+    p.add_argument("--model", default="runs/sysid/default/model.pt")
+    p.add_argument("--json", default=None)
+    a = p.parse_args()
+    warnings.filterwarnings("ignore")
+    device = torch.device(a.device)
+    path = pathlib.Path(a.model)
+    model = (KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)).to(device)
+    rows = []
+    print(f"{'batch':>6} {'backend':<12} {'fwd [ms]':>10} {'fwd+bwd [ms]':>13} {'converged':>10} {'iters':>9} "
+          f"{'vs qpth':>8} {'vs cvxpylayers':>15}")
+    for n in a.batches:
+        obs = instances(n, device)
+        results = {}
+        for backend in a.backends:
+            pol = KoopmanMPC(model, MPCConfig(backend=backend))
+            reps = 1 if backend != "ipm" else 5
+            with torch.no_grad():
+                t_fwd, (u, info) = timed(lambda: pol(obs), device, reps)
+
+            def fwd_bwd():
+                ob = obs.clone().requires_grad_()
+                u, info = pol(ob)
+                torch.autograd.grad(u.sum(), [ob, *model.parameters()])
+                return u, info
+
+            t_fb, _ = timed(fwd_bwd, device, reps)
+            it = info["iterations"]
+            results[backend] = {"batch": n, "backend": backend, "fwd_s": t_fwd, "fwd_bwd_s": t_fb,
+                                "converged": float(info["converged"].float().mean()),
+                                "iterations_mean": float(it.float().mean()) if (it >= 0).all() else None,
+                                "iterations_max": int(it.max()) if (it >= 0).all() else None}
+        for r in results.values():
+            for ref in ("qpth", "cvxpylayers"):
+                if ref in results:
+                    r[f"speedup_vs_{ref}"] = results[ref]["fwd_bwd_s"] / r["fwd_bwd_s"]
+            its = f"{r['iterations_mean']:.1f}/{r['iterations_max']}" if r["iterations_mean"] is not None else "-"
+            print(f"{n:>6} {r['backend']:<12} {r['fwd_s'] * 1e3:>10.1f} {r['fwd_bwd_s'] * 1e3:>13.1f} "
+                  f"{r['converged']:>10.3f} {its:>9} {r.get('speedup_vs_qpth', float('nan')):>7.1f}x "
+                  f"{r.get('speedup_vs_cvxpylayers', float('nan')):>14.1f}x", flush=True)
+            rows.append(r)
+    out = pathlib.Path(a.json or f"runs/bench/bench_mpc_{device.type}.json")
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(json.dumps({"device": str(device), "rows": rows}, indent=2))
+    print(f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
