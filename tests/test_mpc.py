@@ -7,7 +7,7 @@ from warp_cstr import load_config, synthetic_prices
 from warp_cstr.prices import load_prices
 
 from training.mpc import MPCConfig, condense
-from training.mpc.backends import _slice, solve_cvxpylayers, solve_ipm, solve_qpth
+from training.mpc.backends import solve_cvxpylayers, subset, solve_ipm, solve_qpth
 from training.mpc.policy import KoopmanMPC
 from training.mpc.reference import solve_clarabel
 from training.sysid import SysIdConfig, train_seed
@@ -79,7 +79,7 @@ def test_first_move_matches_reference(model, problem, backend):
         elif backend == "qpth":
             n = QPTH_INSTANCES
             x, S0, prices, ref = x[:n], S0[:n], prices[:n], _subset(ref, n)
-            v, converged, _ = solve_qpth(_slice(qp, slice(0, n)))
+            v, converged, _ = solve_qpth(subset(qp, slice(0, n)))
         else:
             v, converged, _ = solve_cvxpylayers(model.A, model.B, model.C, model.encode(x), S0, prices, qp.config)
     assert converged.all()

@@ -27,7 +27,7 @@ def solve_ipm(qp: CondensedQP):
 def solve_qpth(qp: CondensedQP, eps: float = 1e-12, max_iter: int = 50, chunk: int = 64):
     """qpth on chunks of `chunk` instances (its dense batched KKT solves slow down sharply beyond that)."""
     if qp.batch > chunk:
-        parts = [solve_qpth(_slice(qp, slice(i, i + chunk)), eps, max_iter, chunk) for i in range(0, qp.batch, chunk)]
+        parts = [solve_qpth(subset(qp, slice(i, i + chunk)), eps, max_iter, chunk) for i in range(0, qp.batch, chunk)]
         return tuple(torch.cat(p) for p in zip(*parts))
     from qpth.qp import QPFunction, QPSolvers
 
@@ -41,9 +41,10 @@ def solve_qpth(qp: CondensedQP, eps: float = 1e-12, max_iter: int = 50, chunk: i
     return x[:, :N_V], ok, torch.full((B,), -1, dtype=torch.long, device=x.device)
 
 
-def _slice(qp: CondensedQP, sl: slice) -> CondensedQP:
-    Phi = qp.Phi if qp.Phi.shape[0] == 1 else qp.Phi[sl]
-    return CondensedQP(Phi, qp.y0[sl], qp.c[sl], qp.lower, qp.upper, qp.config)
+def subset(qp: CondensedQP, index) -> CondensedQP:
+    """The instances `index` (a slice or an index tensor) of a batch of QPs."""
+    Phi = qp.Phi if qp.Phi.shape[0] == 1 else qp.Phi[index]
+    return CondensedQP(Phi, qp.y0[index], qp.c[index], qp.lower, qp.upper, qp.config)
 
 
 @functools.lru_cache(maxsize=8)

@@ -40,13 +40,13 @@ class KoopmanMPC(nn.Module):
             qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg)
             solve = backends.solve_ipm if cfg.backend == "ipm" else backends.solve_qpth
             v, converged, iterations = solve(qp)
-            v = self._fallback(v, converged, z0, S0, prices)
+            v = self._fallback(v, converged, qp, z0, S0, prices)
         n_bad = int((~converged).sum())
         self.stats["solves"] += obs.shape[0]
         self.stats["not_converged"] += n_bad
         return v[:, :N_U], {"converged": converged, "iterations": iterations, "not_converged": n_bad}
 
-    def _fallback(self, v, converged, z0, S0, prices):
+    def _fallback(self, v, converged, qp, z0, S0, prices):
         bad = (~converged).nonzero().squeeze(1)
         if len(bad) == 0 or self.config.fallback == "none":
             if len(bad):
@@ -59,7 +59,7 @@ class KoopmanMPC(nn.Module):
         if cfg.fallback == "cvxpylayers":
             v_bad = backends.solve_cvxpylayers(m.A, m.B, m.C, z0[bad], S0[bad], prices[bad], cfg)[0]
         else:
-            v_bad = backends.solve_qpth(condense(m.A, m.B, m.C, z0[bad], S0[bad], prices[bad], cfg))[0]
+            v_bad = backends.solve_qpth(backends.subset(qp, bad))[0]
         return v.index_copy(0, bad, v_bad)
 
 
