@@ -174,17 +174,20 @@ def test_gradients_match_finite_differences(model):
 def test_backends_agree_on_gradients(model):
     n = 12
     x, S0, prices = instances(n, seed=5)
-    # cvxpylayers (Clarabel + diffcp) is left out: its gradients disagree on these instances (docs/mpc.md, open)
     grads = {}
-    for backend in ("ipm", "qpth"):
+    for backend in ("ipm", "qpth", "cvxpylayers"):
         pol = KoopmanMPC(model, MPCConfig(backend=backend))
         pg = prices.clone().requires_grad_()
         xg = x.clone().requires_grad_()
         obs = torch.cat([xg, S0[:, None], pg], 1)
         u, info = pol(obs)
         grads[backend] = torch.autograd.grad(u.sum(), (xg, pg))
-    for a, b in zip(grads["ipm"], grads["qpth"]):
-        assert torch.allclose(a, b, rtol=1e-3, atol=1e-4)
+    assert max(g.abs().max() for g in grads["ipm"]) > 1e-2  # not only pinned moves with zero gradients
+    for other in ("qpth", "cvxpylayers"):
+        for a, b in zip(grads["ipm"], grads[other]):
+            # cvxpylayers' derivative (diffcp, dense) carries ~1e-4 noise where the exact gradient is zero:
+            # tolerances relative to the gradient's scale
+            assert torch.allclose(a, b, rtol=1e-3, atol=1e-3 * a.abs().max()), (other, (a - b).abs().max())
 
 
 def test_bad_observations_and_batch_sizes(model):
@@ -201,3 +204,17 @@ def test_bad_observations_and_batch_sizes(model):
     with torch.no_grad():
         u, info = pol(torch.cat([x, S0[:, None], prices], 1))
     assert u.shape == (4096, 2) and info["not_converged"] == 0 and u.abs().max() <= 1 + 1e-9
+
+
+def test_compiled_ipm_matches_eager(model, problem):
+    """The default (torch.compile) IPM step and the eager one take the same iterates."""
+    x, S0, prices, qp, _ = problem
+    results = {}
+    for compiled in (False, True):
+        q = build(model, x[:64], S0[:64], prices[:64], compile=compiled)
+        with torch.no_grad():
+            results[compiled] = solve_ipm(q)
+    (v_e, ok_e, it_e), (v_c, ok_c, it_c) = results[False], results[True]
+    assert ok_e.all() and ok_c.all()
+    assert (it_e - it_c).abs().max() <= 1
+    assert (v_e - v_c).abs().max() < 1e-4

@@ -4,8 +4,8 @@
 - ``qpth``: the dense condensed QP through qpth's batched solver. qpth averages the gradient of an input that is
   shared by the batch, so every matrix is expanded to the batch (own copies) before the call.
 - ``cvxpylayers``: the uncondensed formulation of SPEC section 6 (latent states, storage and slacks as variables),
-  solved by SCS (eps 1e-8) and differentiated by diffcp in dense mode: the original authors' stack, slow, the
-  reference of the tests and the timing anchor.
+  solved by Clarabel (tight tolerances) and differentiated by diffcp in dense mode: the original authors' stack
+  (with Clarabel for SCS, see docs/mpc.md), slow, the reference formulation of the tests and the timing anchor.
 """
 from __future__ import annotations
 
@@ -78,11 +78,20 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int):
     return CvxpyLayer(prob, parameters=[A, Bm, Cm, z0, S0, p], variables=[v])
 
 
+# Clarabel (SCS is unusable on this scaling, docs/mpc.md) with tight tolerances, and diffcp's dense derivative:
+# its default iterative (LSQR) derivative was off by ~1e-6..1e-2 where the exact gradient is zero.
+CVXPYLAYERS_ARGS = {"solve_method": "Clarabel", "tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
+
+
 def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None):
     layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0])
     Bsz = z0.shape[0]
     expand = lambda t: t.expand(Bsz, *t.shape)  # noqa: E731
-    (v,) = layer(expand(A), expand(B), expand(C_out), z0, S0[:, None], prices,
-                 solver_args=solver_args or {"solve_method": "Clarabel", "tol_gap_abs": 1e-10, "tol_gap_rel": 1e-10, "tol_feas": 1e-10})
+    params = (expand(A), expand(B), expand(C_out), z0, S0[:, None], prices)
+    if solver_args is None:
+        solver_args = dict(CVXPYLAYERS_ARGS)
+        if torch.is_grad_enabled() and any(p.requires_grad for p in params):
+            solver_args["mode"] = "dense"  # diffcp's option, passed on only where it differentiates
+    (v,) = layer(*params, solver_args=solver_args)
     ok = torch.ones(Bsz, dtype=torch.bool, device=z0.device)
     return v.reshape(Bsz, N_V), ok, torch.full((Bsz,), -1, dtype=torch.long, device=z0.device)

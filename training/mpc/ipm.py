@@ -19,6 +19,8 @@ same matrix, and gradients flow to Phi, y0 and c.
 from __future__ import annotations
 
 import dataclasses
+import functools
+import warnings
 
 import torch
 import torch.nn.functional as F
@@ -56,6 +58,16 @@ class _Structure:
         self.sign = torch.tensor(sign, dtype=dtype, device=device)[None, :, None]
         self.m = self.h.shape[1] * self.h.shape[2]
 
+    @classmethod
+    def of(cls, Phi, h, exact: bool) -> "_Structure":
+        """The structure from its tensors (inside the compiled step, which takes tensors only)."""
+        rows = cls.__new__(cls)
+        rows.Phi, rows.h, rows.exact = Phi, h, exact
+        sign = [1.0, -1.0, 0.0] if exact else [1.0, -1.0]
+        rows.sign = torch.tensor(sign, dtype=h.dtype, device=h.device)[None, :, None]
+        rows.m = h.shape[1] * h.shape[2]
+        return rows
+
     def J(self, v):  # (v, Phi v)
         Phi = self.Phi
         pv = v @ Phi[0].T if Phi.shape[0] == 1 else torch.bmm(Phi, v.unsqueeze(-1)).squeeze(-1)
@@ -75,19 +87,18 @@ class _Structure:
 class _Newton:
     """The reduced Newton matrix for row weights W = lambda / t, factorised once, solved for any right-hand side."""
 
-    def __init__(self, rows: _Structure, W: torch.Tensor):
-        cfg = rows.qp.config
+    def __init__(self, rows: _Structure, W: torch.Tensor, u_reg: float, M: float):
         self.rows = rows
         W_u, W_l = W[:, 0], W[:, 1]
         W_n = W[:, 2, N_V:] if rows.exact else 0.0
-        two_M = 2.0 * cfg.M
+        two_M = 2.0 * M
         Wu_y, Wl_y = W_u[:, N_V:], W_l[:, N_V:]
         self.h_s = two_M + Wu_y + Wl_y + W_n
         self.beta = Wu_y - Wl_y
         omega = ((Wu_y + Wl_y) * (two_M + W_n) + 4.0 * Wu_y * Wl_y) / self.h_s
         Phi = rows.Phi.expand(W.shape[0], -1, -1)
         K = torch.bmm((Phi * omega[..., None]).transpose(1, 2), Phi)
-        K = K + torch.diag_embed(cfg.u_reg + W_u[:, :N_V] + W_l[:, :N_V])
+        K = K + torch.diag_embed(u_reg + W_u[:, :N_V] + W_l[:, :N_V])
         self.L, self.info = torch.linalg.cholesky_ex(K)
 
     def solve(self, R_v, R_s):
@@ -108,6 +119,8 @@ def solve(qp: CondensedQP) -> IPMResult:
     """Solve the batch until relative residuals < config.tol_feas and relative gap < config.tol, per instance."""
     cfg = qp.config
     with torch.no_grad():
+        # detached, so that the compiled step sees one kind of input (requires_grad is part of its guards)
+        qp = CondensedQP(qp.Phi.detach(), qp.y0.detach(), qp.c.detach(), qp.lower, qp.upper, cfg)
         rows = _Structure(qp)
         B, dtype, device = qp.batch, qp.y0.dtype, qp.y0.device
         # Start: zero moves, slacks 1 beyond each output's violation, so every row holds with a margin >= 1, and
@@ -123,78 +136,103 @@ def _iterate(qp: CondensedQP, rows: _Structure, v, s, t, lam, first_iteration: i
     """Mehrotra iterations from the given point. Once at most half of a batch is still running, the rest continue
     as a smaller batch (the converged instances cost nothing more)."""
     cfg = qp.config
-    B, dtype, device = qp.batch, qp.y0.dtype, qp.y0.device
-    q_s = cfg.M if rows.exact else 0.0
-    h_scale = 1.0 + rows.h.flatten(1).abs().amax(1)
-    c_scale = qp.c.abs().amax(1)
-    converged = torch.zeros(B, dtype=torch.bool, device=device)
-    rel_gap = torch.full((B,), float("inf"), dtype=dtype, device=device)
+    B, device = qp.batch, qp.y0.device
+    step = _compiled_step() if cfg.compile else _step
+    scales = (1.0 + rows.h.flatten(1).abs().amax(1), qp.c.abs().amax(1))
     iterations = torch.full((B,), first_iteration, dtype=torch.long, device=device)
     for it in range(first_iteration, cfg.max_iter + 1):
-        r_p = rows.G(v, s) + t - rows.h
-        gv, gs = rows.G_T(lam)
-        r_v = cfg.u_reg * v + qp.c + gv
-        two_M_s = 2.0 * cfg.M * s
-        r_s = two_M_s + q_s + gs
-        gap = (t * lam).flatten(1).sum(1)
-        if it < MIN_ITERATIONS:  # no instance converges this early: skip the checks (and their cost)
-            active = torch.ones(B, dtype=torch.bool, device=device)
-        else:
-            converged, rel_gap = _converged(qp, cfg, v, s, r_p, r_v, r_s, gv, gs, two_M_s, gap, h_scale, c_scale, q_s)
-            active = ~converged
-            n_active = int(active.sum())
+        v_new, s_new, t_new, lam_new, converged, rel_gap = step(
+            rows.Phi, rows.h, qp.c, *scales, v, s, t, lam, cfg.u_reg, cfg.M, rows.exact, cfg.tol, cfg.tol_feas)
+        if it >= MIN_ITERATIONS:  # no instance converges earlier: skip the device sync
+            n_active = int(B - converged.sum())
             if it == cfg.max_iter or n_active == 0:
-                break
-            if B >= 8 and n_active <= B // 2:
-                idx = active.nonzero().squeeze(1)
-                sub_qp = CondensedQP(qp.Phi if qp.Phi.shape[0] == 1 else qp.Phi[idx], qp.y0[idx], qp.c[idx],
-                                     qp.lower, qp.upper, cfg)
-                sub = _iterate(sub_qp, _Structure(sub_qp), v[idx], s[idx], t[idx], lam[idx], it)
-                v, s, t, lam = (x.index_copy(0, idx, y) for x, y in ((v, sub.v), (s, sub.s), (t, sub.t),
-                                                                     (lam, sub.lam)))
-                return IPMResult(v, s, t, lam, converged.index_copy(0, idx, sub.converged),
-                                 iterations.index_copy(0, idx, sub.iterations), rel_gap.index_copy(0, idx, sub.rel_gap))
-        iterations += active.long()
-        W = lam / t
-        newton = _Newton(rows, W)
-        mu = gap / rows.m
-        Wr_p = W * r_p
-        R_v0, R_s0 = r_v.neg_(), r_s.neg_()  # the Newton right-hand sides start from -r_d
-
-        def direction(r_c):
-            gr_v, gr_s = rows.G_T(torch.addcdiv(Wr_p, r_c, t, value=-1.0))
-            dv, ds = newton.solve(R_v0 - gr_v, R_s0 - gr_s)
-            dt = rows.G(dv, ds).add_(r_p).neg_()
-            return dv, ds, dt, torch.addcmul(r_c, lam, dt).div_(t).neg_()
-
-        # predictor (affine scaling), then Mehrotra's centring and second-order correction
-        tl = t * lam
-        dv, ds, dt, dlam = direction(tl)
-        alpha = torch.minimum(_max_step(t, dt), _max_step(lam, dlam))[:, None, None]
-        mu_aff = (torch.addcmul(t, alpha, dt) * torch.addcmul(lam, alpha, dlam)).flatten(1).sum(1) / rows.m
-        sigma = (mu_aff / mu).clamp(0.0, 1.0) ** 3
-        dv, ds, dt, dlam = direction(torch.addcmul(tl, dt, dlam).sub_((sigma * mu)[:, None, None]))
-        alpha = 0.99 * torch.minimum(_max_step(t, dt), _max_step(lam, dlam))
-        alpha = torch.where(active & (newton.info == 0), alpha, torch.zeros_like(alpha))
-        v = torch.addcmul(v, alpha[:, None], dv)
-        s = torch.addcmul(s, alpha[:, None], ds)
-        a3 = alpha[:, None, None]
-        t, lam = torch.addcmul(t, a3, dt), torch.addcmul(lam, a3, dlam)
+                break  # the point checked is the one before this step
+        iterations += (~converged).long()
+        if it >= MIN_ITERATIONS and B >= 8 and n_active <= B // 2:
+            # the running instances go on from their new point as a smaller batch
+            idx = (~converged).nonzero().squeeze(1)
+            sub_qp = CondensedQP(qp.Phi if qp.Phi.shape[0] == 1 else qp.Phi[idx], qp.y0[idx], qp.c[idx],
+                                 qp.lower, qp.upper, cfg)
+            sub = _iterate(sub_qp, _Structure(sub_qp), v_new[idx], s_new[idx], t_new[idx], lam_new[idx], it + 1)
+            v, s, t, lam = (x.index_copy(0, idx, y) for x, y in ((v, sub.v), (s, sub.s), (t, sub.t),
+                                                                 (lam, sub.lam)))
+            return IPMResult(v, s, t, lam, converged.index_copy(0, idx, sub.converged),
+                             iterations.index_copy(0, idx, sub.iterations), rel_gap.index_copy(0, idx, sub.rel_gap))
+        v, s, t, lam = v_new, s_new, t_new, lam_new
     return IPMResult(v, s, t, lam, converged, iterations, rel_gap)
 
 
 MIN_ITERATIONS = 10  # measured: no instance converged in fewer than 11
 
 
-def _converged(qp, cfg, v, s, r_p, r_v, r_s, gv, gs, two_M_s, gap, h_scale, c_scale, q_s):
-    """Per instance: relative primal and dual residuals below tol_feas and relative duality gap below tol."""
-    obj = (qp.c * v).sum(1) + 0.5 * cfg.u_reg * (v * v).sum(1) + 0.5 * (two_M_s * s).sum(1) + q_s * s.sum(1)
+def _step(Phi, h, c, h_scale, c_scale, v, s, t, lam, u_reg: float, M: float, exact: bool, tol: float,
+          tol_feas: float):
+    """One Mehrotra predictor-corrector step of every instance from (v, s, t, lam), and whether that point has
+    converged (converged instances do not move). A pure tensor function, so torch.compile can fuse it."""
+    rows = _Structure.of(Phi, h, exact)
+    q_s = M if exact else 0.0
+    r_p = rows.G(v, s) + t - h
+    gv, gs = rows.G_T(lam)
+    r_v = u_reg * v + c + gv
+    two_M_s = 2.0 * M * s
+    r_s = two_M_s + q_s + gs
+    gap = (t * lam).flatten(1).sum(1)
+    # convergence: relative primal and dual residuals below tol_feas and relative duality gap below tol
+    obj = (c * v).sum(1) + 0.5 * u_reg * (v * v).sum(1) + 0.5 * (two_M_s * s).sum(1) + q_s * s.sum(1)
     rel_gap = gap / (1.0 + obj.abs())
     pres = r_p.flatten(1).abs().amax(1) / h_scale
     # the dual residual relative to the terms it is made of (the slack multipliers are of order 2 M s)
     d_scale = 1.0 + torch.stack([c_scale, gv.abs().amax(1), gs.abs().amax(1), two_M_s.amax(1)]).amax(0) + q_s
     dres = torch.maximum(r_v.abs().amax(1), r_s.abs().amax(1)) / d_scale
-    return (pres < cfg.tol_feas) & (dres < cfg.tol_feas) & (rel_gap < cfg.tol), rel_gap
+    converged = (pres < tol_feas) & (dres < tol_feas) & (rel_gap < tol)
+
+    W = lam / t
+    newton = _Newton(rows, W, u_reg, M)
+    mu = gap / rows.m
+    Wr_p = W * r_p
+
+    def direction(r_c):
+        gr_v, gr_s = rows.G_T(torch.addcdiv(Wr_p, r_c, t, value=-1.0))
+        dv, ds = newton.solve(-r_v - gr_v, -r_s - gr_s)
+        dt = -(rows.G(dv, ds) + r_p)
+        return dv, ds, dt, -torch.addcmul(r_c, lam, dt) / t
+
+    # predictor (affine scaling), then Mehrotra's centring and second-order correction
+    tl = t * lam
+    dv, ds, dt, dlam = direction(tl)
+    alpha = torch.minimum(_max_step(t, dt), _max_step(lam, dlam))[:, None, None]
+    mu_aff = (torch.addcmul(t, alpha, dt) * torch.addcmul(lam, alpha, dlam)).flatten(1).sum(1) / rows.m
+    sigma = (mu_aff / mu).clamp(0.0, 1.0) ** 3
+    dv, ds, dt, dlam = direction(torch.addcmul(tl, dt, dlam) - (sigma * mu)[:, None, None])
+    alpha = 0.99 * torch.minimum(_max_step(t, dt), _max_step(lam, dlam))
+    alpha = torch.where(~converged & (newton.info == 0), alpha, torch.zeros_like(alpha))
+    a3 = alpha[:, None, None]
+    return (torch.addcmul(v, alpha[:, None], dv), torch.addcmul(s, alpha[:, None], ds), torch.addcmul(t, a3, dt),
+            torch.addcmul(lam, a3, dlam), converged, rel_gap)
+
+
+@functools.lru_cache(maxsize=None)
+def _compiled_step():
+    """_step fused by torch.compile (about 2x fewer milliseconds per iteration on the CPU: the eager step is bound
+    by ~300 small kernel launches). Compiled once per process for all batch sizes (dynamic shapes); the first call
+    takes ~30 s on a cold cache. If compiling fails, the eager step is used, with a warning."""
+    compiled = torch.compile(_step, dynamic=True)
+
+    def step(*args):
+        global _COMPILE_FAILED
+        if not _COMPILE_FAILED:
+            try:
+                return compiled(*args)
+            except Exception as exc:  # no C++ compiler, unsupported platform, ...
+                _COMPILE_FAILED = True
+                warnings.warn(f"MPC: torch.compile of the IPM step failed ({type(exc).__name__}: {exc}); "
+                              "using the eager step (set mpc compile: false to silence)", RuntimeWarning)
+        return _step(*args)
+
+    return step
+
+
+_COMPILE_FAILED = False
 
 
 class IPMFunction(torch.autograd.Function):
@@ -212,7 +250,7 @@ class IPMFunction(torch.autograd.Function):
     def backward(ctx, grad_v, _grad_converged, _grad_iterations):
         qp, res = ctx.qp, ctx.res
         rows = _Structure(qp)
-        newton = _Newton(rows, res.lam / res.t)
+        newton = _Newton(rows, res.lam / res.t, qp.config.u_reg, qp.config.M)
         a_v, a_s = newton.solve(grad_v.contiguous(), torch.zeros_like(res.s))
         a_lam = rows.G(a_v, a_s) / res.t  # adjoint of the multipliers, [B, R, n_w]
         g_h = res.lam * a_lam  # d loss / d h

@@ -44,6 +44,7 @@ class MPCConfig:
     tol: float = 1e-10  # IPM: relative duality gap at which an instance has converged ...
     tol_feas: float = 1e-9  # ... with relative primal and dual residuals below this (1e-10 is round-off level)
     max_iter: int = 60  # IPM iterations
+    compile: bool = True  # IPM: fuse each iteration with torch.compile (~2x faster on the CPU; ~30 s on first use)
     fallback: str = "cvxpylayers"  # what solves an instance the IPM did not converge on: "cvxpylayers", "qpth", "none"
 
     def __post_init__(self):
@@ -84,6 +85,27 @@ def storage_matrix(dtype, device) -> torch.Tensor:
     return torch.as_tensor(H, dtype=dtype, device=device)
 
 
+def matrix_powers(A: torch.Tensor, n: int) -> torch.Tensor:
+    """[n, nz, nz]: A^0 .. A^(n-1), by doubling (log2(n) batched products instead of n)."""
+    P = torch.eye(A.shape[0], dtype=A.dtype, device=A.device)[None]
+    A_k = A  # A^len(P)
+    while P.shape[0] < n:
+        P = torch.cat([P, P @ A_k], 0)
+        A_k = A_k @ A_k
+    return P[:n]
+
+
+@functools.lru_cache(maxsize=None)
+def markov_map(dtype, device) -> torch.Tensor:
+    """T [35, 9, 35]: T[k-1, j, m] counts the transitions i < k of hour j with k - 1 - i = m, so that the block of
+    output k and move j is sum_m T[k-1, j, m] C A^m B."""
+    T = np.zeros((N_TRANSITIONS, N_MOVES, N_TRANSITIONS))
+    for k in range(1, N_POINTS):
+        for i in range(k):
+            T[k - 1, hour_of(i), k - 1 - i] += 1.0
+    return torch.as_tensor(T, dtype=dtype, device=device)
+
+
 def quarter_counts() -> list[int]:
     """How many of the 35 transitions each hourly move covers: 4, ..., 4, 3."""
     counts = [0] * N_MOVES
@@ -99,17 +121,13 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     A [8, 8], B [8, 2], C_out [2, 8] (shared by the batch), z0 [B, 8], S0 [B], prices [B, 9] (EUR/MWh).
     """
     dtype, device = z0.dtype, z0.device
-    nz = A.shape[0]
-    E = torch.eye(N_V, dtype=dtype, device=device).view(N_MOVES, N_U, N_V)  # E[j] selects move j
-    z_free, Z = z0, torch.zeros(nz, N_V, dtype=dtype, device=device)
-    y_free, G_y = [], []
-    for k in range(N_TRANSITIONS):
-        z_free = z_free @ A.T
-        Z = A @ Z + B @ E[hour_of(k)]
-        y_free.append(z_free @ C_out.T)  # [B, 2]
-        G_y.append(C_out @ Z)  # [2, 18]
-    Y0 = torch.stack(y_free, 1).reshape(z0.shape[0], -1)  # [B, 70], ordered (k, output)
-    Phi_y = torch.stack(G_y, 0).reshape(-1, N_V)  # [70, 18]
+    P = matrix_powers(A, N_POINTS)  # A^0 .. A^35
+    CP = C_out @ P  # [36, 2, 8]
+    # free response y_k = C A^k z0, k = 1..35, ordered (k, output)
+    Y0 = (z0 @ CP[1:].reshape(-1, A.shape[0]).T)  # [B, 70]
+    # forced response: y_k = sum_{i<k} C A^(k-1-i) B v_hour(i), gathered from the Markov parameters C A^m B
+    markov = CP[:-1] @ B  # [35, 2, 2]
+    Phi_y = torch.einsum("kjm,mab->kajb", markov_map(dtype, device), markov).reshape(-1, N_V)  # [70, 18]
     H = storage_matrix(dtype, device)
     Phi = torch.cat([Phi_y, H], 0).unsqueeze(0)  # [1, 105, 18]
     y0 = torch.cat([Y0, S0[:, None].expand(-1, N_TRANSITIONS)], 1)
