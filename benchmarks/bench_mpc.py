@@ -1,6 +1,6 @@
 """Forward and forward+backward time of the Koopman-eNMPC QP layer per backend, side by side in one run.
 
-    python benchmarks/bench_mpc.py [--batches 1 64 512] [--backends ipm qpth cvxpylayers] [--device cpu]
+    python benchmarks/bench_mpc.py [--batches 1 64 512] [--backends ipm ipm-eager qpth cvxpylayers] [--device cpu]
 
 Instances: a Koopman model (runs/sysid/default/model.pt if present, else a seeded untrained one), states within
 1.3 times the bounds, storage uniform in [0, 6], prices uniform in [20, 60]. The loss of the backward pass is the
@@ -45,7 +45,8 @@ def timed(fn, device, reps):
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
-    p.add_argument("--backends", nargs="+", default=["ipm", "qpth", "cvxpylayers"])
+    p.add_argument("--backends", nargs="+", default=["ipm", "ipm-eager", "qpth", "cvxpylayers"],
+                   help="ipm-eager: the default IPM without torch.compile")
     p.add_argument("--device", default="cpu")
     p.add_argument("--model", default="runs/sysid/default/model.pt")
     p.add_argument("--json", default=None)
@@ -61,8 +62,9 @@ def main() -> None:
         obs = instances(n, device)
         results = {}
         for backend in a.backends:
-            pol = KoopmanMPC(model, MPCConfig(backend=backend))
-            reps = 1 if backend != "ipm" else 5
+            cfg = MPCConfig(backend="ipm", compile=False) if backend == "ipm-eager" else MPCConfig(backend=backend)
+            pol = KoopmanMPC(model, cfg)
+            reps = 5 if backend.startswith("ipm") else 1
             with torch.no_grad():
                 t_fwd, (u, info) = timed(lambda: pol(obs), device, reps)
 

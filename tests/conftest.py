@@ -2,6 +2,7 @@ import os
 import pathlib
 
 import pytest
+import torch
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 PRICE_FILE = pathlib.Path(os.environ.get("WARP_CSTR_PRICE_FILE",
@@ -14,3 +15,19 @@ def price_file() -> pathlib.Path:
         pytest.skip(f"real price data not found at {PRICE_FILE} (set WARP_CSTR_PRICE_FILE to its path)")
     return PRICE_FILE
 
+
+
+@pytest.fixture(scope="session")
+def tiny_si_model():
+    """A Koopman model fitted briefly to a small SI data set (realistic dynamics, seconds to make)."""
+    from warp_cstr import load_config
+    from training.sysid import SysIdConfig, train_seed
+    from training.sysid_data import DataConfig, generate
+
+    data = generate(DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1))
+    cfg = load_config(SysIdConfig, None, ["train.max_epochs=20", "train.patience=20", "train.lr=3e-3",
+                                          "loss.rollout_steps=8"])
+    m, _ = train_seed(cfg, data, seed=0, log=lambda *_: None)
+    for p in m.parameters():
+        p.requires_grad_(False)
+    return m

@@ -3,15 +3,13 @@ import numpy as np
 import pytest
 import torch
 
-from warp_cstr import load_config, synthetic_prices
+from warp_cstr import synthetic_prices
 from warp_cstr.prices import load_prices
 
 from training.mpc import MPCConfig, condense
 from training.mpc.backends import solve_cvxpylayers, subset, solve_ipm, solve_qpth
 from training.mpc.policy import KoopmanMPC
 from training.mpc.reference import solve_clarabel
-from training.sysid import SysIdConfig, train_seed
-from training.sysid_data import DataConfig, generate
 
 from conftest import PRICE_FILE
 
@@ -24,15 +22,8 @@ def _subset(ref, n):
 
 
 @pytest.fixture(scope="module")
-def model():
-    """A Koopman model fitted briefly to a small SI data set (realistic dynamics, seconds to make)."""
-    data = generate(DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1))
-    cfg = load_config(SysIdConfig, None, ["train.max_epochs=20", "train.patience=20", "train.lr=3e-3",
-                                          "loss.rollout_steps=8"])
-    m, _ = train_seed(cfg, data, seed=0, log=lambda *_: None)
-    for p in m.parameters():
-        p.requires_grad_(False)
-    return m
+def model(tiny_si_model):
+    return tiny_si_model
 
 
 def instances(n, seed=0):

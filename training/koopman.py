@@ -13,6 +13,8 @@ from torch import nn
 
 from warp_cstr.config import from_dict, to_dict
 
+from .checkpoint import atomic_save, load_kind
+
 
 @dataclasses.dataclass
 class KoopmanConfig:
@@ -69,21 +71,12 @@ class KoopmanModel(nn.Module):
     # --- persistence ----------------------------------------------------------------------------------------
     def save(self, path: str | pathlib.Path, **extra) -> None:
         """Parameters and the config that built them; `extra` (JSON-able) is stored beside them. Atomic."""
-        path = pathlib.Path(path)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_suffix(path.suffix + ".tmp")
-        torch.save({"kind": "koopman", "config": to_dict(self.config), "state_dict": self.state_dict(),
-                    "dtype": str(self.A.dtype).split(".")[-1], "extra": extra}, tmp)
-        tmp.replace(path)
+        atomic_save({"kind": "koopman", "config": to_dict(self.config), "state_dict": self.state_dict(),
+                     "dtype": str(self.A.dtype).split(".")[-1], "extra": extra}, path)
 
     @classmethod
     def load(cls, path: str | pathlib.Path) -> "KoopmanModel":
-        path = pathlib.Path(path)
-        if not path.is_file():
-            raise FileNotFoundError(f"Koopman model not found: {path}")
-        blob = torch.load(path, map_location="cpu", weights_only=True)
-        if not isinstance(blob, dict) or blob.get("kind") != "koopman":
-            raise ValueError(f"{path} is not a Koopman model file (kind {blob.get('kind') if isinstance(blob, dict) else '?'})")
+        blob = load_kind(path, "koopman")
         model = cls(from_dict(KoopmanConfig, blob["config"], f"{path}: config"), dtype=getattr(torch, blob["dtype"]))
         model.load_state_dict(blob["state_dict"])
         model.extra = blob.get("extra", {})

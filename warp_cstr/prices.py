@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import os
 import pathlib
 from typing import Sequence, Union
 
@@ -231,6 +232,16 @@ def synthetic_prices(window: Window = "train", seed: int = 0) -> PriceSeries:
         noise += a
     prices = np.round(SYNTH_MEAN + pattern + noise, 2)
     return PriceSeries(prices=prices, start=start, n_hours=n_hours, source=f"synthetic(seed={seed})")
+
+
+DEFAULT_PRICE_FILE = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "at_day_ahead_2015_2018.csv"
+
+
+def default_price_file() -> pathlib.Path | None:
+    """$WARP_CSTR_PRICE_FILE, else the shared data file beside the repository (../shared/data/), if it exists."""
+    env = os.environ.get("WARP_CSTR_PRICE_FILE")
+    path = pathlib.Path(env) if env else DEFAULT_PRICE_FILE
+    return path if path.is_file() else None
 
 
 def get_prices(path: Union[str, pathlib.Path, None] = None, window: Window = "train", seed: int = 0,

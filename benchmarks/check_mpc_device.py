@@ -1,0 +1,46 @@
+"""The MPC layer on another device against the CPU: first moves and gradients of the same instances.
+
+    python benchmarks/check_mpc_device.py --device cuda [--batch 256]
+"""
+from __future__ import annotations
+
+import argparse
+import pathlib
+
+import torch
+
+from training.koopman import KoopmanModel
+from training.mpc import MPCConfig
+from training.mpc.policy import KoopmanMPC
+
+from bench_mpc import instances
+
+
+def first_moves_and_grads(model, obs, compile_):
+    obs = obs.clone().requires_grad_()
+    u, info = KoopmanMPC(model, MPCConfig(compile=compile_))(obs)
+    (g,) = torch.autograd.grad(u.sum(), obs)
+    return u.detach().cpu(), g.cpu(), info
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--device", default="cuda")
+    p.add_argument("--batch", type=int, default=256)
+    p.add_argument("--model", default="runs/sysid/default/model.pt")
+    a = p.parse_args()
+    path = pathlib.Path(a.model)
+    model = KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)
+    obs = instances(a.batch, torch.device("cpu"))
+    u_ref, g_ref, _ = first_moves_and_grads(model, obs, False)
+    dev = torch.device(a.device)
+    for compile_ in (False, True):
+        u, g, info = first_moves_and_grads(model.to(dev), obs.to(dev), compile_)
+        model.to("cpu")
+        print(f"{a.device} compile={compile_}: converged {float(info['converged'].float().mean()):.3f}, "
+              f"max |u - u_cpu| {float((u - u_ref).abs().max()):.2e}, "
+              f"max |grad - grad_cpu| {float((g - g_ref).abs().max()):.2e} (grad scale {float(g_ref.abs().max()):.2e})")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,134 @@
+"""SHAC on a small batch: a tiny run's outputs, resume after a kill, learning on a small problem, and the actor
+gradient of one window against central finite differences."""
+import dataclasses
+import json
+import pathlib
+
+import pytest
+import torch
+
+from warp_cstr import ConfigError, load_config
+
+from training.critic import td_lambda_targets
+from training.koopman import KoopmanModel
+from training.shac import SHAC, SHACConfig, main, train
+
+# the tests' SHAC: a few environments, short windows, the quick critic
+TINY = ["num_envs=4", "horizon=4", "iterations=3", "checkpoint_every=2", "critic_iterations=2",
+        "critic_minibatches=2", "env.episode_length=6"]
+
+
+@pytest.fixture(scope="module")
+def init_model(tiny_si_model, tmp_path_factory):
+    path = tmp_path_factory.mktemp("si") / "model.pt"
+    tiny_si_model.save(path)
+    return path
+
+
+def tiny_config(init_model, tmp_path, *extra):
+    return load_config(SHACConfig, None, TINY + [f"init_model={init_model}", f"out_dir={tmp_path}", "name=run",
+                                                 *extra])
+
+
+def quiet(*_):
+    pass
+
+
+def test_td_lambda_targets_match_the_definition():
+    g = torch.Generator().manual_seed(0)
+    h, n, gamma, lam = 6, 3, 0.9, 0.7
+    r, v = torch.randn(h, n, generator=g), torch.randn(h, n, generator=g)
+    dones = torch.zeros(h, n, dtype=torch.bool)
+    dones[2, :] = True  # an episode ends after step 2
+    got = td_lambda_targets(r, v, dones, gamma, lam)
+    # the lambda-weighted n-step returns, written out, within each episode segment
+    for i in range(h):
+        end = 2 if i <= 2 else h - 1  # last step of i's segment
+        returns = []
+        for k in range(i, end + 1):  # n-step return bootstrapping after step k
+            returns.append(sum(gamma ** (j - i) * r[j] for j in range(i, k + 1)) + gamma ** (k - i + 1) * v[k])
+        weights = [(1 - lam) * lam ** m for m in range(len(returns) - 1)] + [lam ** (len(returns) - 1)]
+        expected = sum(w * G for w, G in zip(weights, returns))
+        assert torch.allclose(got[i], expected, atol=1e-6), i
+
+
+def test_tiny_run_writes_events_checkpoint_and_controller(init_model, tmp_path):
+    cfg = tiny_config(init_model, tmp_path)
+    trainer = train(cfg, tmp_path / "run", log=quiet)
+    run = tmp_path / "run"
+    assert trainer.iteration == 3
+    assert list(run.glob("events.out.tfevents.*"))
+    blob = torch.load(run / "checkpoint.pt", weights_only=False)
+    assert blob["kind"] == "shac_checkpoint" and blob["iteration"] == 3
+    selected = KoopmanModel.load(run / "selected.pt")
+    info = json.loads((run / "selected.json").read_text())
+    assert selected.extra["algorithm"] == "shac" and 0 <= info["iteration"] < 3
+    assert load_config(SHACConfig, run / "config.yaml").num_envs == 4
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    tags = EventAccumulator(str(run)).Reload().Tags()["scalars"]
+    for tag in ("charts/avg_reward", "charts/violation_rate", "charts/sps", "losses/actor_loss",
+                "losses/critic_loss", "losses/actor_grad_norm", "time/qp_forward", "time/simulation",
+                "time/backward", "time/critic", "charts/solver_not_converged", "charts/reward_constraint"):
+        assert tag in tags, tag
+
+
+class Killed(Exception):
+    pass
+
+
+def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_path):
+    full = train(tiny_config(init_model, tmp_path / "a", "iterations=4"), tmp_path / "a" / "run", log=quiet)
+
+    def kill_after_iteration_3(line):
+        if line.startswith("[    3/"):
+            raise Killed  # after iteration 3; the last checkpoint is that of iteration 2
+
+    cfg_b = tiny_config(init_model, tmp_path / "b", "iterations=4")
+    with pytest.raises(Killed):
+        train(cfg_b, tmp_path / "b" / "run", log=kill_after_iteration_3)
+    assert torch.load(tmp_path / "b" / "run" / "checkpoint.pt", weights_only=False)["iteration"] == 2
+    resumed = train(cfg_b, tmp_path / "b" / "run", resume=True, log=quiet)
+    assert resumed.iteration == 4
+    for (k, a), b in zip(full.model.state_dict().items(), resumed.model.state_dict().values()):
+        assert torch.equal(a, b), k
+    for a, b in zip(full.critic.state_dict().values(), resumed.critic.state_dict().values()):
+        assert torch.equal(a, b)
+
+
+def test_same_seed_same_run(init_model, tmp_path):
+    a = train(tiny_config(init_model, tmp_path / "a", "iterations=2"), tmp_path / "a" / "run", log=quiet)
+    b = train(tiny_config(init_model, tmp_path / "b", "iterations=2"), tmp_path / "b" / "run", log=quiet)
+    for x, y in zip(a.model.parameters(), b.model.parameters()):
+        assert torch.equal(x, y)
+
+
+def test_cli_refuses_unknown_keys_and_existing_runs(init_model, tmp_path, capsys):
+    with pytest.raises(SystemExit, match="unknown key"):
+        main(["--num-envs", "4", "no_such_key=1"])
+    with pytest.raises(SystemExit, match="num_envs must be >= 1"):
+        main(["--num-envs", "0"])
+    args = ["--num-envs", "4", "--name", "cli", *TINY[1:], "iterations=1", f"init_model={init_model}",
+            f"out_dir={tmp_path}"]
+    main(args)
+    assert (tmp_path / "cli" / "selected.pt").is_file()
+    with pytest.raises(SystemExit, match="already holds a run"):
+        main(args)
+
+
+def test_missing_si_model_gives_a_clear_message(tmp_path):
+    cfg = load_config(SHACConfig, None, TINY + [f"init_model={tmp_path}/none.pt", "make_sysid_if_missing=false"])
+    with pytest.raises(FileNotFoundError, match="python training/sysid.py"):
+        train(cfg, tmp_path / "run", log=quiet)
+
+
+def test_nonfinite_updates_are_skipped_then_stop_the_run(init_model, tmp_path):
+    cfg = tiny_config(init_model, tmp_path, "max_nonfinite=2", "iterations=5")
+    trainer = SHAC(cfg, KoopmanModel.load(init_model), log=quiet)
+    before = [p.detach().clone() for p in trainer.model.parameters()]
+    timers = dict.fromkeys(("backward",), 0.0)
+    trainer.update_actor(torch.tensor(float("nan"), dtype=torch.float64, requires_grad=True), timers)
+    assert trainer.counters["nonfinite_skips"] == 1
+    assert all(torch.equal(a, b) for a, b in zip(before, trainer.model.parameters()))
+    from training.shac import NonFiniteError
+    with pytest.raises(NonFiniteError, match="2 consecutive"):
+        trainer.update_actor(torch.tensor(float("inf"), dtype=torch.float64, requires_grad=True), timers)
