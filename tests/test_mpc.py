@@ -209,3 +209,19 @@ def test_compiled_ipm_matches_eager(model, problem):
     assert ok_e.all() and ok_c.all()
     assert (it_e - it_c).abs().max() <= 1
     assert (v_e - v_c).abs().max() < 1e-4
+
+
+@pytest.mark.parametrize("fallback", ["qpth", "cvxpylayers"])
+def test_fallback_resolves_instances_the_ipm_did_not_converge_on(model, fallback):
+    x, S0, prices = instances(3, seed=11)
+    obs = torch.cat([x, S0[:, None], prices], 1)
+    u_ref, _ = KoopmanMPC(model)(obs)
+    pol = KoopmanMPC(model, MPCConfig(max_iter=3, fallback=fallback))  # too few iterations: none converges
+    ob = obs.clone().requires_grad_()
+    u, info = pol(ob)
+    assert info["not_converged"] == 3 and pol.stats["fallbacks"] == 3
+    assert (u - u_ref).abs().max() < 1e-4
+    (g,) = torch.autograd.grad(u.sum(), ob)
+    assert torch.isfinite(g).all() and g.abs().sum() > 0
+    u_none, info = KoopmanMPC(model, MPCConfig(max_iter=3, fallback="none"))(obs)
+    assert not info["converged"].any()  # flagged, returned as they are

@@ -51,7 +51,7 @@ class SHACConfig:
     seed: int = 0
     num_envs: int = 64  # N
     horizon: int = 32  # h, steps per window
-    iterations: int = 500  # windows (actor updates) in all
+    iterations: int = 1000  # windows (actor updates) in all
     gamma: float = 0.99
     lam: float = 0.95  # TD(lambda)
     noise_std: float = 0.05  # exploration noise on the scaled first move (gradient flows through it)
@@ -70,7 +70,6 @@ class SHACConfig:
     prices: Optional[str] = "auto"  # price CSV; "auto": the shared data file if present, else synthetic; null: synthetic
     checkpoint_every: int = 10
     max_nonfinite: int = 5  # consecutive skipped updates (NaN or inf loss or gradient) before the run stops
-    device: str = "cpu"
     threads: int = 0  # torch CPU threads (0: torch's default)
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
@@ -149,10 +148,9 @@ class SHAC:
 
     def __init__(self, cfg: SHACConfig, model: KoopmanModel, log=print):
         self.cfg, self.log = cfg, log
-        device = torch.device(cfg.device)
+        device = torch.device(cfg.env.device)  # the environment's device holds everything
         prices = resolve_prices(cfg.prices, "train", log)
-        env_cfg = dataclasses.replace(cfg.env, device=cfg.device)
-        self.env = CSTREnv(cfg.num_envs, prices, env_cfg, mode="train", seed=cfg.seed)
+        self.env = CSTREnv(cfg.num_envs, prices, cfg.env, mode="train", seed=cfg.seed)
         dtype = self.env.dtype
         self.model = model.to(device=device, dtype=dtype)
         self.policy = KoopmanMPC(self.model, cfg.mpc)
@@ -330,7 +328,7 @@ class SHAC:
         }
 
     def load_state_dict(self, blob: dict) -> None:
-        device, env = torch.device(self.cfg.device), self.env
+        device, env = torch.device(self.cfg.env.device), self.env
         self.iteration = blob["iteration"]
         self.model.load_state_dict(blob["model"])
         self.critic.load_state_dict(blob["critic"])

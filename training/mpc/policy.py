@@ -19,8 +19,9 @@ log = logging.getLogger(__name__)
 class KoopmanMPC(nn.Module):
     """Solve the SPEC section 6 QP for every observation of the batch and return the first hourly move.
 
-    Instances the IPM does not converge on are re-solved with ``config.fallback`` (cvxpylayers with Clarabel by
-    default) and counted in :attr:`stats`; with ``fallback="none"`` they are returned as they are, flagged in
+    Instances the IPM does not converge on are re-solved with ``config.fallback`` (qpth by default: exact, and
+    about 40 ms per instance forward and backward, against 0.6 s for cvxpylayers' dense derivative) and counted
+    in :attr:`stats`; with ``fallback="none"`` they are returned as they are, flagged in
     ``info["converged"]``.
     """
 

@@ -43,9 +43,9 @@ class MPCConfig:
     backend: str = "ipm"  # "ipm" (default, fast), "qpth", "cvxpylayers" (the reference formulation)
     tol: float = 1e-10  # IPM: relative duality gap at which an instance has converged ...
     tol_feas: float = 1e-9  # ... with relative primal and dual residuals below this (1e-10 is round-off level)
-    max_iter: int = 60  # IPM iterations
+    max_iter: int = 40  # IPM iterations (every instance measured converged within 21; a stalled one stops here)
     compile: bool = True  # IPM: fuse each iteration with torch.compile (~2x faster on the CPU; ~30 s on first use)
-    fallback: str = "cvxpylayers"  # what solves an instance the IPM did not converge on: "cvxpylayers", "qpth", "none"
+    fallback: str = "qpth"  # what solves an instance the IPM did not converge on: "qpth", "cvxpylayers", "none"
 
     def __post_init__(self):
         if self.penalty not in ("quadratic", "exact"):

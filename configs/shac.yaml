@@ -1,0 +1,46 @@
+# SHAC fine-tuning of the Koopman-SI model inside the eNMPC policy (SPEC section 7); the defaults of
+# training.shac.SHACConfig. Any key can be overridden on the command line: python training/shac.py horizon=16
+name: null               # run directory under out_dir; null: seed<seed>_<date-time>
+out_dir: runs/shac
+seed: 0
+num_envs: 64             # N parallel environments
+horizon: 32              # h, steps per window (one actor update per window)
+iterations: 1000         # windows in all (64 x 32 x 1000 = 2.0M environment hours; about 20 min on 2 cores)
+gamma: 0.99
+lam: 0.95                # TD(lambda) targets of the critic
+noise_std: 0.05          # Gaussian exploration noise on the scaled first move, clipped to the bounds by the env
+actor_lr: 1.0e-05        # the policy is very sensitive to its parameters
+betas: [0.7, 0.95]       # Adam, actor and critic
+grad_norm: 1.0           # actor gradient-norm clipping
+terminal_value: bootstrap # episode ends are time limits: bootstrap from V' of the last observation ("zero": none)
+critic_lr: 1.0e-03       # (choice; SPEC 7 gives none)
+critic_hidden: [64, 64]
+critic_iterations: 16
+critic_minibatches: 4
+critic_grad_norm: 1.0
+target_critic_alpha: 0.2 # target <- 0.2 target + 0.8 critic after each critic update
+init_model: runs/sysid/default/model.pt  # the Koopman-SI model (made by training/sysid.py if missing)
+make_sysid_if_missing: true
+prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic prices
+checkpoint_every: 10     # iterations between checkpoints (and one at the end)
+max_nonfinite: 5         # consecutive skipped updates (NaN/inf loss or gradient) before the run stops
+threads: 0               # torch CPU threads (0: torch's default)
+env:                     # warp_cstr.EnvConfig (configs/env.yaml); env.device places the whole run (cpu | cuda)
+  alpha: 1.0e-04
+  constraint_weight: 1000.0
+  episode_length: 168
+  storage_init: [1.0, 2.0]
+  substeps: 4
+  plant: warp
+  dtype: float64
+  device: cpu
+mpc:                     # training.mpc.MPCConfig (docs/mpc.md)
+  M: 10000.0
+  penalty: quadratic
+  u_reg: 1.0e-06
+  backend: ipm
+  tol: 1.0e-10
+  tol_feas: 1.0e-09
+  max_iter: 40
+  compile: true
+  fallback: qpth
