@@ -19,6 +19,10 @@ def price_file() -> pathlib.Path:
 
 @pytest.fixture(scope="session")
 def tiny_si_model():
+    return make_tiny_si_model()
+
+
+def make_tiny_si_model():
     """A Koopman model fitted briefly to a small SI data set (realistic dynamics, seconds to make)."""
     from warp_cstr import load_config
     from training.sysid import SysIdConfig, train_seed

@@ -132,3 +132,72 @@ def test_nonfinite_updates_are_skipped_then_stop_the_run(init_model, tmp_path):
     from training.shac import NonFiniteError
     with pytest.raises(NonFiniteError, match="2 consecutive"):
         trainer.update_actor(torch.tensor(float("inf"), dtype=torch.float64, requires_grad=True), timers)
+
+
+def test_configs_shac_yaml_holds_the_defaults():
+    root = pathlib.Path(__file__).resolve().parents[1]
+    assert load_config(SHACConfig, root / "configs" / "shac.yaml") == SHACConfig()
+    with pytest.raises(ConfigError, match="unknown key"):
+        load_config(SHACConfig, None, ["mpc.no_such_key=1"])
+
+
+LEARN = ["num_envs=8", "horizon=8", "actor_lr=1e-3", "betas=[0.9,0.999]", "critic_iterations=4",
+         "critic_minibatches=2", "env.episode_length=24"]
+
+
+def test_short_training_raises_the_average_reward(tiny_si_model):
+    """The tiny SI model violates its bounds often; eight SHAC updates at a larger learning rate must improve
+    its deterministic average reward on the same 16 day-long episodes."""
+    from training.rollout import evaluate_policy
+    from training.shac import resolve_prices
+
+    cfg = load_config(SHACConfig, None, LEARN)
+    prices = resolve_prices("auto", log=quiet)
+    model = _trainable_copy(tiny_si_model)
+    before = evaluate_policy(model, prices, cfg.env, cfg.mpc, num_envs=16, hours=24)
+    trainer = SHAC(cfg, model, log=quiet)
+    for _ in range(8):
+        trainer.iterate()
+    after = evaluate_policy(trainer.model, prices, cfg.env, cfg.mpc, num_envs=16, hours=24)
+    assert after["avg_reward"] > before["avg_reward"] + 0.25 * abs(before["avg_reward"]), (before, after)
+
+
+def _trainable_copy(model):
+    import copy
+    m = copy.deepcopy(model)
+    for p in m.parameters():
+        p.requires_grad_(True)
+    return m
+
+
+def test_actor_gradient_matches_finite_differences(tiny_si_model, tmp_path):
+    """d(actor loss of one window)/d(parameters) along a random direction, against central differences of the
+    same window (same start states, no exploration noise); the window crosses an episode end."""
+    import copy
+    cfg = load_config(SHACConfig, None, ["num_envs=2", "horizon=4", "noise_std=0", "env.episode_length=3"])
+    trainer = SHAC(cfg, _trainable_copy(tiny_si_model), log=quiet)
+    snapshot = copy.deepcopy(trainer.state_dict())
+    params = list(trainer.model.parameters())
+    g = torch.Generator().manual_seed(3)
+    direction = [torch.randn(p.shape, generator=g, dtype=p.dtype) for p in params]
+
+    def window_loss():
+        trainer.load_state_dict(copy.deepcopy(snapshot) | {"model": trainer.model.state_dict()})
+        loss, _ = trainer.rollout(dict.fromkeys(("qp_forward", "simulation"), 0.0))
+        return loss
+
+    loss = window_loss()
+    grads = torch.autograd.grad(loss, params)
+    analytic = sum((gr * d).sum() for gr, d in zip(grads, direction))
+    base = [p.detach().clone() for p in params]
+    eps = 1e-5
+    values = []
+    for sign in (1, -1):
+        with torch.no_grad():
+            for p, b, d in zip(params, base, direction):
+                p.copy_(b + sign * eps * d)
+        values.append(float(window_loss().detach()))
+    numeric = (values[0] - values[1]) / (2 * eps)
+    print("actor-gradient check:", numeric, float(analytic))
+    assert abs(float(analytic)) > 1e-6
+    assert abs(numeric - float(analytic)) <= 1e-3 * abs(float(analytic)) + 1e-7, (numeric, float(analytic))

@@ -1,0 +1,56 @@
+"""Deterministic closed-loop rollouts of a Koopman-eNMPC controller on the Warp plant (no exploration noise):
+average reward, economic cost and violations over a batch of training-distribution episodes."""
+from __future__ import annotations
+
+from typing import Optional
+
+import torch
+
+from warp_cstr import CSTREnv, EnvConfig
+from warp_cstr.prices import PriceSeries
+
+from training.koopman import KoopmanModel
+from training.mpc import MPCConfig
+from training.mpc.policy import KoopmanMPC
+
+
+@torch.no_grad()
+def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Optional[EnvConfig] = None,
+                    mpc_config: Optional[MPCConfig] = None, num_envs: int = 64, seed: int = 12345,
+                    hours: Optional[int] = None) -> dict:
+    """Run `num_envs` training-mode episodes (the same starts for the same seed, so that two controllers are
+    compared on the same episodes) for `hours` (default one episode) and return
+
+    avg_reward (per environment-hour), economic_cost (total electricity cost over that of steady-state
+    production), violation_pct (share of steps ending outside a bound of c, T or S) and solver counts."""
+    env_config = env_config or EnvConfig()
+    env = CSTREnv(num_envs, prices, env_config, mode="train", seed=seed)
+    hours = hours or env.episode_length
+    if hours > env.episode_length:
+        raise ValueError(f"hours {hours} exceeds the episode length {env.episode_length}")
+    model = model.to(device=env.device, dtype=env.dtype)
+    policy = KoopmanMPC(model, mpc_config)
+    obs = env.observation()
+    reward = cost = ss_cost = violations = 0.0
+    for _ in range(hours):
+        u, _ = policy(obs)
+        obs, r, _, info = env.step(u)
+        reward += float(r.sum())
+        cost += float(info["cost"].sum())
+        ss_cost += float(info["steady_state_cost"].sum())
+        violations += float((info["violation"] > 0).any(1).sum())
+    steps = hours * num_envs
+    return {"avg_reward": reward / steps, "economic_cost": cost / ss_cost, "violation_pct": 100 * violations / steps,
+            "num_envs": num_envs, "hours": hours, "seed": seed, **{f"solver_{k}": v for k, v in policy.stats.items()}}
+
+
+def evaluate_file(path, prices: PriceSeries, env_config=None, **kw) -> dict:
+    """evaluate_policy for a saved Koopman model, with the MPC settings stored beside it (if any)."""
+    from warp_cstr.config import from_dict
+
+    model = KoopmanModel.load(path)
+    mpc = model.extra.get("mpc")
+    return evaluate_policy(model, prices, env_config, from_dict(MPCConfig, mpc) if mpc else None, **kw)
+
+
+__all__ = ["evaluate_policy", "evaluate_file"]
