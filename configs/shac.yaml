@@ -43,4 +43,5 @@ mpc:                     # training.mpc.MPCConfig (docs/mpc.md)
   tol_feas: 1.0e-09
   max_iter: 40
   compile: true
+  cuda_graphs: false
   fallback: qpth

@@ -1,5 +1,10 @@
 """Deterministic closed-loop rollouts of a Koopman-eNMPC controller on the Warp plant (no exploration noise):
-average reward, economic cost and violations over a batch of training-distribution episodes."""
+average reward, economic cost and violations over a batch of training-distribution episodes.
+
+    python training/rollout.py MODEL.pt [MODEL.pt ...] [--num-envs 64] [--seed 12345] [--json OUT.json]
+
+Every model runs on the same episodes (same seed: same start hours and storages), one training episode each.
+"""
 from __future__ import annotations
 
 from typing import Optional
@@ -53,4 +58,31 @@ def evaluate_file(path, prices: PriceSeries, env_config=None, **kw) -> dict:
     return evaluate_policy(model, prices, env_config, from_dict(MPCConfig, mpc) if mpc else None, **kw)
 
 
-__all__ = ["evaluate_policy", "evaluate_file"]
+def main(argv=None) -> None:
+    import argparse
+    import json
+    import pathlib
+
+    from training.shac import resolve_prices
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("models", nargs="+", type=pathlib.Path)
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--seed", type=int, default=12345)
+    p.add_argument("--prices", default="auto")
+    p.add_argument("--json", type=pathlib.Path, default=None)
+    a = p.parse_args(argv)
+    prices = resolve_prices(a.prices, "train")
+    rows = {}
+    print(f"{'model':<48} {'avg reward':>11} {'economic cost':>14} {'violations [%]':>15}")
+    for path in a.models:
+        r = rows[str(path)] = evaluate_file(path, prices, num_envs=a.num_envs, seed=a.seed)
+        print(f"{str(path):<48} {r['avg_reward']:>11.4f} {r['economic_cost']:>14.4f} {r['violation_pct']:>15.2f}",
+              flush=True)
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps(rows, indent=2))
+
+
+if __name__ == "__main__":
+    main()

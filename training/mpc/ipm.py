@@ -59,12 +59,11 @@ class _Structure:
         self.m = self.h.shape[1] * self.h.shape[2]
 
     @classmethod
-    def of(cls, Phi, h, exact: bool) -> "_Structure":
-        """The structure from its tensors (inside the compiled step, which takes tensors only)."""
+    def of(cls, Phi, h, sign, exact: bool) -> "_Structure":
+        """The structure from its tensors (inside the compiled step, which takes tensors only and must not copy
+        from the host, for CUDA graphs)."""
         rows = cls.__new__(cls)
-        rows.Phi, rows.h, rows.exact = Phi, h, exact
-        sign = [1.0, -1.0, 0.0] if exact else [1.0, -1.0]
-        rows.sign = torch.tensor(sign, dtype=h.dtype, device=h.device)[None, :, None]
+        rows.Phi, rows.h, rows.sign, rows.exact = Phi, h, sign, exact
         rows.m = h.shape[1] * h.shape[2]
         return rows
 
@@ -138,17 +137,20 @@ def _iterate(qp: CondensedQP, rows: _Structure, v, s, t, lam, first_iteration: i
     cfg = qp.config
     B, device = qp.batch, qp.y0.device
     step = _compiled_step() if cfg.compile else _step
+    graphs = device.type == "cuda" and cfg.cuda_graphs
+    if graphs:  # launch-bound there: replay the step as one CUDA graph (and keep the batch whole)
+        step = _graphed(step)
     scales = (1.0 + rows.h.flatten(1).abs().amax(1), qp.c.abs().amax(1))
     iterations = torch.full((B,), first_iteration, dtype=torch.long, device=device)
     for it in range(first_iteration, cfg.max_iter + 1):
         v_new, s_new, t_new, lam_new, converged, rel_gap = step(
-            rows.Phi, rows.h, qp.c, *scales, v, s, t, lam, cfg.u_reg, cfg.M, rows.exact, cfg.tol, cfg.tol_feas)
+            rows.Phi, rows.h, rows.sign, qp.c, *scales, v, s, t, lam, cfg.u_reg, cfg.M, rows.exact, cfg.tol, cfg.tol_feas)
         if it >= MIN_ITERATIONS:  # no instance converges earlier: skip the device sync
             n_active = int(B - converged.sum())
             if it == cfg.max_iter or n_active == 0:
                 break  # the point checked is the one before this step
         iterations += (~converged).long()
-        if it >= MIN_ITERATIONS and B >= 8 and n_active <= B // 2:
+        if it >= MIN_ITERATIONS and not graphs and B >= 8 and n_active <= B // 2:
             # the running instances go on from their new point as a smaller batch
             idx = (~converged).nonzero().squeeze(1)
             sub_qp = CondensedQP(qp.Phi if qp.Phi.shape[0] == 1 else qp.Phi[idx], qp.y0[idx], qp.c[idx],
@@ -165,11 +167,11 @@ def _iterate(qp: CondensedQP, rows: _Structure, v, s, t, lam, first_iteration: i
 MIN_ITERATIONS = 10  # measured: no instance converged in fewer than 11
 
 
-def _step(Phi, h, c, h_scale, c_scale, v, s, t, lam, u_reg: float, M: float, exact: bool, tol: float,
+def _step(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, u_reg: float, M: float, exact: bool, tol: float,
           tol_feas: float):
     """One Mehrotra predictor-corrector step of every instance from (v, s, t, lam), and whether that point has
     converged (converged instances do not move). A pure tensor function, so torch.compile can fuse it."""
-    rows = _Structure.of(Phi, h, exact)
+    rows = _Structure.of(Phi, h, sign, exact)
     q_s = M if exact else 0.0
     r_p = rows.G(v, s) + t - h
     gv, gs = rows.G_T(lam)
@@ -233,6 +235,52 @@ def _compiled_step():
 
 
 _COMPILE_FAILED = False
+
+
+def _graphed(fn):
+    """fn as a CUDA graph per input signature: the tensors are copied into static inputs, the graph is replayed,
+    and the outputs are cloned (the next replay overwrites them). On a GPU an IPM step is a few dozen small
+    kernels, so replaying them as one graph removes the CPU launch cost that otherwise dominates."""
+
+    def step(*args):
+        key = (fn, *((a.shape, a.dtype, a.device) if torch.is_tensor(a) else a for a in args))
+        graph = _GRAPHS.get(key)
+        if graph is None:
+            if len(_GRAPHS) >= 16:
+                _GRAPHS.pop(next(iter(_GRAPHS)))
+            try:
+                graph = _GRAPHS[key] = _capture(fn, args)
+            except RuntimeError as exc:  # an operation that cannot be captured: run the step as it is
+                warnings.warn(f"MPC: CUDA-graph capture of the IPM step failed ({exc}); running it uncaptured",
+                              RuntimeWarning)
+                graph = _GRAPHS[key] = False
+        if graph is False:
+            return fn(*args)
+        static_in, static_out, g = graph
+        for x, a in zip(static_in, args):
+            if torch.is_tensor(a):
+                x.copy_(a)
+        g.replay()
+        return tuple(o.clone() for o in static_out)
+
+    return step
+
+
+def _capture(fn, args):
+    static_in = [a.clone() if torch.is_tensor(a) else a for a in args]
+    side = torch.cuda.Stream()
+    side.wait_stream(torch.cuda.current_stream())
+    with torch.cuda.stream(side):  # warm-up (and compilation) outside the capture
+        for _ in range(2):
+            fn(*static_in)
+    torch.cuda.current_stream().wait_stream(side)
+    g = torch.cuda.CUDAGraph()
+    with torch.cuda.graph(g):
+        static_out = fn(*static_in)
+    return static_in, static_out, g
+
+
+_GRAPHS: dict = {}
 
 
 class IPMFunction(torch.autograd.Function):

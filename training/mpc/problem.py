@@ -45,6 +45,7 @@ class MPCConfig:
     tol_feas: float = 1e-9  # ... with relative primal and dual residuals below this (1e-10 is round-off level)
     max_iter: int = 40  # IPM iterations (every instance measured converged within 21; a stalled one stops here)
     compile: bool = True  # IPM: fuse each iteration with torch.compile (~2x faster on the CPU; ~30 s on first use)
+    cuda_graphs: bool = False  # IPM on a GPU: replay each iteration as a CUDA graph (experimental, not yet measured)
     fallback: str = "qpth"  # what solves an instance the IPM did not converge on: "qpth", "cvxpylayers", "none"
 
     def __post_init__(self):
