@@ -225,3 +225,13 @@ def test_fallback_resolves_instances_the_ipm_did_not_converge_on(model, fallback
     assert torch.isfinite(g).all() and g.abs().sum() > 0
     u_none, info = KoopmanMPC(model, MPCConfig(max_iter=3, fallback="none"))(obs)
     assert not info["converged"].any()  # flagged, returned as they are
+
+
+def test_outputs_are_freed_with_their_graph(model):
+    import weakref
+
+    x, S0, prices = instances(4, seed=2)
+    v, _, _ = solve_ipm(build(model, x, S0, prices.clone().requires_grad_()))  # the autograd node's own output
+    ref = weakref.ref(v)
+    del v
+    assert ref() is None  # freed by reference counting alone, without waiting for the cycle collector

@@ -128,3 +128,16 @@ def test_cuda_matches_cpu():
         assert torch.allclose(out.cpu(), ref, rtol=tol, atol=0)
         assert torch.allclose(xc.grad.cpu(), xr.grad, rtol=tol * 10, atol=tol)
         assert torch.allclose(uc.grad.cpu(), ur.grad, rtol=tol * 10, atol=tol)
+
+
+def test_outputs_are_freed_with_their_graph():
+    """No reference cycle through the autograd node keeps an output (and its tape) alive: such a cycle leaked
+    memory in long SHAC runs."""
+    import weakref
+
+    x = torch.tensor([[0.1, 0.6]] * 3, dtype=torch.float64, requires_grad=True)
+    u = torch.tensor([[1.0, 1.0]] * 3, dtype=torch.float64, requires_grad=True)
+    out = integrate(x, u)
+    ref = weakref.ref(out)
+    del out
+    assert ref() is None  # freed by reference counting alone, without waiting for the cycle collector

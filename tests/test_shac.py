@@ -201,3 +201,22 @@ def test_actor_gradient_matches_finite_differences(tiny_si_model, tmp_path):
     print("actor-gradient check:", numeric, float(analytic))
     assert abs(float(analytic)) > 1e-6
     assert abs(numeric - float(analytic)) <= 1e-3 * abs(float(analytic)) + 1e-7, (numeric, float(analytic))
+
+
+def test_missing_si_model_is_made_with_the_default_sysid_config(tiny_si_model, tmp_path, monkeypatch):
+    """On a fresh install, the run first makes the SI model where init_model points (the 8-minute default SI
+    run is replaced by saving the tiny model; what is checked is the wiring)."""
+    from training import sysid
+
+    calls = []
+
+    def fake_run(cfg, log=print):
+        calls.append(cfg)
+        tiny_si_model.save(pathlib.Path(cfg.out_dir) / cfg.name / "model.pt")
+
+    monkeypatch.setattr(sysid, "run", fake_run)
+    target = tmp_path / "sysid" / "mine" / "model.pt"
+    cfg = tiny_config(target, tmp_path, "iterations=1")
+    trainer = train(cfg, tmp_path / "run", log=quiet)
+    assert len(calls) == 1 and calls[0].name == "mine" and calls[0].num_seeds == sysid.SysIdConfig().num_seeds
+    assert target.is_file() and trainer.iteration == 1

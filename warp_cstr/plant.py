@@ -105,11 +105,14 @@ class IntegrateFunction(torch.autograd.Function):
             return out
         # Private copies of the inputs: the tape replays them in backward, whatever the caller does meanwhile.
         x_w, u_w = (_wrap(t.detach().contiguous().clone()) for t in (x, u))
-        out_w = _wrap(out)
+        # The tape writes a private buffer: a Warp array kept on ctx that wrapped the returned tensor would make a
+        # reference cycle (output -> grad_fn -> ctx -> array -> output) that is never freed.
+        out_w = _wrap(torch.empty_like(out))
         tape = wp.Tape()
         with tape:
             wp.launch(kernel, dim=x.shape[0], inputs=[x_w, u_w], outputs=[out_w], device=device)
         ctx.tape, ctx.arrays = tape, (x_w, u_w, out_w)
+        out.copy_(wp.to_torch(out_w))
         return out
 
     @staticmethod

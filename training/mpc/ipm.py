@@ -290,13 +290,19 @@ class IPMFunction(torch.autograd.Function):
     def forward(ctx, Phi, y0, c, lower, upper, config):
         qp = CondensedQP(Phi, y0, c, lower, upper, config)
         res = solve(qp)
-        ctx.qp, ctx.res = qp, res
+        # Outputs go through save_for_backward only: an output kept as a ctx attribute makes a reference cycle
+        # (output -> grad_fn -> ctx -> output) that is never freed (it leaked ~10 MB/s in SHAC).
+        ctx.qp = CondensedQP(Phi.detach(), y0.detach(), c.detach(), lower, upper, config)
+        ctx.s, ctx.t, ctx.lam = res.s, res.t, res.lam
+        ctx.save_for_backward(res.v)
         ctx.mark_non_differentiable(res.converged, res.iterations)
         return res.v, res.converged, res.iterations
 
     @staticmethod
     def backward(ctx, grad_v, _grad_converged, _grad_iterations):
-        qp, res = ctx.qp, ctx.res
+        qp = ctx.qp
+        (v,) = ctx.saved_tensors
+        res = IPMResult(v, ctx.s, ctx.t, ctx.lam, None, None, None)
         rows = _Structure(qp)
         newton = _Newton(rows, res.lam / res.t, qp.config.u_reg, qp.config.M)
         a_v, a_s = newton.solve(grad_v.contiguous(), torch.zeros_like(res.s))
