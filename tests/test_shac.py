@@ -160,6 +160,7 @@ def test_short_training_raises_the_average_reward(tiny_si_model):
         trainer.iterate()
     after = evaluate_policy(trainer.model, prices, cfg.env, cfg.mpc, num_envs=16, hours=24)
     assert after["avg_reward"] > before["avg_reward"] + 0.25 * abs(before["avg_reward"]), (before, after)
+    assert 0 < before["avg_violation_size"] and 0 <= before["violation_pct"] <= 100
 
 
 def _trainable_copy(model):

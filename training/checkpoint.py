@@ -20,13 +20,14 @@ def atomic_save(obj: Any, path: str | pathlib.Path) -> None:
     tmp.replace(path)
 
 
-def load_kind(path: str | pathlib.Path, kind: str, weights_only: bool = True) -> dict:
-    """Load a file written by atomic_save and check that it holds a dict of the expected ``kind``."""
+def load_kind(path: str | pathlib.Path, kind: str, what: str, weights_only: bool = True) -> dict:
+    """Load a file written by atomic_save and check that it holds a dict of the expected ``kind``; `what` names
+    the kind in messages ("Koopman model")."""
     path = pathlib.Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{kind} file not found: {path}")
+        raise FileNotFoundError(f"{what} not found: {path}")
     blob = torch.load(path, map_location="cpu", weights_only=weights_only)
     found = blob.get("kind") if isinstance(blob, dict) else None
     if found != kind:
-        raise ValueError(f"{path} is not a {kind} file (kind {found!r})")
+        raise ValueError(f"{path} is not a {what} file (kind {found!r}, expected {kind!r})")
     return blob

@@ -27,7 +27,9 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
     compared on the same episodes) for `hours` (default one episode) and return
 
     avg_reward (per environment-hour), economic_cost (total electricity cost over that of steady-state
-    production), violation_pct (share of steps ending outside a bound of c, T or S) and solver counts."""
+    production), violation_pct (share of steps ending outside a bound of c, T or S), avg_violation_size (the
+    distance outside a bound over the variable's feasible range, averaged over the violations; None without any)
+    and solver counts."""
     env_config = env_config or EnvConfig()
     env = CSTREnv(num_envs, prices, env_config, mode="train", seed=seed)
     hours = hours or env.episode_length
@@ -36,16 +38,20 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
     model = model.to(device=env.device, dtype=env.dtype)
     policy = KoopmanMPC(model, mpc_config)
     obs = env.observation()
-    reward = cost = ss_cost = violations = 0.0
+    reward = cost = ss_cost = violations = size_sum = size_count = 0.0
     for _ in range(hours):
         u, _ = policy(obs)
         obs, r, _, info = env.step(u)
         reward += float(r.sum())
         cost += float(info["cost"].sum())
         ss_cost += float(info["steady_state_cost"].sum())
-        violations += float((info["violation"] > 0).any(1).sum())
+        violated = info["violation"] > 0  # [N, 3]: c, T, S; the violation is relative to the feasible range
+        violations += float(violated.any(1).sum())
+        size_sum += float(info["violation"][violated].sum())
+        size_count += float(violated.sum())
     steps = hours * num_envs
     return {"avg_reward": reward / steps, "economic_cost": cost / ss_cost, "violation_pct": 100 * violations / steps,
+            "avg_violation_size": size_sum / size_count if size_count else None,
             "num_envs": num_envs, "hours": hours, "seed": seed, **{f"solver_{k}": v for k, v in policy.stats.items()}}
 
 
@@ -74,11 +80,12 @@ def main(argv=None) -> None:
     a = p.parse_args(argv)
     prices = resolve_prices(a.prices, "train")
     rows = {}
-    print(f"{'model':<48} {'avg reward':>11} {'economic cost':>14} {'violations [%]':>15}")
+    print(f"{'model':<48} {'avg reward':>11} {'economic cost':>14} {'violations [%]':>15} {'avg size':>9}")
     for path in a.models:
         r = rows[str(path)] = evaluate_file(path, prices, num_envs=a.num_envs, seed=a.seed)
-        print(f"{str(path):<48} {r['avg_reward']:>11.4f} {r['economic_cost']:>14.4f} {r['violation_pct']:>15.2f}",
-              flush=True)
+        size = f"{r['avg_violation_size']:.1e}" if r["avg_violation_size"] is not None else "-"
+        print(f"{str(path):<48} {r['avg_reward']:>11.4f} {r['economic_cost']:>14.4f} {r['violation_pct']:>15.2f} "
+              f"{size:>9}", flush=True)
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps(rows, indent=2))

@@ -366,7 +366,7 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, resume: bool = False, log=prin
         torch.set_num_threads(cfg.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path = run_dir / "checkpoint.pt"
-    blob = load_kind(ckpt_path, "shac_checkpoint", weights_only=False) if resume else None
+    blob = load_kind(ckpt_path, "shac_checkpoint", "SHAC checkpoint", weights_only=False) if resume else None
     model = KoopmanModel.load(cfg.init_model) if resume else load_initial_model(cfg, log)
     trainer = SHAC(cfg, model, log)
     if blob is not None:
