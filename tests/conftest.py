@@ -4,9 +4,10 @@ import pathlib
 import pytest
 import torch
 
-REPO = pathlib.Path(__file__).resolve().parents[1]
-PRICE_FILE = pathlib.Path(os.environ.get("WARP_CSTR_PRICE_FILE",
-                                         REPO.parent / "shared" / "data" / "at_day_ahead_2015_2018.csv"))
+from warp_cstr.prices import DEFAULT_PRICE_FILE
+
+# $WARP_CSTR_PRICE_FILE, else ../shared/data/ (the package's own lookup, so that tests and runs agree)
+PRICE_FILE = pathlib.Path(os.environ.get("WARP_CSTR_PRICE_FILE", DEFAULT_PRICE_FILE))
 
 
 @pytest.fixture(scope="session")
