@@ -453,8 +453,8 @@ def main(argv=None) -> None:
         sys.exit(f"shac: {e}")
     try:
         train(cfg, run_dir, resume=bool(a.resume))
-    except (NonFiniteError, FileNotFoundError) as e:
-        sys.exit(f"shac: {e}")
+    except (NonFiniteError, FileNotFoundError, ValueError) as e:  # ValueError: e.g. a NaN state reached the MPC
+        sys.exit(f"shac: {e}; the last checkpoint in {run_dir} is intact")
     except KeyboardInterrupt:
         sys.exit(f"shac: interrupted; continue with --resume {run_dir}")
 
