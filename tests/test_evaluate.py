@@ -1,0 +1,71 @@
+"""training/evaluate.py on a short window: each controller runs, metrics.json is what trajectory.csv gives, the
+steady-state controller costs exactly steady-state production, and the trajectory replays through the plant."""
+import csv
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from warp_cstr import integrate
+from warp_cstr import constants as C
+from warp_cstr.prices import PriceDataError, get_prices
+
+from training.evaluate import evaluate, main, metrics_from_rows, write_outputs
+
+from conftest import PRICE_FILE
+
+WINDOW = "2018-04-02..2018-04-04"  # three days of the test half-year
+
+
+@pytest.fixture(scope="module")
+def prices():
+    return get_prices(PRICE_FILE if PRICE_FILE.is_file() else None, WINDOW)
+
+
+def read_csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_steady_state_controller_costs_exactly_one(prices, tmp_path):
+    metrics, rows = evaluate("steady", prices)
+    assert metrics["hours"] == 72
+    assert metrics["economic_cost"] == pytest.approx(1.0, abs=1e-12)
+    assert metrics["violation_pct"] == 0 and metrics["avg_violation_size"] is None
+
+
+@pytest.mark.parametrize("kind", ["si", "shac"])
+def test_koopman_controllers_write_consistent_outputs(prices, tiny_si_model, tmp_path, kind):
+    path = tmp_path / "model.pt"
+    tiny_si_model.save(path, **({"algorithm": "shac"} if kind == "shac" else {}))
+    metrics, rows = evaluate(kind, prices, str(path))
+    write_outputs(tmp_path / "out", metrics, rows)
+    saved = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    recomputed = metrics_from_rows(read_csv(tmp_path / "out" / "trajectory.csv"))
+    for key, value in recomputed.items():
+        assert saved[key] == pytest.approx(value, rel=1e-12) if value is not None else saved[key] is None
+    assert (tmp_path / "out" / "trajectory.png").is_file()
+    assert saved["time_per_step_median_s"] > 0
+    # the states are a replay of the applied controls through the plant, from the steady state
+    table = read_csv(tmp_path / "out" / "trajectory.csv")
+    x = torch.tensor([C.X_SS], dtype=torch.float64)
+    for r in table:
+        u = torch.tensor([[float(r["rho"]), float(r["F"])]], dtype=torch.float64)
+        x = integrate(x, u)[:, -1]
+        assert np.allclose(x[0].numpy(), [float(r["c"]), float(r["T"])], rtol=1e-12, atol=1e-12)
+
+
+def test_bad_inputs_are_refused(prices, tiny_si_model, tmp_path):
+    with pytest.raises(FileNotFoundError, match="Koopman model not found"):
+        evaluate("si", prices, str(tmp_path / "missing.pt"))
+    torch.save({"kind": "shac_checkpoint"}, tmp_path / "ckpt.pt")
+    with pytest.raises(ValueError, match="not a Koopman model file"):
+        evaluate("si", prices, str(tmp_path / "ckpt.pt"))
+    tiny_si_model.save(tmp_path / "si.pt")
+    with pytest.raises(ValueError, match="not a SHAC controller"):
+        evaluate("shac", prices, str(tmp_path / "si.pt"))
+    if PRICE_FILE.is_file():  # (synthetic prices exist for any window)
+        with pytest.raises(SystemExit, match="evaluate: .*2030"):
+            main(["--controller", "steady", "--window", "2030-01-01..2030-01-02", "--prices", str(PRICE_FILE),
+                  "--out", str(tmp_path / "x")])

@@ -1,0 +1,165 @@
+"""Replay a controller on a price window with the Warp plant and report the paper's metrics (SPEC section 8).
+
+    python training/evaluate.py --controller {steady,si,shac} [--checkpoint PATH] [--prices PATH]
+                                [--window test] [--out DIR]
+
+Test episode: steady-state start, empty storage, the whole window as one episode, no exploration noise.
+Writes to --out (default runs/eval/<controller>_<window>/):
+  metrics.json    economic_cost (total electricity cost over that of steady-state production), violation_pct
+                  (share of control steps whose end state violates a bound of c, T or S), avg_violation_size
+                  (distance outside the bound over the variable's feasible range, averaged over the violations;
+                  null if none), hours, controller time per step (median and 95th percentile)
+  trajectory.csv  one row per hour: hour, utc_timestamp, price, rho, F (applied during the hour), c, T, S (at its end)
+  trajectory.png  price against coolant flow, the states with their bounds, the storage
+
+Controllers: steady (steady-state controls), si (a Koopman-SI model, default runs/sysid/default/model.pt) and
+shac (a run's selected.pt). The NMPC reference and PPO come with their issues.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+import torch
+
+from warp_cstr import CSTREnv, EnvConfig, constants as C
+from warp_cstr.config import from_dict
+from warp_cstr.prices import PriceDataError, PriceSeries
+
+from training.koopman import KoopmanModel
+from training.mpc import MPCConfig
+from training.mpc.policy import KoopmanMPC
+
+CONTROLLERS = ("steady", "si", "shac")
+DEFAULT_CHECKPOINTS = {"si": "runs/sysid/default/model.pt"}
+COLUMNS = ("hour", "utc_timestamp", "price", "rho", "F", "c", "T", "S")
+
+
+def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64):
+    """obs [1, 12] -> scaled action [1, 2]."""
+    if kind == "steady":
+        u_ss = C.scale_u(torch.tensor([C.U_SS], dtype=dtype))
+        return lambda obs: u_ss
+    path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
+    if path is None:
+        raise ValueError(f"--controller {kind} needs --checkpoint (e.g. runs/shac/<run>/selected.pt)")
+    model = KoopmanModel.load(path)  # refuses a missing file or a file of another kind, naming it
+    algorithm = model.extra.get("algorithm")
+    if kind == "shac" and algorithm != "shac":
+        raise ValueError(f"{path} is not a SHAC controller (algorithm {algorithm!r}); use a run's selected.pt")
+    mpc = model.extra.get("mpc")
+    policy = KoopmanMPC(model.to(dtype=dtype), from_dict(MPCConfig, mpc) if mpc else None)
+    with torch.no_grad():
+        return lambda obs: policy(obs)[0]
+
+
+def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None):
+    """Run the controller over the whole window; returns (metrics, trajectory rows)."""
+    env = CSTREnv(1, prices, env_config or EnvConfig(), mode="test")
+    controller = make_controller(kind, checkpoint, env.dtype)
+    obs = env.observation()
+    rows, seconds = [], []
+    cost = ss_cost = 0.0
+    for hour in range(env.episode_length):
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            action = controller(obs)
+        seconds.append(time.perf_counter() - t0)
+        obs, _, _, info = env.step(action)
+        end = info["terminal_obs"][0]
+        x = C.unscale_x(end[:2])
+        rows.append({"hour": hour, "utc_timestamp": str(prices.timestamps[hour]) + ":00Z",
+                     "price": float(info["price"][0]), "rho": float(info["u"][0, 0]), "F": float(info["u"][0, 1]),
+                     "c": float(x[0]), "T": float(x[1]), "S": float(end[2])})
+        cost += float(info["cost"][0])
+        ss_cost += float(info["steady_state_cost"][0])
+    metrics = metrics_from_rows(rows)
+    metrics.update({"controller": kind, "checkpoint": checkpoint, "prices": prices.source,
+                    "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
+                    "time_per_step_p95_s": float(np.percentile(seconds, 95))})
+    return metrics, rows
+
+
+def metrics_from_rows(rows: list[dict]) -> dict:
+    """The SPEC 8 metrics from a trajectory (so that metrics.json can be recomputed from trajectory.csv)."""
+    a = {k: np.array([float(r[k]) for r in rows]) for k in ("price", "F", "c", "T", "S")}
+    cost = (a["price"] * a["F"] * C.DT_CTRL).sum()
+    ss_cost = (a["price"] * C.F_ss * C.DT_CTRL).sum()
+    lb = np.array(C.X_LB + (C.S_LB,))
+    ub = np.array(C.X_UB + (C.S_UB,))
+    v = np.stack([a["c"], a["T"], a["S"]], 1)
+    distance = (np.maximum(lb - v, 0) + np.maximum(v - ub, 0)) / (ub - lb)
+    violated = distance > 0
+    return {"economic_cost": float(cost / ss_cost), "violation_pct": float(100 * violated.any(1).mean()),
+            "avg_violation_size": float(distance[violated].mean()) if violated.any() else None,
+            "hours": len(rows)}
+
+
+def write_outputs(out: pathlib.Path, metrics: dict, rows: list[dict]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    with open(out / "trajectory.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    plot(out / "trajectory.png", rows, metrics)
+
+
+def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    h = np.array([r["hour"] for r in rows])
+    get = lambda k: np.array([r[k] for r in rows])  # noqa: E731
+    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+    ax = axes[0]
+    ax.plot(h, get("price"), color="C3", lw=0.8)
+    ax.set_ylabel("price [EUR/MWh]")
+    ax2 = ax.twinx()
+    ax2.step(h, get("F"), where="post", color="C0", lw=0.8)
+    ax2.set_ylabel("coolant flow F")
+    for ax, key, lo, hi in ((axes[1], "c", C.X_LB[0], C.X_UB[0]), (axes[2], "T", C.X_LB[1], C.X_UB[1]),
+                            (axes[3], "S", C.S_LB, C.S_UB)):
+        ax.plot(h, get(key), lw=0.8)
+        ax.axhline(lo, color="k", ls="--", lw=0.6)
+        ax.axhline(hi, color="k", ls="--", lw=0.6)
+        ax.set_ylabel(key)
+    axes[-1].set_xlabel("hour of the window")
+    fig.suptitle(f"{metrics['controller']}: economic cost {metrics['economic_cost']:.3f}, "
+                 f"violations {metrics['violation_pct']:.1f} %")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv=None) -> None:
+    from training.shac import resolve_prices
+
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--controller", choices=CONTROLLERS, required=True)
+    p.add_argument("--checkpoint", default=None)
+    p.add_argument("--prices", default="auto", help="price CSV (default: the shared data file, else synthetic)")
+    p.add_argument("--window", default="test", help='"test", "train" or "START..END"')
+    p.add_argument("--out", type=pathlib.Path, default=None)
+    a = p.parse_args(argv)
+    try:
+        prices = resolve_prices(a.prices, a.window)
+        metrics, rows = evaluate(a.controller, prices, a.checkpoint)
+    except (FileNotFoundError, ValueError, PriceDataError) as e:
+        sys.exit(f"evaluate: {e}")
+    out = a.out or pathlib.Path("runs/eval") / f"{a.controller}_{a.window.replace('..', '_')}"
+    write_outputs(out, metrics, rows)
+    size = f"{metrics['avg_violation_size']:.2e}" if metrics["avg_violation_size"] is not None else "-"
+    print(f"{a.controller}: {metrics['hours']} h, economic cost {metrics['economic_cost']:.4f}, violations "
+          f"{metrics['violation_pct']:.2f} % (avg size {size}), {1e3 * metrics['time_per_step_median_s']:.1f} ms "
+          f"per step (p95 {1e3 * metrics['time_per_step_p95_s']:.1f}); wrote {out}")
+
+
+if __name__ == "__main__":
+    main()
