@@ -10,7 +10,7 @@ Writes to --out (default runs/eval/<controller>_<window>/):
                   (distance outside the bound over the variable's feasible range, averaged over the violations;
                   null if none), hours, controller time per step (median and 95th percentile)
   trajectory.csv  one row per hour: hour, utc_timestamp, price, rho, F (applied during the hour), c, T, S (at its end)
-  trajectory.png  price against coolant flow, the states with their bounds, the storage
+  trajectory.png  price against coolant flow, the states with their bounds, the storage (first two weeks)
 
 Controllers: steady (steady-state controls), si (a Koopman-SI model, default runs/sysid/default/model.pt) and
 shac (a run's selected.pt). The NMPC reference and PPO come with their issues.
@@ -110,7 +110,11 @@ def write_outputs(out: pathlib.Path, metrics: dict, rows: list[dict]) -> None:
     plot(out / "trajectory.png", rows, metrics)
 
 
+PLOT_HOURS = 336  # the figure shows the first two weeks (the whole half-year is unreadable at this size)
+
+
 def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
+    rows = rows[:PLOT_HOURS]
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -130,7 +134,7 @@ def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
         ax.axhline(lo, color="k", ls="--", lw=0.6)
         ax.axhline(hi, color="k", ls="--", lw=0.6)
         ax.set_ylabel(key)
-    axes[-1].set_xlabel("hour of the window")
+    axes[-1].set_xlabel(f"hour of the window (the first {len(rows)} h)")
     fig.suptitle(f"{metrics['controller']}: economic cost {metrics['economic_cost']:.3f}, "
                  f"violations {metrics['violation_pct']:.1f} %")
     fig.tight_layout()
