@@ -69,3 +69,18 @@ def test_bad_inputs_are_refused(prices, tiny_si_model, tmp_path):
         with pytest.raises(SystemExit, match="evaluate: .*2030"):
             main(["--controller", "steady", "--window", "2030-01-01..2030-01-02", "--prices", str(PRICE_FILE),
                   "--out", str(tmp_path / "x")])
+
+
+def test_report_groups_runs_by_controller(tmp_path):
+    from training.report import main as report_main
+
+    for name, kind, cost, viol in (("a", "shac", 0.90, 1.0), ("b", "shac", 0.92, 3.0), ("c", "steady", 1.0, 0.0),
+                                   ("d", "si", 0.5, 9.0)):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.json").write_text(json.dumps(
+            {"controller": kind, "economic_cost": cost, "violation_pct": viol, "avg_violation_size": None,
+             "time_per_step_median_s": 0.001, "window_start": "2018-03-26T00" if name != "d" else "2018-04-02T00"}))
+    report_main(["--runs", str(tmp_path)])
+    text = (tmp_path / "table1.md").read_text()
+    assert "| Koopman-SHAC | 2 | 0.910 +- 0.010 | 2.00 +- 1.00 | - |" in text
+    assert "steady state | 1 | 1.000" in text and "Koopman-SI" not in text  # another window
