@@ -24,7 +24,6 @@ import dataclasses
 import datetime
 import json
 import math
-import os
 import pathlib
 import sys
 import time
@@ -34,7 +33,7 @@ import torch
 import yaml
 
 from warp_cstr import CSTREnv, EnvConfig, constants as C
-from warp_cstr.config import ConfigError, from_dict, load_config, to_dict
+from warp_cstr.config import ConfigError, load_config, to_dict
 from warp_cstr.prices import default_price_file, get_prices
 
 from training.checkpoint import atomic_save, load_kind
@@ -194,18 +193,16 @@ class SHAC:
             rew_acc = rew_acc + discount * reward
             discount = discount * cfg.gamma
             ended = bool(done[0])  # lockstep: every environment ends its episode at the same step
-            if ended or i == h - 1:
-                last_obs = info["terminal_obs"] if ended else obs
-                value = self.target_critic(last_obs)
-                if ended and cfg.terminal_value == "zero":
-                    value = torch.zeros_like(value)
+            closes = ended or i == h - 1  # the discounted sum closes with V' of the state reached
+            with torch.set_grad_enabled(closes and torch.is_grad_enabled()):
+                value = self.target_critic(info["terminal_obs"])  # == obs unless the episode ended
+            if ended and cfg.terminal_value == "zero":
+                value = torch.zeros_like(value)
+            if closes:
                 actor_loss = actor_loss - (rew_acc + discount * value).sum()
                 rew_acc = torch.zeros_like(rew_acc)
                 discount = torch.ones_like(discount)
-            with torch.no_grad():
-                next_value = self.target_critic(info["terminal_obs"])
-                if ended and cfg.terminal_value == "zero":
-                    next_value = torch.zeros_like(next_value)
+            next_value = value.detach()
             keep["rewards"].append(reward.detach())
             keep["dones"].append(done)
             keep["next_values"].append(next_value)
