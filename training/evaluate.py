@@ -28,12 +28,10 @@ import numpy as np
 import torch
 
 from warp_cstr import CSTREnv, EnvConfig, constants as C
-from warp_cstr.config import from_dict
 from warp_cstr.prices import PriceDataError, PriceSeries
 
-from training.koopman import KoopmanModel
-from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
+from training.rollout import load_controller
 
 CONTROLLERS = ("steady", "si", "shac")
 DEFAULT_CHECKPOINTS = {"si": "runs/sysid/default/model.pt"}
@@ -48,12 +46,11 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64):
     path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
     if path is None:
         raise ValueError(f"--controller {kind} needs --checkpoint (e.g. runs/shac/<run>/selected.pt)")
-    model = KoopmanModel.load(path)  # refuses a missing file or a file of another kind, naming it
+    model, mpc = load_controller(path)  # refuses a missing file or a file of another kind, naming it
     algorithm = model.extra.get("algorithm")
     if kind == "shac" and algorithm != "shac":
         raise ValueError(f"{path} is not a SHAC controller (algorithm {algorithm!r}); use a run's selected.pt")
-    mpc = model.extra.get("mpc")
-    policy = KoopmanMPC(model.to(dtype=dtype), from_dict(MPCConfig, mpc) if mpc else None)
+    policy = KoopmanMPC(model.to(dtype=dtype), mpc)
     with torch.no_grad():
         return lambda obs: policy(obs)[0]
 

@@ -55,13 +55,19 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
             "num_envs": num_envs, "hours": hours, "seed": seed, **{f"solver_{k}": v for k, v in policy.stats.items()}}
 
 
-def evaluate_file(path, prices: PriceSeries, env_config=None, **kw) -> dict:
-    """evaluate_policy for a saved Koopman model, with the MPC settings stored beside it (if any)."""
+def load_controller(path) -> tuple[KoopmanModel, Optional[MPCConfig]]:
+    """A saved Koopman model and the MPC settings stored beside it (None: the defaults)."""
     from warp_cstr.config import from_dict
 
     model = KoopmanModel.load(path)
     mpc = model.extra.get("mpc")
-    return evaluate_policy(model, prices, env_config, from_dict(MPCConfig, mpc) if mpc else None, **kw)
+    return model, from_dict(MPCConfig, mpc) if mpc else None
+
+
+def evaluate_file(path, prices: PriceSeries, env_config=None, **kw) -> dict:
+    """evaluate_policy for a saved Koopman model, with its stored MPC settings."""
+    model, mpc = load_controller(path)
+    return evaluate_policy(model, prices, env_config, mpc, **kw)
 
 
 def main(argv=None) -> None:
