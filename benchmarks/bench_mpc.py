@@ -1,6 +1,7 @@
 """Forward and forward+backward time of the Koopman-eNMPC QP layer per backend, side by side in one run.
 
     python benchmarks/bench_mpc.py [--batches 1 64 512] [--backends ipm ipm-eager qpth cvxpylayers] [--device cpu]
+    python benchmarks/bench_mpc.py --device cuda --batches 1 64 512 4096 --backends ipm ipm-graphs ipm-eager
 
 Instances: a Koopman model (runs/sysid/default/model.pt if present, else a seeded untrained one), states within
 1.3 times the bounds, storage uniform in [0, 6], prices uniform in [20, 60]. The loss of the backward pass is the
@@ -31,6 +32,10 @@ def instances(n, device, seed=0):
     return torch.cat([x, S0, prices], 1).to(device)
 
 
+VARIANTS = {"ipm-eager": MPCConfig(backend="ipm", compile=False),
+            "ipm-graphs": MPCConfig(backend="ipm", cuda_graphs=True)}
+
+
 def timed(fn, device, reps):
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     fn()
@@ -46,7 +51,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
     p.add_argument("--backends", nargs="+", default=["ipm", "ipm-eager", "qpth", "cvxpylayers"],
-                   help="ipm-eager: the default IPM without torch.compile")
+                   help="ipm-eager: the default IPM without torch.compile; ipm-graphs: with mpc.cuda_graphs (CUDA)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--model", default="runs/sysid/default/model.pt")
     p.add_argument("--json", default=None)
@@ -62,7 +67,7 @@ def main() -> None:
         obs = instances(n, device)
         results = {}
         for backend in a.backends:
-            cfg = MPCConfig(backend="ipm", compile=False) if backend == "ipm-eager" else MPCConfig(backend=backend)
+            cfg = VARIANTS[backend] if backend in VARIANTS else MPCConfig(backend=backend)
             pol = KoopmanMPC(model, cfg)
             reps = 5 if backend.startswith("ipm") else 1
             with torch.no_grad():

@@ -16,9 +16,9 @@ from training.mpc.policy import KoopmanMPC
 from bench_mpc import instances
 
 
-def first_moves_and_grads(model, obs, compile_):
+def first_moves_and_grads(model, obs, compile_, graphs=False):
     obs = obs.clone().requires_grad_()
-    u, info = KoopmanMPC(model, MPCConfig(compile=compile_))(obs)
+    u, info = KoopmanMPC(model, MPCConfig(compile=compile_, cuda_graphs=graphs))(obs)
     (g,) = torch.autograd.grad(u.sum(), obs)
     return u.detach().cpu(), g.cpu(), info
 
@@ -34,10 +34,10 @@ def main() -> None:
     obs = instances(a.batch, torch.device("cpu"))
     u_ref, g_ref, _ = first_moves_and_grads(model, obs, False)
     dev = torch.device(a.device)
-    for compile_ in (False, True):
-        u, g, info = first_moves_and_grads(model.to(dev), obs.to(dev), compile_)
+    for compile_, graphs in ((False, False), (True, False), (True, True)):
+        u, g, info = first_moves_and_grads(model.to(dev), obs.to(dev), compile_, graphs and dev.type == "cuda")
         model.to("cpu")
-        print(f"{a.device} compile={compile_}: converged {float(info['converged'].float().mean()):.3f}, "
+        print(f"{a.device} compile={compile_} cuda_graphs={graphs}: converged {float(info['converged'].float().mean()):.3f}, "
               f"max |u - u_cpu| {float((u - u_ref).abs().max()):.2e}, "
               f"max |grad - grad_cpu| {float((g - g_ref).abs().max()):.2e} (grad scale {float(g_ref.abs().max()):.2e})")
 

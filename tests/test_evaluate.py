@@ -35,11 +35,16 @@ def test_steady_state_controller_costs_exactly_one(prices, tmp_path):
     assert metrics["violation_pct"] == 0 and metrics["avg_violation_size"] is None
 
 
-@pytest.mark.parametrize("kind", ["si", "shac"])
-def test_koopman_controllers_write_consistent_outputs(prices, tiny_si_model, tmp_path, kind):
-    path = tmp_path / "model.pt"
-    tiny_si_model.save(path, **({"algorithm": "shac"} if kind == "shac" else {}))
-    metrics, rows = evaluate(kind, prices, str(path))
+@pytest.mark.parametrize("kind", ["si", "shac", "ppo", "nmpc"])
+def test_controllers_write_consistent_outputs(prices, tiny_si_model, tmp_path, kind):
+    path = None
+    if kind != "nmpc":
+        path = str(tmp_path / "model.pt")
+        tiny_si_model.save(path, **({"algorithm": kind} if kind in ("shac", "ppo") else {}))
+    metrics, rows = evaluate(kind, prices, path)
+    if kind == "nmpc":  # the true-model reference saves money and solves every step
+        assert metrics["nmpc_failures"] == 0 and metrics["nmpc_solves"] == 72
+        assert metrics["economic_cost"] < 0.95
     write_outputs(tmp_path / "out", metrics, rows)
     saved = json.loads((tmp_path / "out" / "metrics.json").read_text())
     recomputed = metrics_from_rows(read_csv(tmp_path / "out" / "trajectory.csv"))
@@ -65,6 +70,10 @@ def test_bad_inputs_are_refused(prices, tiny_si_model, tmp_path):
     tiny_si_model.save(tmp_path / "si.pt")
     with pytest.raises(ValueError, match="not a SHAC controller"):
         evaluate("shac", prices, str(tmp_path / "si.pt"))
+    with pytest.raises(ValueError, match="not a PPO controller"):
+        evaluate("ppo", prices, str(tmp_path / "si.pt"))
+    with pytest.raises(ValueError, match="takes no --checkpoint"):
+        evaluate("nmpc", prices, str(tmp_path / "si.pt"))
     if PRICE_FILE.is_file():  # (synthetic prices exist for any window)
         with pytest.raises(SystemExit, match="evaluate: .*2030"):
             main(["--controller", "steady", "--window", "2030-01-01..2030-01-02", "--prices", str(PRICE_FILE),

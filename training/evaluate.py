@@ -1,6 +1,6 @@
 """Replay a controller on a price window with the Warp plant and report the paper's metrics (SPEC section 8).
 
-    python training/evaluate.py --controller {steady,si,shac} [--checkpoint PATH] [--prices PATH]
+    python training/evaluate.py --controller {steady,si,shac,ppo,nmpc} [--checkpoint PATH] [--prices PATH]
                                 [--window test] [--out DIR]
 
 Test episode: steady-state start, empty storage, the whole window as one episode, no exploration noise.
@@ -12,8 +12,9 @@ Writes to --out (default runs/eval/<controller>_<window>/):
   trajectory.csv  one row per hour: hour, utc_timestamp, price, rho, F (applied during the hour), c, T, S (at its end)
   trajectory.png  price against coolant flow, the states with their bounds, the storage (first two weeks)
 
-Controllers: steady (steady-state controls), si (a Koopman-SI model, default runs/sysid/default/model.pt) and
-shac (a run's selected.pt). The NMPC reference and PPO come with their issues.
+Controllers: steady (steady-state controls), si (a Koopman-SI model, default runs/sysid/default/model.pt), shac and
+ppo (a run's selected.pt), nmpc (economic NMPC with the mechanistic model, CasADi and IPOPT: training/nmpc.py; it
+also reports its IPOPT iterations and failures).
 """
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ from warp_cstr.prices import PriceDataError, PriceSeries
 from training.mpc.policy import KoopmanMPC
 from training.rollout import load_controller
 
-CONTROLLERS = ("steady", "si", "shac")
+CONTROLLERS = ("steady", "si", "shac", "ppo", "nmpc")
 DEFAULT_CHECKPOINTS = {"si": "runs/sysid/default/model.pt"}
 COLUMNS = ("hour", "utc_timestamp", "price", "rho", "F", "c", "T", "S")
 
@@ -43,13 +44,19 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64):
     if kind == "steady":
         u_ss = C.scale_u(torch.tensor([C.U_SS], dtype=dtype))
         return lambda obs: u_ss
+    if kind == "nmpc":
+        if checkpoint is not None:
+            raise ValueError("--controller nmpc uses the mechanistic model and takes no --checkpoint")
+        from training.nmpc import NMPC
+        return NMPC()
     path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
     if path is None:
         raise ValueError(f"--controller {kind} needs --checkpoint (e.g. runs/shac/<run>/selected.pt)")
     model, mpc = load_controller(path)  # refuses a missing file or a file of another kind, naming it
     algorithm = model.extra.get("algorithm")
-    if kind == "shac" and algorithm != "shac":
-        raise ValueError(f"{path} is not a SHAC controller (algorithm {algorithm!r}); use a run's selected.pt")
+    if kind in ("shac", "ppo") and algorithm != kind:
+        raise ValueError(f"{path} is not a {kind.upper()} controller (algorithm {algorithm!r}); use a "
+                         f"runs/{kind}/<run>/selected.pt")
     policy = KoopmanMPC(model.to(dtype=dtype), mpc)
     with torch.no_grad():
         return lambda obs: policy(obs)[0]
@@ -79,6 +86,8 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
     metrics.update({"controller": kind, "checkpoint": checkpoint, "prices": prices.source,
                     "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
                     "time_per_step_p95_s": float(np.percentile(seconds, 95))})
+    if hasattr(controller, "statistics"):
+        metrics.update(controller.statistics())
     return metrics, rows
 
 

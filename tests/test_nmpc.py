@@ -1,0 +1,66 @@
+"""The NMPC reference (training/nmpc.py): its prediction model is the Warp plant, and its solution is optimal
+and consistent with the soft bounds."""
+import numpy as np
+import pytest
+import torch
+
+from warp_cstr import constants as C, integrate
+
+from training.nmpc import N_X, N_Y, NMPC, NMPCConfig, _quarter_hour_model
+from training.mpc.problem import N_TRANSITIONS, N_V, hour_of
+
+
+def test_prediction_model_is_the_plant():
+    f = _quarter_hour_model(NMPCConfig().substeps)
+    g = torch.Generator().manual_seed(0)
+    for _ in range(5):
+        x = C.unscale_x(1.3 * (2 * torch.rand(1, 2, generator=g, dtype=torch.float64) - 1))
+        u = C.unscale_u(2 * torch.rand(1, 2, generator=g, dtype=torch.float64) - 1)
+        reference = integrate(x, u)[0].numpy()
+        xs, us = C.scale_x(x[0].numpy()), C.scale_u(u[0].numpy())
+        for q in range(C.N_QUARTERS):
+            xs = np.asarray(f(xs, us)).ravel()
+            assert np.allclose(C.unscale_x(xs), reference[q], rtol=1e-13, atol=1e-14)
+
+
+def solve_plan(ctl, obs):
+    u0 = ctl(torch.as_tensor(obs, dtype=torch.float64)[None])
+    return u0, ctl._prev
+
+
+def test_plan_is_consistent_and_cheap_hours_get_the_coolant():
+    ctl = NMPC()
+    prices = np.array([60, 60, 60, 10, 10, 60, 60, 60, 60.0])
+    obs = np.r_[0.0, 0.0, 3.0, prices]
+    u0, x = solve_plan(ctl, obs)
+    assert ctl.failures == 0
+    v = x[:N_V].reshape(-1, 2)
+    X = x[N_V:N_V + N_X * N_TRANSITIONS].reshape(-1, 2)
+    s = x[N_V + N_X * N_TRANSITIONS:]
+    assert u0.shape == (1, 2) and np.allclose(u0[0].numpy(), v[0])
+    # the planned states are the model's prediction of the planned moves
+    f = _quarter_hour_model(NMPCConfig().substeps)
+    xs = obs[:2]
+    for k in range(N_TRANSITIONS):
+        xs = np.asarray(f(xs, v[hour_of(k)])).ravel()
+        assert np.allclose(xs, X[k], atol=1e-7)
+    # slacks cover exactly the bound violations of the plan (within the solver tolerance)
+    S = obs[2] + np.cumsum([0.05 * v[hour_of(k), 0] for k in range(N_TRANSITIONS)])
+    lower = np.r_[-np.ones(2 * N_TRANSITIONS), np.zeros(N_TRANSITIONS)]
+    lower[-1] = 1.0
+    upper = np.r_[np.ones(2 * N_TRANSITIONS), np.full(N_TRANSITIONS, 6.0)]
+    y = np.r_[X.ravel(), S]
+    assert s.shape == (N_Y,)
+    assert np.allclose(s, np.maximum(np.maximum(y - upper, lower - y), 0), atol=1e-6)
+    # more coolant in the cheap hours than in the dear ones
+    assert v[3:5, 1].mean() > v[[0, 1, 2, 5, 6, 7], 1].mean() + 0.1
+
+
+def test_bad_observation_is_refused():
+    ctl = NMPC()
+    with pytest.raises(ValueError, match="shape"):
+        ctl(torch.zeros(2, 12, dtype=torch.float64))
+    obs = torch.zeros(1, 12, dtype=torch.float64)
+    obs[0, 4] = float("nan")
+    with pytest.raises(ValueError, match="finite"):
+        ctl(obs)
