@@ -80,6 +80,11 @@ def main() -> None:
                 return u, info
 
             t_fb, _ = timed(fwd_bwd, device, reps)
+            if backend == "ipm-graphs":
+                from training.mpc import ipm
+                failed = sum(g is False for g in ipm._GRAPHS.values())
+                if failed or not ipm._GRAPHS:
+                    print(f"  ipm-graphs: {failed} of {len(ipm._GRAPHS)} step signatures ran uncaptured")
             it = info["iterations"]
             results[backend] = {"batch": n, "backend": backend, "fwd_s": t_fwd, "fwd_bwd_s": t_fb,
                                 "converged": float(info["converged"].float().mean()),

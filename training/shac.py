@@ -383,7 +383,7 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, resume: bool = False, log=prin
             it = trainer.iteration
             if stats["avg_reward"] > trainer.best_reward:  # the parameters that produced this window
                 trainer.best_reward = stats["avg_reward"]
-                save_selected(run_dir, trainer.model, params_before, cfg, it - 1, stats)
+                save_selected(run_dir, trainer.model, params_before, "shac", cfg, it - 1, stats)
             log_scalars(writer, stats, it)
             log(progress_line(it, cfg.iterations, stats, trainer.best_reward))
             if it % cfg.checkpoint_every == 0 or it == cfg.iterations:
@@ -395,10 +395,12 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, resume: bool = False, log=prin
     return trainer
 
 
-def save_selected(run_dir, model: KoopmanModel, state: dict, cfg: SHACConfig, iteration: int, stats: dict) -> None:
+def save_selected(run_dir, model: KoopmanModel, state: dict, algorithm: str, cfg, iteration: int, stats: dict) -> None:
+    """The run's controller: `model` with the parameters `state`, its MPC settings (cfg.mpc) and where it came
+    from, as selected.pt (what training/evaluate.py reads) and selected.json."""
     selected = copy.deepcopy(model)
     selected.load_state_dict(state)
-    info = {"algorithm": "shac", "iteration": iteration, "avg_reward": stats["avg_reward"],
+    info = {"algorithm": algorithm, "iteration": iteration, "avg_reward": stats["avg_reward"],
             "violation_rate": stats["violation_rate"], "mpc": to_dict(cfg.mpc), "seed": cfg.seed}
     selected.save(run_dir / "selected.pt", **info)
     (run_dir / "selected.json").write_text(json.dumps(info, indent=2))
