@@ -1,0 +1,36 @@
+"""training/grad_analysis.py: the similarity measure on constructed vectors, and a tiny end-to-end analysis."""
+import json
+import math
+
+import pytest
+import torch
+
+from training.grad_analysis import pairwise_cosine, run
+
+
+def test_pairwise_cosine_on_constructed_vectors():
+    G = torch.tensor([[1.0, 0.0], [0.0, 1.0], [1.0, 1.0]], dtype=torch.float64)
+    cos = pairwise_cosine(G)
+    assert torch.allclose(cos, torch.tensor([0.0, 1 / math.sqrt(2), 1 / math.sqrt(2)], dtype=torch.float64))
+    assert float(cos.mean()) == pytest.approx(math.sqrt(2) / 3)
+    assert float(pairwise_cosine(torch.tensor([[2.0, 0.0], [-1.0, 0.0]])).mean()) == pytest.approx(-1.0)
+    assert float(pairwise_cosine(torch.tensor([[1.0, 2.0, 3.0]] * 4)).mean()) == pytest.approx(1.0)
+    with pytest.raises(ValueError, match="zero"):
+        pairwise_cosine(torch.tensor([[1.0, 0.0], [0.0, 0.0]]))
+    with pytest.raises(ValueError, match="at least two"):
+        pairwise_cosine(torch.ones(1, 3))
+
+
+def test_tiny_analysis_gives_similarities_in_range(tiny_si_model, tmp_path):
+    path = tmp_path / "si.pt"
+    tiny_si_model.save(path)
+    common = ["num_envs=4", "prices=null", "env.episode_length=6"]
+    overrides = {"shac": common + ["horizon=4", "critic_iterations=2", "critic_minibatches=2"],
+                 "ppo": common + ["rollout_steps=16", "batch_size=8"]}
+    results = run(str(path), 3, 1, overrides, ["shac", "ppo"], tmp_path / "out", log=lambda *_: None)
+    for algo in ("shac", "ppo"):
+        r = results[algo]
+        assert r["num_gradients"] == 3 and len(r["pairwise"]) == 3
+        assert all(-1 <= c <= 1 for c in r["pairwise"]) and r["grad_norm_mean"] > 0
+    saved = json.loads((tmp_path / "out" / "grad_analysis.json").read_text())
+    assert set(saved["results"]) == {"shac", "ppo"} and (tmp_path / "out" / "grad_analysis.png").is_file()

@@ -1,0 +1,199 @@
+"""Policy-gradient analysis (SPEC section 7, the paper's argument for SHAC): with the policy fixed at the
+Koopman-SI model, fit each algorithm's critic to it, record `num_gradients` policy gradients per algorithm and
+report how well their directions agree (average pairwise cosine similarity; the paper: PPO 0.22, SHAC 0.94).
+
+    python training/grad_analysis.py [--num-gradients 100] [--fit-iterations 50] [--num-envs 64] [--seed 0]
+                                     [--model runs/sysid/default/model.pt] [--out runs/grad_analysis]
+
+Each gradient is with respect to the Koopman model's parameters (encoder, A, B, C) and uses as many transitions
+for both algorithms (num_envs x horizon = rollout_steps = 2048 by default):
+  SHAC: the actor-loss gradient of one window, -(sum_i gamma^i r_i + gamma^h V'(s_h)) / (h N), back through the
+        MPC layer and the Warp plant (training/shac.py's rollout);
+  PPO:  the gradient of SB3's clipped surrogate over one rollout at the rollout's own parameters (ratio 1):
+        -mean(A_hat grad log pi), with GAE advantages from the fitted critic, normalised over the rollout.
+The critics are fitted with the policy fixed: `fit_iterations` windows (rollouts) first, and one more fit after
+every recorded gradient. Writes grad_analysis.json and a histogram of the pairwise similarities.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import time
+
+import numpy as np
+import torch
+
+from warp_cstr.config import load_config
+
+from training.koopman import KoopmanModel
+
+PAPER = {"ppo": 0.22, "shac": 0.94}
+
+
+def pairwise_cosine(G: torch.Tensor) -> torch.Tensor:
+    """G [n, P] -> the n (n - 1) / 2 cosine similarities of distinct pairs of rows."""
+    if G.ndim != 2 or G.shape[0] < 2:
+        raise ValueError(f"need at least two gradients as rows of a matrix, got shape {list(G.shape)}")
+    norms = torch.linalg.vector_norm(G, dim=1, keepdim=True)
+    if (norms == 0).any():
+        raise ValueError("a gradient is zero: its direction is undefined")
+    U = G / norms
+    i, j = torch.triu_indices(G.shape[0], G.shape[0], offset=1)
+    return ((U @ U.T)[i, j]).clamp(-1.0, 1.0)
+
+
+def _flat_grad(loss: torch.Tensor, params) -> torch.Tensor:
+    return torch.cat([g.reshape(-1) for g in torch.autograd.grad(loss, params)])
+
+
+def shac_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: list[str], log=print) -> torch.Tensor:
+    from training.shac import SHAC, SHACConfig
+
+    cfg = load_config(SHACConfig, None, overrides)
+    trainer = SHAC(cfg, model, log)
+    timers = dict.fromkeys(("qp_forward", "simulation", "backward", "critic"), 0.0)
+    for i in range(fit_iterations):
+        with torch.no_grad():
+            _, w = trainer.rollout(timers)
+        stats = trainer.update_critic(w, timers)
+        if (i + 1) % 10 == 0:
+            log(f"shac: critic fit {i + 1}/{fit_iterations}, loss {stats['critic_loss']:.3e}")
+    params = list(trainer.model.parameters())
+    grads = []
+    for i in range(n):
+        actor_loss, w = trainer.rollout(timers)
+        grads.append(_flat_grad(actor_loss, params))
+        trainer.update_critic(w, timers)
+        if (i + 1) % 10 == 0:
+            log(f"shac: gradient {i + 1}/{n}")
+    return torch.stack(grads)
+
+
+def ppo_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: list[str], log=print,
+                  critic_epochs: int = 10) -> torch.Tensor:
+    from training.ppo import PPOConfig, PPOTrainer
+
+    cfg = load_config(PPOConfig, None, overrides)
+    trainer = PPOTrainer(cfg, model, pathlib.Path(cfg.out_dir), log)  # (writes nothing: no run, no callback)
+    algo, policy = trainer.algo, trainer.policy
+    _, callback = algo._setup_learn(cfg.total_timesteps, callback=None)
+    buf = algo.rollout_buffer
+    critic_opt = torch.optim.Adam(policy.value_net.parameters(), lr=cfg.critic_lr or cfg.learning_rate)
+
+    def collect():
+        algo.collect_rollouts(algo.env, callback, buf, n_rollout_steps=algo.n_steps)
+        obs = torch.as_tensor(buf.observations.reshape(-1, buf.observations.shape[-1]), dtype=torch.float64)
+        return obs
+
+    def fit_critic(obs):
+        policy.value_net.obs_rms.update(obs)
+        returns = torch.as_tensor(buf.returns.reshape(-1), dtype=torch.float64)
+        g = torch.Generator().manual_seed(len(obs))
+        for _ in range(critic_epochs):
+            perm = torch.randperm(len(obs), generator=g)
+            for b in range(0, len(obs), cfg.batch_size):
+                idx = perm[b:b + cfg.batch_size]
+                loss = ((policy.value_net(obs[idx]) - returns[idx]) ** 2).mean()
+                critic_opt.zero_grad(set_to_none=True)
+                loss.backward()
+                critic_opt.step()
+        return float(loss.detach())
+
+    for i in range(fit_iterations):
+        loss = fit_critic(collect())
+        if (i + 1) % 10 == 0:
+            log(f"ppo: critic fit {i + 1}/{fit_iterations}, loss {loss:.3e}")
+    params = list(policy.koopman.parameters())
+    grads = []
+    for i in range(n):
+        obs = collect()
+        actions = torch.as_tensor(buf.actions.reshape(-1, 2), dtype=torch.float64)
+        adv = torch.as_tensor(buf.advantages.reshape(-1), dtype=torch.float64)
+        adv = (adv - adv.mean()) / (adv.std() + 1e-8)
+        g = torch.zeros(sum(p.numel() for p in params), dtype=torch.float64)
+        for b in range(0, len(obs), cfg.batch_size):  # in minibatches (memory); the sum is the full gradient
+            sl = slice(b, b + cfg.batch_size)
+            _, log_prob, _ = policy.evaluate_actions(obs[sl], actions[sl])
+            # at the rollout's own parameters the ratio is 1 and unclipped: -mean(A ratio) has the gradient
+            # -mean(A grad log pi)
+            ratio = torch.exp(log_prob - log_prob.detach())
+            g += _flat_grad(-(adv[sl] * ratio).sum() / len(obs), params)
+        grads.append(g)
+        fit_critic(obs)
+        if (i + 1) % 10 == 0:
+            log(f"ppo: gradient {i + 1}/{n}")
+    return torch.stack(grads)
+
+
+def summarise(G: torch.Tensor) -> dict:
+    cos = pairwise_cosine(G)
+    return {"mean_pairwise_cosine": float(cos.mean()), "std_pairwise_cosine": float(cos.std()),
+            "num_gradients": G.shape[0], "grad_norm_mean": float(torch.linalg.vector_norm(G, dim=1).mean()),
+            "cosine_of_mean_direction": float(torch.nn.functional.cosine_similarity(G, G.mean(0, keepdim=True)).mean()),
+            "pairwise": cos.tolist()}
+
+
+def plot(path: pathlib.Path, results: dict) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.5))
+    for algo, r in results.items():
+        ax.hist(r["pairwise"], bins=50, range=(-1, 1), alpha=0.6,
+                label=f"{algo.upper()}: mean {r['mean_pairwise_cosine']:.2f} (paper {PAPER[algo]})")
+    ax.set_xlabel("pairwise cosine similarity of policy gradients")
+    ax.set_ylabel("pairs")
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def run(model_path: str, num_gradients: int, fit_iterations: int, overrides: dict[str, list[str]], algorithms,
+        out: pathlib.Path, log=print) -> dict:
+    """Record and summarise the gradients of each algorithm; `overrides` holds config overrides per algorithm."""
+    results = {}
+    for algo in algorithms:
+        t0 = time.perf_counter()
+        model = KoopmanModel.load(model_path)  # the fixed policy (never updated)
+        fn = shac_gradients if algo == "shac" else ppo_gradients
+        G = fn(model, num_gradients, fit_iterations, overrides.get(algo, []), log)
+        results[algo] = summarise(G)
+        results[algo]["seconds"] = time.perf_counter() - t0
+    out.mkdir(parents=True, exist_ok=True)
+    blob = {"model": model_path, "fit_iterations": fit_iterations, "paper": PAPER,
+            "results": {k: {kk: vv for kk, vv in v.items() if kk != "pairwise"} for k, v in results.items()}}
+    (out / "grad_analysis.json").write_text(json.dumps(blob, indent=2))
+    plot(out / "grad_analysis.png", results)
+    return results
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--model", default="runs/sysid/default/model.pt")
+    p.add_argument("--num-gradients", type=int, default=100)
+    p.add_argument("--fit-iterations", type=int, default=50)
+    p.add_argument("--num-envs", type=int, default=64)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--algorithms", nargs="+", choices=("shac", "ppo"), default=["shac", "ppo"])
+    p.add_argument("--prices", default="auto")
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/grad_analysis"))
+    a = p.parse_args(argv)
+    if a.num_gradients < 2 or a.fit_iterations < 0 or a.num_envs < 1:
+        raise SystemExit("grad_analysis: need --num-gradients >= 2, --fit-iterations >= 0, --num-envs >= 1")
+    if not pathlib.Path(a.model).is_file():
+        raise SystemExit(f"grad_analysis: no Koopman-SI model at {a.model} (python training/sysid.py makes it)")
+    common = [f"num_envs={a.num_envs}", f"seed={a.seed}", f"prices={a.prices}"]
+    overrides = {"shac": common, "ppo": common + [f"rollout_steps={a.num_envs * 32}"]}
+    results = run(a.model, a.num_gradients, a.fit_iterations, overrides, a.algorithms, a.out)
+    print(f"{'algorithm':<10} {'mean pairwise cosine':>21} {'std':>6} {'paper':>6} {'|grad| mean':>12} {'time [s]':>9}")
+    for algo, r in results.items():
+        print(f"{algo:<10} {r['mean_pairwise_cosine']:>21.3f} {r['std_pairwise_cosine']:>6.3f} {PAPER[algo]:>6.2f} "
+              f"{r['grad_norm_mean']:>12.3e} {r['seconds']:>9.1f}")
+    print(f"wrote {a.out}/grad_analysis.json and grad_analysis.png")
+
+
+if __name__ == "__main__":
+    main()
