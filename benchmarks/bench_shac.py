@@ -14,7 +14,6 @@ import json
 import pathlib
 import statistics
 
-import torch
 
 from warp_cstr.config import load_config
 

@@ -2,7 +2,6 @@ import os
 import pathlib
 
 import pytest
-import torch
 
 from warp_cstr.prices import DEFAULT_PRICE_FILE
 
@@ -16,6 +15,10 @@ def price_file() -> pathlib.Path:
         pytest.skip(f"real price data not found at {PRICE_FILE} (set WARP_CSTR_PRICE_FILE to its path)")
     return PRICE_FILE
 
+
+
+def quiet(*_):
+    """A log function that prints nothing."""
 
 
 @pytest.fixture(scope="session")
@@ -36,3 +39,11 @@ def make_tiny_si_model():
     for p in m.parameters():
         p.requires_grad_(False)
     return m
+
+
+@pytest.fixture(scope="module")
+def init_model(tiny_si_model, tmp_path_factory):
+    """tiny_si_model saved to a file, as the trainers' init_model."""
+    path = tmp_path_factory.mktemp("si") / "model.pt"
+    tiny_si_model.save(path)
+    return path

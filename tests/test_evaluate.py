@@ -9,7 +9,7 @@ import torch
 
 from warp_cstr import integrate
 from warp_cstr import constants as C
-from warp_cstr.prices import PriceDataError, get_prices
+from warp_cstr.prices import get_prices
 
 from training.evaluate import evaluate, main, metrics_from_rows, write_outputs
 

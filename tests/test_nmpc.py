@@ -28,8 +28,9 @@ def solve_plan(ctl, obs):
     return u0, ctl._prev
 
 
-def test_plan_is_consistent_and_cheap_hours_get_the_coolant():
-    ctl = NMPC()
+@pytest.mark.parametrize("penalty", ["quadratic", "exact"])
+def test_plan_is_consistent_and_cheap_hours_get_the_coolant(penalty):
+    ctl = NMPC(NMPCConfig(penalty=penalty))
     prices = np.array([60, 60, 60, 10, 10, 60, 60, 60, 60.0])
     obs = np.r_[0.0, 0.0, 3.0, prices]
     u0, x = solve_plan(ctl, obs)
@@ -56,7 +57,9 @@ def test_plan_is_consistent_and_cheap_hours_get_the_coolant():
     assert v[3:5, 1].mean() > v[[0, 1, 2, 5, 6, 7], 1].mean() + 0.1
 
 
-def test_bad_observation_is_refused():
+def test_bad_observation_and_config_are_refused():
+    with pytest.raises(ValueError, match="penalty"):
+        NMPCConfig(penalty="linear")
     ctl = NMPC()
     with pytest.raises(ValueError, match="shape"):
         ctl(torch.zeros(2, 12, dtype=torch.float64))

@@ -15,23 +15,14 @@ from training.koopman import KoopmanModel
 from training.ppo import PPOConfig, main, train
 from training.vec_env import CSTRGymEnv, CSTRVecEnv
 
+from conftest import quiet
+
 TINY = ["num_envs=4", "rollout_steps=16", "batch_size=8", "total_timesteps=48", "checkpoint_every=1",
         "env.episode_length=6", "prices=null"]
 
 
-@pytest.fixture(scope="module")
-def init_model(tiny_si_model, tmp_path_factory):
-    path = tmp_path_factory.mktemp("si") / "model.pt"
-    tiny_si_model.save(path)
-    return path
-
-
 def tiny_config(init_model, tmp_path, *extra):
     return load_config(PPOConfig, None, TINY + [f"init_model={init_model}", f"out_dir={tmp_path}", "name=run", *extra])
-
-
-def quiet(*_):
-    pass
 
 
 @pytest.mark.filterwarnings("ignore:.*infinity")  # observations are unbounded (prices, states beyond bounds)
@@ -135,3 +126,9 @@ def test_cli_refuses_bad_input(init_model, tmp_path):
         main(["no_such_key=1"])
     with pytest.raises(SystemExit, match="no checkpoint to resume"):
         main(["--resume", str(tmp_path / "nothing")])
+
+
+def test_configs_ppo_yaml_holds_the_defaults():
+    import pathlib
+    root = pathlib.Path(__file__).resolve().parents[1]
+    assert load_config(PPOConfig, root / "configs" / "ppo.yaml") == PPOConfig()

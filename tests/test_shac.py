@@ -1,6 +1,5 @@
 """SHAC on a small batch: a tiny run's outputs, resume after a kill, learning on a small problem, and the actor
 gradient of one window against central finite differences."""
-import dataclasses
 import json
 import pathlib
 
@@ -14,24 +13,15 @@ from training.koopman import KoopmanModel
 from training.shac import SHAC, SHACConfig, main, train
 
 # the tests' SHAC: a few environments, short windows, the quick critic
+from conftest import quiet
+
 TINY = ["num_envs=4", "horizon=4", "iterations=3", "checkpoint_every=2", "critic_iterations=2",
         "critic_minibatches=2", "env.episode_length=6"]
-
-
-@pytest.fixture(scope="module")
-def init_model(tiny_si_model, tmp_path_factory):
-    path = tmp_path_factory.mktemp("si") / "model.pt"
-    tiny_si_model.save(path)
-    return path
 
 
 def tiny_config(init_model, tmp_path, *extra):
     return load_config(SHACConfig, None, TINY + [f"init_model={init_model}", f"out_dir={tmp_path}", "name=run",
                                                  *extra])
-
-
-def quiet(*_):
-    pass
 
 
 def test_td_lambda_targets_match_the_definition():

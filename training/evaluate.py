@@ -1,7 +1,7 @@
 """Replay a controller on a price window with the Warp plant and report the paper's metrics (SPEC section 8).
 
     python training/evaluate.py --controller {steady,si,shac,ppo,nmpc} [--checkpoint PATH] [--prices PATH]
-                                [--window test] [--out DIR]
+                                [--window test] [--nmpc-penalty quadratic|exact] [--out DIR]
 
 Test episode: steady-state start, empty storage, the whole window as one episode, no exploration noise.
 Writes to --out (default runs/eval/<controller>_<window>/):
@@ -39,7 +39,7 @@ DEFAULT_CHECKPOINTS = {"si": "runs/sysid/default/model.pt"}
 COLUMNS = ("hour", "utc_timestamp", "price", "rho", "F", "c", "T", "S")
 
 
-def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64):
+def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, nmpc_penalty: str = "quadratic"):
     """obs [1, 12] -> scaled action [1, 2]."""
     if kind == "steady":
         u_ss = C.scale_u(torch.tensor([C.U_SS], dtype=dtype))
@@ -47,8 +47,8 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64):
     if kind == "nmpc":
         if checkpoint is not None:
             raise ValueError("--controller nmpc uses the mechanistic model and takes no --checkpoint")
-        from training.nmpc import NMPC
-        return NMPC()
+        from training.nmpc import NMPC, NMPCConfig
+        return NMPC(NMPCConfig(penalty=nmpc_penalty))
     path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
     if path is None:
         raise ValueError(f"--controller {kind} needs --checkpoint (e.g. runs/shac/<run>/selected.pt)")
@@ -62,10 +62,11 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64):
         return lambda obs: policy(obs)[0]
 
 
-def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None):
+def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None,
+             nmpc_penalty: str = "quadratic"):
     """Run the controller over the whole window; returns (metrics, trajectory rows)."""
     env = CSTREnv(1, prices, env_config or EnvConfig(), mode="test")
-    controller = make_controller(kind, checkpoint, env.dtype)
+    controller = make_controller(kind, checkpoint, env.dtype, nmpc_penalty)
     obs = env.observation()
     rows, seconds = [], []
     cost = ss_cost = 0.0
@@ -83,7 +84,8 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
         cost += float(info["cost"][0])
         ss_cost += float(info["steady_state_cost"][0])
     metrics = metrics_from_rows(rows)
-    metrics.update({"controller": kind, "checkpoint": checkpoint, "prices": prices.source,
+    metrics.update({"controller": kind if kind != "nmpc" or nmpc_penalty == "quadratic" else f"nmpc_{nmpc_penalty}",
+                    "checkpoint": checkpoint, "prices": prices.source,
                     "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
                     "time_per_step_p95_s": float(np.percentile(seconds, 95))})
     if hasattr(controller, "statistics"):
@@ -156,17 +158,19 @@ def main(argv=None) -> None:
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--prices", default="auto", help="price CSV (default: the shared data file, else synthetic)")
     p.add_argument("--window", default="test", help='"test", "train" or "START..END"')
+    p.add_argument("--nmpc-penalty", choices=("quadratic", "exact"), default="quadratic",
+                   help="NMPC slack penalty: M s^2 (as the Koopman eNMPC) or M (s + s^2) (no tiny violations)")
     p.add_argument("--out", type=pathlib.Path, default=None)
     a = p.parse_args(argv)
     try:
         prices = resolve_prices(a.prices, a.window)
-        metrics, rows = evaluate(a.controller, prices, a.checkpoint)
+        metrics, rows = evaluate(a.controller, prices, a.checkpoint, nmpc_penalty=a.nmpc_penalty)
     except (FileNotFoundError, ValueError, PriceDataError) as e:
         sys.exit(f"evaluate: {e}")
-    out = a.out or pathlib.Path("runs/eval") / f"{a.controller}_{a.window.replace('..', '_')}"
+    out = a.out or pathlib.Path("runs/eval") / f"{metrics['controller']}_{a.window.replace('..', '_')}"
     write_outputs(out, metrics, rows)
     size = f"{metrics['avg_violation_size']:.2e}" if metrics["avg_violation_size"] is not None else "-"
-    print(f"{a.controller}: {metrics['hours']} h, economic cost {metrics['economic_cost']:.4f}, violations "
+    print(f"{metrics['controller']}: {metrics['hours']} h, economic cost {metrics['economic_cost']:.4f}, violations "
           f"{metrics['violation_pct']:.2f} % (avg size {size}), {1e3 * metrics['time_per_step_median_s']:.1f} ms "
           f"per step (p95 {1e3 * metrics['time_per_step_p95_s']:.1f}); wrote {out}")
 

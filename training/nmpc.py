@@ -3,7 +3,7 @@
 The same problem as the Koopman eNMPC of ``training/mpc`` with the true plant in place of the surrogate: horizon
 9 h on the 15-minute grid (points k = 0..35), nine hourly moves (the last covering the final three transitions),
 hard bounds -1 <= u~ <= 1, one slack per soft bound (scaled c and T at k = 1..35 within [-1, 1], storage within
-[0, 6], terminal target S_35 >= 1), penalty M s^2, objective sum_k (u~_k[1] + 1) p_k + (u_reg / 2) |v|^2.
+[0, 6], terminal target S_35 >= 1), penalty M s^2 (or M (s + s^2) with penalty "exact"), objective sum_k (u~_k[1] + 1) p_k + (u_reg / 2) |v|^2.
 The plant model is SPEC 1's ODE discretised like the simulator (explicit RK4, ``substeps`` per quarter hour), so
 with the default it predicts the Warp plant exactly up to round-off.
 
@@ -35,6 +35,7 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 @dataclasses.dataclass
 class NMPCConfig:
     M: float = 1e4  # slack penalty (the Koopman eNMPC's)
+    penalty: str = "quadratic"  # "quadratic": M s^2 (the Koopman eNMPC's default); "exact": M (s + s^2)
     u_reg: float = 1e-6  # the Koopman eNMPC's regulariser, so that both solve the same objective
     substeps: int = DEFAULT_SUBSTEPS  # RK4 substeps per quarter hour in the prediction model
     tol: float = 1e-8  # IPOPT tolerance
@@ -42,6 +43,8 @@ class NMPCConfig:
     warm_start: bool = True
 
     def __post_init__(self):
+        if self.penalty not in ("quadratic", "exact"):
+            raise ValueError(f"NMPC: penalty must be 'quadratic' or 'exact', got {self.penalty!r}")
         if self.M <= 0 or self.u_reg < 0:
             raise ValueError("NMPC: M must be positive and u_reg non-negative")
         if not 1 <= self.substeps <= 16:
@@ -89,7 +92,8 @@ class NMPC:
         y = ca.vertcat(ca.reshape(X, -1, 1), S0 + ca.mtimes(ca.DM(H), v))  # ordered (k, output), then storages
         counts = quarter_counts()
         objective = (sum(counts[j] * p[j] * v[N_U * j + 1] for j in range(N_MOVES))
-                     + 0.5 * cfg.u_reg * ca.dot(v, v) + cfg.M * ca.dot(s, s))
+                     + 0.5 * cfg.u_reg * ca.dot(v, v) + cfg.M * ca.dot(s, s)
+                     + (cfg.M * ca.sum1(s) if cfg.penalty == "exact" else 0))
         g = ca.vertcat(*defects, y + s, y - s)
         n_defects = N_TRANSITIONS * N_X
         lower = np.r_[-np.ones(N_TRANSITIONS * N_X), np.full(N_TRANSITIONS, C.S_LB)]

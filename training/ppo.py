@@ -18,13 +18,10 @@ two updates, in the format `training/evaluate.py --controller ppo` reads.
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
-import datetime
 import math
 import pathlib
-import sys
 import time
 from typing import Optional
 
@@ -37,8 +34,9 @@ from stable_baselines3.common.logger import configure
 from stable_baselines3.common.policies import ActorCriticPolicy
 
 from warp_cstr import EnvConfig, constants as C
-from warp_cstr.config import ConfigError, load_config, to_dict
+from warp_cstr.config import to_dict
 
+from training import run_cli
 from training.checkpoint import atomic_save, load_kind
 from training.critic import Critic
 from training.koopman import KoopmanModel
@@ -298,46 +296,11 @@ def train(cfg: PPOConfig, run_dir: pathlib.Path, resume: bool = False, log=print
     return trainer
 
 
-def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", default=None, help="YAML config (default: the built-in defaults = configs/ppo.yaml)")
-    p.add_argument("--num-envs", type=int, default=None)
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--name", default=None)
-    p.add_argument("--resume", default=None, metavar="RUN_DIR")
-    p.add_argument("overrides", nargs="*", help="dotted KEY=VALUE overrides, e.g. total_timesteps=20480")
-    return p.parse_args(argv)
-
-
 def main(argv=None) -> None:
-    a = parse_args(argv)
-    overrides = list(a.overrides)
-    for flag, key in ((a.num_envs, "num_envs"), (a.seed, "seed"), (a.name, "name")):
-        if flag is not None:
-            overrides.append(f"{key}={flag}")
-    try:
-        if a.resume:
-            run_dir = pathlib.Path(a.resume)
-            if not run_dir.is_dir():
-                run_dir = pathlib.Path(PPOConfig.out_dir) / a.resume
-            if not (run_dir / "checkpoint.pt").is_file():
-                sys.exit(f"ppo: no checkpoint to resume in {run_dir}")
-            cfg = load_config(PPOConfig, run_dir / "config.yaml", overrides)
-        else:
-            cfg = load_config(PPOConfig, a.config, overrides)
-            if cfg.name is None:
-                cfg = dataclasses.replace(cfg, name=f"seed{cfg.seed}_{datetime.datetime.now():%Y%m%d-%H%M%S}")
-            run_dir = pathlib.Path(cfg.out_dir) / cfg.name
-            if (run_dir / "checkpoint.pt").exists():
-                sys.exit(f"ppo: {run_dir} already holds a run; continue it with --resume {run_dir} or pick --name")
-    except (ConfigError, ValueError) as e:
-        sys.exit(f"ppo: {e}")
-    try:
-        train(cfg, run_dir, resume=bool(a.resume))
-    except (FileNotFoundError, ValueError) as e:
-        sys.exit(f"ppo: {e}; the last checkpoint in {run_dir} is intact")
-    except KeyboardInterrupt:
-        sys.exit(f"ppo: interrupted; continue with --resume {run_dir}")
+    a = run_cli.parse_args(__doc__, "configs/ppo.yaml", "total_timesteps=20480", argv)
+    cfg, run_dir = run_cli.resolve_run("ppo", PPOConfig, a)
+    # ValueError: e.g. a NaN state reached the MPC
+    run_cli.run_training("ppo", train, cfg, run_dir, bool(a.resume), (FileNotFoundError, ValueError))
 
 
 if __name__ == "__main__":

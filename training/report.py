@@ -13,9 +13,9 @@ import json
 import pathlib
 import statistics
 
-ORDER = ("steady", "nmpc", "si", "shac", "ppo")
-NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "si": "Koopman-SI", "shac": "Koopman-SHAC",
-         "ppo": "Koopman-PPO"}
+ORDER = ("steady", "nmpc", "nmpc_exact", "si", "ppo", "shac")
+NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "nmpc_exact": "NMPC (true model, exact penalty)",
+         "si": "Koopman-SI", "shac": "Koopman-SHAC", "ppo": "Koopman-PPO"}
 PAPER = {"si": (0.88, 19.88, 5.1e-2), "ppo": (0.90, 17.57, 1.3e-2), "shac": (0.90, 0.0, None)}
 
 

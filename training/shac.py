@@ -18,14 +18,11 @@ selected.pt, the Koopman model with the highest average window reward between tw
 """
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
-import datetime
 import json
 import math
 import pathlib
-import sys
 import time
 from typing import Optional
 
@@ -33,9 +30,10 @@ import torch
 import yaml
 
 from warp_cstr import CSTREnv, EnvConfig, constants as C
-from warp_cstr.config import ConfigError, load_config, to_dict
+from warp_cstr.config import to_dict
 from warp_cstr.prices import default_price_file, get_prices
 
+from training import run_cli
 from training.checkpoint import atomic_save, load_kind
 from training.critic import Critic, td_lambda_targets
 from training.koopman import KoopmanModel
@@ -415,47 +413,11 @@ def progress_line(it: int, total: int, s: dict, best: float) -> str:
             + (f" | solver fallbacks {s['solver_fallbacks']}" if s["solver_fallbacks"] else ""))
 
 
-def parse_args(argv=None):
-    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--config", default=None, help="YAML config (default: the built-in defaults = configs/shac.yaml)")
-    p.add_argument("--num-envs", type=int, default=None, help="parallel environments N (num_envs)")
-    p.add_argument("--seed", type=int, default=None)
-    p.add_argument("--name", default=None, help="run name (directory under out_dir)")
-    p.add_argument("--resume", default=None, metavar="RUN_DIR",
-                   help="continue the run in RUN_DIR (or out_dir/RUN_DIR) from its checkpoint.pt")
-    p.add_argument("overrides", nargs="*", help="dotted KEY=VALUE overrides, e.g. horizon=16 env.alpha=2e-4")
-    return p.parse_args(argv)
-
-
 def main(argv=None) -> None:
-    a = parse_args(argv)
-    overrides = list(a.overrides)
-    for flag, key in ((a.num_envs, "num_envs"), (a.seed, "seed"), (a.name, "name")):
-        if flag is not None:
-            overrides.append(f"{key}={flag}")
-    try:
-        if a.resume:
-            run_dir = pathlib.Path(a.resume)
-            if not run_dir.is_dir():
-                run_dir = pathlib.Path(SHACConfig.out_dir) / a.resume
-            if not (run_dir / "checkpoint.pt").is_file():
-                sys.exit(f"shac: no checkpoint to resume in {run_dir}")
-            cfg = load_config(SHACConfig, run_dir / "config.yaml", overrides)
-        else:
-            cfg = load_config(SHACConfig, a.config, overrides)
-            if cfg.name is None:
-                cfg = dataclasses.replace(cfg, name=f"seed{cfg.seed}_{datetime.datetime.now():%Y%m%d-%H%M%S}")
-            run_dir = pathlib.Path(cfg.out_dir) / cfg.name
-            if (run_dir / "checkpoint.pt").exists():
-                sys.exit(f"shac: {run_dir} already holds a run; continue it with --resume {run_dir} or pick --name")
-    except (ConfigError, ValueError) as e:
-        sys.exit(f"shac: {e}")
-    try:
-        train(cfg, run_dir, resume=bool(a.resume))
-    except (NonFiniteError, FileNotFoundError, ValueError) as e:  # ValueError: e.g. a NaN state reached the MPC
-        sys.exit(f"shac: {e}; the last checkpoint in {run_dir} is intact")
-    except KeyboardInterrupt:
-        sys.exit(f"shac: interrupted; continue with --resume {run_dir}")
+    a = run_cli.parse_args(__doc__, "configs/shac.yaml", "horizon=16 env.alpha=2e-4", argv)
+    cfg, run_dir = run_cli.resolve_run("shac", SHACConfig, a)
+    # ValueError: e.g. a NaN state reached the MPC
+    run_cli.run_training("shac", train, cfg, run_dir, bool(a.resume), (NonFiniteError, FileNotFoundError, ValueError))
 
 
 if __name__ == "__main__":

@@ -1,0 +1,45 @@
+# PPO (Stable-Baselines3) for the Koopman-eNMPC policy (SPEC section 7); the defaults of training.ppo.PPOConfig.
+# Any key can be overridden on the command line: python training/ppo.py total_timesteps=204800
+name: null               # run directory under out_dir; null: seed<seed>_<date-time>
+out_dir: runs/ppo
+seed: 0
+num_envs: 64             # parallel environments (the vectorised Warp plant behind SB3's VecEnv)
+rollout_steps: 2048      # transitions per update, all environments together (SPEC n_steps 2048; 32 per env)
+batch_size: 256
+n_epochs: 1
+gamma: 0.95
+gae_lambda: 0.95
+clip_range: 0.2
+ent_coef: 0.001
+vf_coef: 0.5             # SB3's default
+max_grad_norm: 0.5       # SB3's default (actor and critic together)
+learning_rate: 1.0e-05   # the actor's (the Koopman model's parameters)
+critic_lr: 0.001         # (choice) SHAC's critic rate; null: learning_rate for both, as plain SB3
+noise_std: 0.05          # fixed standard deviation of the Gaussian actions (log std not trained)
+critic_hidden: [64, 64]
+total_timesteps: 2048000 # 1000 updates, as many environment hours as SHAC's default run
+init_model: runs/sysid/default/model.pt  # the Koopman-SI model (made by training/sysid.py if missing)
+make_sysid_if_missing: true
+prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic prices
+checkpoint_every: 10     # updates between checkpoints (and one at the end)
+threads: 0               # torch CPU threads (0: torch's default)
+env:                     # warp_cstr.EnvConfig (configs/env.yaml)
+  alpha: 1.0e-04
+  constraint_weight: 1000.0
+  episode_length: 168
+  storage_init: [1.0, 2.0]
+  substeps: 4
+  plant: warp
+  dtype: float64
+  device: cpu
+mpc:                     # training.mpc.MPCConfig (docs/mpc.md)
+  M: 10000.0
+  penalty: quadratic
+  u_reg: 1.0e-06
+  backend: ipm
+  tol: 1.0e-10
+  tol_feas: 1.0e-09
+  max_iter: 40
+  compile: true
+  cuda_graphs: false
+  fallback: qpth

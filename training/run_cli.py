@@ -1,0 +1,60 @@
+"""The command line shared by the training scripts (shac.py, ppo.py): a config with overrides, a new run
+directory or --resume of an existing one, and clear exits instead of tracebacks."""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import datetime
+import pathlib
+import sys
+
+from warp_cstr.config import ConfigError, load_config
+
+
+def parse_args(doc: str, config_file: str, example: str, argv=None) -> argparse.Namespace:
+    p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--config", default=None, help=f"YAML config (default: the built-in defaults = {config_file})")
+    p.add_argument("--num-envs", type=int, default=None, help="parallel environments (num_envs)")
+    p.add_argument("--seed", type=int, default=None)
+    p.add_argument("--name", default=None, help="run name (directory under out_dir)")
+    p.add_argument("--resume", default=None, metavar="RUN_DIR",
+                   help="continue the run in RUN_DIR (or out_dir/RUN_DIR) from its checkpoint.pt")
+    p.add_argument("overrides", nargs="*", help=f"dotted KEY=VALUE overrides, e.g. {example}")
+    return p.parse_args(argv)
+
+
+def resolve_run(prog: str, config_cls, a: argparse.Namespace):
+    """(config, run directory) from the parsed arguments; exits with a message naming the problem."""
+    overrides = list(a.overrides)
+    for flag, key in ((a.num_envs, "num_envs"), (a.seed, "seed"), (a.name, "name")):
+        if flag is not None:
+            overrides.append(f"{key}={flag}")
+    try:
+        if a.resume:
+            run_dir = pathlib.Path(a.resume)
+            if not run_dir.is_dir():
+                run_dir = pathlib.Path(config_cls.out_dir) / a.resume
+            if not (run_dir / "checkpoint.pt").is_file():
+                sys.exit(f"{prog}: no checkpoint to resume in {run_dir}")
+            return load_config(config_cls, run_dir / "config.yaml", overrides), run_dir
+        cfg = load_config(config_cls, a.config, overrides)
+        if cfg.name is None:
+            cfg = dataclasses.replace(cfg, name=f"seed{cfg.seed}_{datetime.datetime.now():%Y%m%d-%H%M%S}")
+        run_dir = pathlib.Path(cfg.out_dir) / cfg.name
+        if (run_dir / "checkpoint.pt").exists():
+            sys.exit(f"{prog}: {run_dir} already holds a run; continue it with --resume {run_dir} or pick --name")
+        return cfg, run_dir
+    except (ConfigError, ValueError) as e:
+        sys.exit(f"{prog}: {e}")
+
+
+def run_training(prog: str, train, cfg, run_dir: pathlib.Path, resume: bool, errors: tuple) -> None:
+    """train(cfg, run_dir, resume=...) with the expected failures turned into exits that say what is left."""
+    try:
+        train(cfg, run_dir, resume=resume)
+    except errors as e:
+        kept = (f"; the last checkpoint in {run_dir} is intact" if (run_dir / "checkpoint.pt").is_file()
+                else "")
+        sys.exit(f"{prog}: {e}{kept}")
+    except KeyboardInterrupt:
+        sys.exit(f"{prog}: interrupted; continue with --resume {run_dir}")
