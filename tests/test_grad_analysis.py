@@ -34,3 +34,6 @@ def test_tiny_analysis_gives_similarities_in_range(tiny_si_model, tmp_path):
         assert all(-1 <= c <= 1 for c in r["pairwise"]) and r["grad_norm_mean"] > 0
     saved = json.loads((tmp_path / "out" / "grad_analysis.json").read_text())
     assert set(saved["results"]) == {"shac", "ppo"} and (tmp_path / "out" / "grad_analysis.png").is_file()
+    import numpy as np
+    G = np.load(tmp_path / "out" / "gradients.npz")
+    assert G["shac"].shape == G["ppo"].shape == (3, sum(p.numel() for p in tiny_si_model.parameters()))

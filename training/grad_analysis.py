@@ -12,7 +12,8 @@ for both algorithms (num_envs x horizon = rollout_steps = 2048 by default):
   PPO:  the gradient of SB3's clipped surrogate over one rollout at the rollout's own parameters (ratio 1):
         -mean(A_hat grad log pi), with GAE advantages from the fitted critic, normalised over the rollout.
 The critics are fitted with the policy fixed: `fit_iterations` windows (rollouts) first, and one more fit after
-every recorded gradient. Writes grad_analysis.json and a histogram of the pairwise similarities.
+every recorded gradient. Writes grad_analysis.json, the gradients (gradients.npz, one [n, P] array per
+algorithm) and a histogram of the pairwise similarities (grad_analysis.png).
 """
 from __future__ import annotations
 
@@ -153,18 +154,19 @@ def plot(path: pathlib.Path, results: dict) -> None:
 def run(model_path: str, num_gradients: int, fit_iterations: int, overrides: dict[str, list[str]], algorithms,
         out: pathlib.Path, log=print) -> dict:
     """Record and summarise the gradients of each algorithm; `overrides` holds config overrides per algorithm."""
-    results = {}
+    results, gradients = {}, {}
     for algo in algorithms:
         t0 = time.perf_counter()
         model = KoopmanModel.load(model_path)  # the fixed policy (never updated)
         fn = shac_gradients if algo == "shac" else ppo_gradients
-        G = fn(model, num_gradients, fit_iterations, overrides.get(algo, []), log)
+        G = gradients[algo] = fn(model, num_gradients, fit_iterations, overrides.get(algo, []), log)
         results[algo] = summarise(G)
         results[algo]["seconds"] = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
     blob = {"model": model_path, "fit_iterations": fit_iterations, "paper": PAPER,
             "results": {k: {kk: vv for kk, vv in v.items() if kk != "pairwise"} for k, v in results.items()}}
     (out / "grad_analysis.json").write_text(json.dumps(blob, indent=2))
+    np.savez(out / "gradients.npz", **{k: G.numpy() for k, G in gradients.items()})  # [n, P] per algorithm
     plot(out / "grad_analysis.png", results)
     return results
 
