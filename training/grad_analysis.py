@@ -22,6 +22,7 @@ import json
 import pathlib
 import time
 
+import numpy as np
 import torch
 
 from warp_cstr.config import load_config

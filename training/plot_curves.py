@@ -2,8 +2,11 @@
 
     python training/plot_curves.py runs/shac/default_seed* [--tag charts/avg_reward] [--smooth 10]
                                    [--out docs/figures/shac_learning_curve.png]
+    python training/plot_curves.py runs/ppo/default_seed* --steps-per-update 2048 --title PPO \
+        --reference docs/figures/shac_learning_curve.json --reference-label SHAC --out docs/figures/ppo_vs_shac.png
 
-Also writes the curves as JSON beside the PNG.
+Also writes the curves as JSON beside the PNG. --steps-per-update converts SB3's x axis (environment steps) to
+updates; --reference overlays a curve written before (its JSON).
 """
 from __future__ import annotations
 
@@ -40,10 +43,13 @@ def main(argv=None) -> None:
     p.add_argument("--smooth", type=int, default=10, help="moving-average window in iterations")
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("docs/figures/shac_learning_curve.png"))
     p.add_argument("--title", default="SHAC, Koopman-eNMPC policy")
+    p.add_argument("--steps-per-update", type=int, default=1, help="divide the logged steps by this (PPO: 2048)")
+    p.add_argument("--reference", type=pathlib.Path, default=None, help="a curve's JSON to overlay")
+    p.add_argument("--reference-label", default="reference")
     a = p.parse_args(argv)
     curves = [read_scalar(r, a.tag) for r in a.runs]
     n = min(len(s) for s, _ in curves)
-    steps = curves[0][0][:n]
+    steps = curves[0][0][:n] / a.steps_per_update
     ys = np.stack([smooth(y[:n], a.smooth) for _, y in curves])
     mean, std = ys.mean(0), ys.std(0)
 
@@ -52,9 +58,14 @@ def main(argv=None) -> None:
     import matplotlib.pyplot as plt
 
     fig, ax = plt.subplots(figsize=(6, 3.6))
-    ax.plot(steps, mean, color="C0", label=f"mean over {len(curves)} run(s)")
+    ax.plot(steps, mean, color="C0", label=f"{a.title}: mean over {len(curves)} run(s)")
     ax.fill_between(steps, mean - std, mean + std, color="C0", alpha=0.25, label="+- 1 std")
-    ax.set_xlabel("iteration (one actor update)")
+    if a.reference is not None:
+        ref = json.loads(a.reference.read_text())
+        r_mean, r_std = np.array(ref["mean"]), np.array(ref["std"])
+        ax.plot(ref["steps"], r_mean, color="C1", label=f"{a.reference_label}: mean over {len(ref['runs'])} run(s)")
+        ax.fill_between(ref["steps"], r_mean - r_std, r_mean + r_std, color="C1", alpha=0.25)
+    ax.set_xlabel("update (one actor update; 2048 environment hours each by default)")
     ax.set_ylabel(f"{a.tag} (moving average {a.smooth})")
     ax.set_title(a.title)
     ax.grid(alpha=0.3)
