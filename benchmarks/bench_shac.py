@@ -14,7 +14,6 @@ import json
 import pathlib
 import statistics
 
-
 from warp_cstr.config import load_config
 
 from training.koopman import KoopmanModel

@@ -37,7 +37,8 @@ def main() -> None:
     for compile_, graphs in ((False, False), (True, False), (True, True)):
         u, g, info = first_moves_and_grads(model.to(dev), obs.to(dev), compile_, graphs and dev.type == "cuda")
         model.to("cpu")
-        print(f"{a.device} compile={compile_} cuda_graphs={graphs}: converged {float(info['converged'].float().mean()):.3f}, "
+        print(f"{a.device} compile={compile_} cuda_graphs={graphs}: "
+              f"converged {float(info['converged'].float().mean()):.3f}, "
               f"max |u - u_cpu| {float((u - u_ref).abs().max()):.2e}, "
               f"max |grad - grad_cpu| {float((g - g_ref).abs().max()):.2e} (grad scale {float(g_ref.abs().max()):.2e})")
 

@@ -16,7 +16,6 @@ def price_file() -> pathlib.Path:
     return PRICE_FILE
 
 
-
 def quiet(*_):
     """A log function that prints nothing."""
 

@@ -12,9 +12,9 @@ from training.critic import td_lambda_targets
 from training.koopman import KoopmanModel
 from training.shac import SHAC, SHACConfig, main, train
 
-# the tests' SHAC: a few environments, short windows, the quick critic
 from conftest import quiet
 
+# the tests' SHAC: a few environments, short windows, the quick critic
 TINY = ["num_envs=4", "horizon=4", "iterations=3", "checkpoint_every=2", "critic_iterations=2",
         "critic_minibatches=2", "env.episode_length=6"]
 

@@ -3,20 +3,20 @@
 The same problem as the Koopman eNMPC of ``training/mpc`` with the true plant in place of the surrogate: horizon
 9 h on the 15-minute grid (points k = 0..35), nine hourly moves (the last covering the final three transitions),
 hard bounds -1 <= u~ <= 1, one slack per soft bound (scaled c and T at k = 1..35 within [-1, 1], storage within
-[0, 6], terminal target S_35 >= 1), penalty M s^2 (or M (s + s^2) with penalty "exact"), objective sum_k (u~_k[1] + 1) p_k + (u_reg / 2) |v|^2.
+[0, 6], terminal target S_35 >= 1), penalty M s^2 (or M (s + s^2) with penalty "exact"), objective
+sum_k (u~_k[1] + 1) p_k + (u_reg / 2) |v|^2.
 The plant model is SPEC 1's ODE discretised like the simulator (explicit RK4, ``substeps`` per quarter hour), so
 with the default it predicts the Warp plant exactly up to round-off.
 
 Direct multiple shooting: unknowns are the moves, the scaled states at k = 1..35 and the slacks; CasADi builds the
-NLP and IPOPT solves it. Each solve starts from the previous solution shifted by one hour. (IPOPT's multiplier warm start,
-``warm_start_init_point``, was measured slower here: 44 to 53 iterations against 24 for the primal start and 26
-cold, on 72 test hours.) If IPOPT does not succeed, the failure is counted and the controller applies the first
+NLP and IPOPT solves it. Each solve starts from the previous solution shifted by one hour. (IPOPT's multiplier
+warm start, ``warm_start_init_point``, was measured slower here: 44 to 53 iterations against 24 for the primal
+start and 26 cold, on 72 test hours.) If IPOPT does not succeed, the failure is counted and the controller applies the first
 move of the previous plan shifted by one hour (on the first step, of IPOPT's last iterate).
 """
 from __future__ import annotations
 
 import dataclasses
-import time
 
 import numpy as np
 import torch
@@ -24,8 +24,7 @@ import torch
 from warp_cstr import constants as C
 from warp_cstr.plant import DEFAULT_SUBSTEPS
 
-from training.mpc.problem import (N_MOVES, N_TRANSITIONS, N_U, N_V, TERMINAL_STORAGE, hour_of,
-                                  quarter_counts, storage_matrix)
+from training.mpc.problem import N_MOVES, N_TRANSITIONS, N_U, N_V, bounds, hour_of, quarter_counts, storage_matrix
 
 N_X = 2
 N_Y = N_TRANSITIONS * N_X + N_TRANSITIONS  # 70 state rows and 35 storage rows, as in the Koopman QP
@@ -96,9 +95,7 @@ class NMPC:
                      + (cfg.M * ca.sum1(s) if cfg.penalty == "exact" else 0))
         g = ca.vertcat(*defects, y + s, y - s)
         n_defects = N_TRANSITIONS * N_X
-        lower = np.r_[-np.ones(N_TRANSITIONS * N_X), np.full(N_TRANSITIONS, C.S_LB)]
-        lower[-1] = TERMINAL_STORAGE
-        upper = np.r_[np.ones(N_TRANSITIONS * N_X), np.full(N_TRANSITIONS, C.S_UB)]
+        lower, upper = (b.numpy() for b in bounds(torch.float64, torch.device("cpu")))  # the Koopman QP's rows
         self._lbg = np.r_[np.zeros(n_defects), lower, np.full(N_Y, -np.inf)]
         self._ubg = np.r_[np.zeros(n_defects), np.full(N_Y, np.inf), upper]
         self._lbx = np.r_[-np.ones(N_V), np.full(N_X * N_TRANSITIONS, -np.inf), np.zeros(N_Y)]
@@ -110,10 +107,6 @@ class NMPC:
         self._prev = None  # the last plan (primal solution)
         self.solves = self.failures = 0
         self.iterations: list[int] = []
-        self.solve_seconds: list[float] = []
-
-    def reset(self) -> None:
-        self._prev = None
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         o = obs.detach().cpu().double().numpy()
@@ -122,9 +115,7 @@ class NMPC:
         param = o[0]
         warm = self._prev is not None and self.config.warm_start
         x_init = self._shift(self._prev) if warm else self._initial_guess(param)
-        t0 = time.perf_counter()
         sol = self._solver(x0=x_init, p=param, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
-        self.solve_seconds.append(time.perf_counter() - t0)
         stats = self._solver.stats()
         self.solves += 1
         self.iterations.append(int(stats.get("iter_count", -1)))

@@ -124,7 +124,6 @@ class CSTRGymEnv(gym.Env):
 
     def __init__(self, prices: PriceSeries, config: Optional[EnvConfig] = None, mode: str = "train"):
         self.observation_space, self.action_space = spaces()
-        self._prices, self._config, self._mode = prices, config, mode
         self._env = CSTREnv(1, prices, config, mode=mode, seed=0)
 
     def reset(self, *, seed: Optional[int] = None, options=None):
