@@ -28,6 +28,7 @@ threads: 0               # torch CPU threads (0: torch's default)
 env:                     # warp_cstr.EnvConfig (configs/env.yaml); env.device places the whole run (cpu | cuda)
   alpha: 1.0e-04
   constraint_weight: 1000.0
+  constraint_linear_weight: 0.0
   episode_length: 168
   storage_init: [1.0, 2.0]
   substeps: 4

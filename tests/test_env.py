@@ -69,6 +69,20 @@ def test_constraint_penalty_when_storage_overflows():
     assert info["r_con"][0] >= 10.0 * (0.15 / 6.0) ** 2
 
 
+def test_linear_constraint_weight_adds_the_violation_itself():
+    actions = torch.tensor([[1.0, 0.1143], [1.0, 0.1143]], dtype=torch.float64)
+    infos = []
+    for w1 in (0.0, 7.0):
+        env = make_env(n=2, constraint_weight=10.0, constraint_linear_weight=w1)
+        env.S = torch.tensor([5.95, 3.0], dtype=torch.float64)
+        infos.append(env.step(actions)[3])
+    v = infos[0]["violation"].sum(dim=1)
+    assert torch.allclose(infos[1]["r_con"] - infos[0]["r_con"], 7.0 * v, rtol=1e-12, atol=0)
+    assert v[0] > 0 and v[1] == 0
+    with pytest.raises(ValueError, match="constraint_linear_weight"):
+        make_env(n=1, constraint_linear_weight=-1.0)
+
+
 def test_auto_reset_keeps_terminal_observation():
     env = make_env(n=4, episode_length=3)
     a = torch.zeros(4, 2, dtype=torch.float64)

@@ -74,22 +74,38 @@ def test_bad_inputs_are_refused(prices, tiny_si_model, tmp_path):
         evaluate("ppo", prices, str(tmp_path / "si.pt"))
     with pytest.raises(ValueError, match="takes no --checkpoint"):
         evaluate("nmpc", prices, str(tmp_path / "si.pt"))
+    with pytest.raises(ValueError, match="not to steady"):
+        evaluate("steady", prices, penalty="exact")
     if PRICE_FILE.is_file():  # (synthetic prices exist for any window)
         with pytest.raises(SystemExit, match="evaluate: .*2030"):
             main(["--controller", "steady", "--window", "2030-01-01..2030-01-02", "--prices", str(PRICE_FILE),
                   "--out", str(tmp_path / "x")])
 
 
+def test_penalty_override_changes_the_mpc_and_the_label(prices, tiny_si_model, tmp_path):
+    path = str(tmp_path / "si.pt")
+    tiny_si_model.save(path)
+    own, _ = evaluate("si", prices, path)
+    exact, _ = evaluate("si", prices, path, penalty="exact")
+    named, _ = evaluate("si", prices, path, penalty="exact", label="si_w1")
+    assert (own["label"], own["mpc_penalty"]) == ("si", "quadratic")
+    assert (exact["label"], exact["mpc_penalty"], named["label"]) == ("si_exact", "exact", "si_w1")
+    assert exact["economic_cost"] != own["economic_cost"]  # the exact penalty moves the plan off the bounds
+    assert exact["economic_cost"] == named["economic_cost"]
+
+
 def test_report_groups_runs_by_controller(tmp_path):
     from training.report import main as report_main
 
     for name, kind, cost, viol in (("a", "shac", 0.90, 1.0), ("b", "shac", 0.92, 3.0), ("c", "steady", 1.0, 0.0),
-                                   ("d", "si", 0.5, 9.0)):
+                                   ("d", "si", 0.5, 9.0), ("e", "shac", 0.8, 0.0)):
         (tmp_path / name).mkdir()
         (tmp_path / name / "metrics.json").write_text(json.dumps(
             {"controller": kind, "economic_cost": cost, "violation_pct": viol, "avg_violation_size": None,
-             "time_per_step_median_s": 0.001, "window_start": "2018-03-26T00" if name != "d" else "2018-04-02T00"}))
+             "time_per_step_median_s": 0.001, "window_start": "2018-03-26T00" if name != "d" else "2018-04-02T00",
+             **({"label": "shac_w1"} if name == "e" else {})}))  # a labelled run gets its own row
     report_main(["--runs", str(tmp_path)])
     text = (tmp_path / "table1.md").read_text()
     assert "| Koopman-SHAC | 2 | 0.910 +- 0.010 | 2.00 +- 1.00 | - |" in text
     assert "steady state | 1 | 1.000" in text and "Koopman-SI" not in text  # another window
+    assert "| shac_w1 | 1 | 0.800 |" in text

@@ -1,10 +1,12 @@
 """Replay a controller on a price window with the Warp plant and report the paper's metrics (SPEC section 8).
 
     python training/evaluate.py --controller {steady,si,shac,ppo,nmpc} [--checkpoint PATH] [--prices PATH]
-                                [--window test] [--nmpc-penalty quadratic|exact] [--out DIR]
+                                [--window test] [--penalty quadratic|exact] [--label NAME] [--out DIR]
 
 Test episode: steady-state start, empty storage, the whole window as one episode, no exploration noise.
-Writes to --out (default runs/eval/<controller>_<window>/):
+--penalty replaces the slack penalty of the controller's MPC (M s^2 or M (s + s^2)); --label names the row in
+training/report.py (default: the controller, with "_exact" where its MPC uses the exact penalty).
+Writes to --out (default runs/eval/<label>_<window>/):
   metrics.json    economic_cost (total electricity cost over that of steady-state production), violation_pct
                   (share of control steps whose end state violates a bound of c, T or S), avg_violation_size
                   (distance outside the bound over the variable's feasible range, averaged over the violations;
@@ -20,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import dataclasses
 import json
 import pathlib
 import sys
@@ -32,6 +35,7 @@ from warp_cstr import CSTREnv, EnvConfig, constants as C
 from warp_cstr.prices import PriceDataError, PriceSeries
 
 from training.mpc.policy import KoopmanMPC
+from training.mpc.problem import MPCConfig
 from training.rollout import load_controller
 
 CONTROLLERS = ("steady", "si", "shac", "ppo", "nmpc")
@@ -39,16 +43,20 @@ DEFAULT_CHECKPOINTS = {"si": "runs/sysid/default/model.pt"}
 COLUMNS = ("hour", "utc_timestamp", "price", "rho", "F", "c", "T", "S")
 
 
-def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, nmpc_penalty: str = "quadratic"):
-    """obs [1, 12] -> scaled action [1, 2]."""
+def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, penalty: str | None = None):
+    """(controller: obs [1, 12] -> scaled action [1, 2], the slack penalty its MPC uses or None). penalty
+    overrides the MPC's slack penalty (None: the controller's own; quadratic for the NMPC)."""
     if kind == "steady":
+        if penalty is not None:
+            raise ValueError("a penalty applies to the MPC controllers (si, shac, ppo, nmpc), not to steady")
         u_ss = C.scale_u(torch.tensor([C.U_SS], dtype=dtype))
-        return lambda obs: u_ss
+        return (lambda obs: u_ss), None
     if kind == "nmpc":
         if checkpoint is not None:
             raise ValueError("--controller nmpc uses the mechanistic model and takes no --checkpoint")
         from training.nmpc import NMPC, NMPCConfig
-        return NMPC(NMPCConfig(penalty=nmpc_penalty))
+        config = NMPCConfig(penalty=penalty or "quadratic")
+        return NMPC(config), config.penalty
     path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
     if path is None:
         raise ValueError(f"--controller {kind} needs --checkpoint (e.g. runs/shac/<run>/selected.pt)")
@@ -57,16 +65,20 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, nmpc
     if kind in ("shac", "ppo") and algorithm != kind:
         raise ValueError(f"{path} is not a {kind.upper()} controller (algorithm {algorithm!r}); use a "
                          f"runs/{kind}/<run>/selected.pt")
+    mpc = mpc or MPCConfig()
+    if penalty is not None:
+        mpc = dataclasses.replace(mpc, penalty=penalty)
     policy = KoopmanMPC(model.to(dtype=dtype), mpc)
     with torch.no_grad():
-        return lambda obs: policy(obs)[0]
+        return (lambda obs: policy(obs)[0]), mpc.penalty
 
 
 def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None,
-             nmpc_penalty: str = "quadratic"):
-    """Run the controller over the whole window; returns (metrics, trajectory rows)."""
+             penalty: str | None = None, label: str | None = None):
+    """Run the controller over the whole window; returns (metrics, trajectory rows). label names the row
+    in training/report.py (default: the controller, with "_exact" where its MPC uses the exact penalty)."""
     env = CSTREnv(1, prices, env_config or EnvConfig(), mode="test")
-    controller = make_controller(kind, checkpoint, env.dtype, nmpc_penalty)
+    controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty)
     obs = env.observation()
     rows, seconds = [], []
     cost = ss_cost = 0.0
@@ -84,7 +96,8 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
         cost += float(info["cost"][0])
         ss_cost += float(info["steady_state_cost"][0])
     metrics = metrics_from_rows(rows)
-    metrics.update({"controller": kind if kind != "nmpc" or nmpc_penalty == "quadratic" else f"nmpc_{nmpc_penalty}",
+    metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
+                    "label": label or (f"{kind}_exact" if mpc_penalty == "exact" else kind),
                     "checkpoint": checkpoint, "prices": prices.source,
                     "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
                     "time_per_step_p95_s": float(np.percentile(seconds, 95))})
@@ -143,7 +156,7 @@ def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
         ax.axhline(hi, color="k", ls="--", lw=0.6)
         ax.set_ylabel(key)
     axes[-1].set_xlabel(f"hour of the window (the first {len(rows)} h)")
-    fig.suptitle(f"{metrics['controller']}: economic cost {metrics['economic_cost']:.3f}, "
+    fig.suptitle(f"{metrics['label']}: economic cost {metrics['economic_cost']:.3f}, "
                  f"violations {metrics['violation_pct']:.1f} %")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
@@ -158,19 +171,22 @@ def main(argv=None) -> None:
     p.add_argument("--checkpoint", default=None)
     p.add_argument("--prices", default="auto", help="price CSV (default: the shared data file, else synthetic)")
     p.add_argument("--window", default="test", help='"test", "train" or "START..END"')
-    p.add_argument("--nmpc-penalty", choices=("quadratic", "exact"), default="quadratic",
-                   help="NMPC slack penalty: M s^2 (as the Koopman eNMPC) or M (s + s^2) (no tiny violations)")
+    p.add_argument("--penalty", choices=("quadratic", "exact"), default=None,
+                   help="slack penalty of the controller's MPC: M s^2 or M (s + s^2) (no tiny violations); default: "
+                        "the controller's own (stored with a shac/ppo checkpoint; quadratic for si and nmpc)")
+    p.add_argument("--label", default=None, help="row name in training/report.py (default: the controller, "
+                                                 "with _exact where its MPC uses the exact penalty)")
     p.add_argument("--out", type=pathlib.Path, default=None)
     a = p.parse_args(argv)
     try:
         prices = resolve_prices(a.prices, a.window)
-        metrics, rows = evaluate(a.controller, prices, a.checkpoint, nmpc_penalty=a.nmpc_penalty)
+        metrics, rows = evaluate(a.controller, prices, a.checkpoint, penalty=a.penalty, label=a.label)
     except (FileNotFoundError, ValueError, PriceDataError) as e:
         sys.exit(f"evaluate: {e}")
-    out = a.out or pathlib.Path("runs/eval") / f"{metrics['controller']}_{a.window.replace('..', '_')}"
+    out = a.out or pathlib.Path("runs/eval") / f"{metrics['label']}_{a.window.replace('..', '_')}"
     write_outputs(out, metrics, rows)
     size = f"{metrics['avg_violation_size']:.2e}" if metrics["avg_violation_size"] is not None else "-"
-    print(f"{metrics['controller']}: {metrics['hours']} h, economic cost {metrics['economic_cost']:.4f}, violations "
+    print(f"{metrics['label']}: {metrics['hours']} h, economic cost {metrics['economic_cost']:.4f}, violations "
           f"{metrics['violation_pct']:.2f} % (avg size {size}), {1e3 * metrics['time_per_step_median_s']:.1f} ms "
           f"per step (p95 {1e3 * metrics['time_per_step_p95_s']:.1f}); wrote {out}")
 

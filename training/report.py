@@ -13,9 +13,11 @@ import json
 import pathlib
 import statistics
 
-ORDER = ("steady", "nmpc", "nmpc_exact", "si", "ppo", "shac")
+# Rows are evaluate.py's labels: the known ones in this order, then any others (e.g. set with --label) by name.
+ORDER = ("steady", "nmpc", "nmpc_exact", "si", "si_exact", "ppo", "ppo_exact", "shac", "shac_exact")
 NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "nmpc_exact": "NMPC (true model, exact penalty)",
-         "si": "Koopman-SI", "shac": "Koopman-SHAC", "ppo": "Koopman-PPO"}
+         "si": "Koopman-SI", "si_exact": "Koopman-SI, exact penalty", "shac": "Koopman-SHAC",
+         "shac_exact": "Koopman-SHAC, exact penalty", "ppo": "Koopman-PPO", "ppo_exact": "Koopman-PPO, exact penalty"}
 PAPER = {"si": (0.88, 19.88, 5.1e-2), "ppo": (0.90, 17.57, 1.3e-2), "shac": (0.90, 0.0, None)}
 
 
@@ -26,7 +28,8 @@ def collect(root: pathlib.Path, window_start: str) -> dict[str, list[dict]]:
         if "controller" not in m or m.get("window_start") != window_start:
             continue
         m["run"] = str(path.parent)
-        groups.setdefault(m["controller"], []).append(m)
+        # Files written before evaluate.py's --label carry only the controller name.
+        groups.setdefault(m.get("label", m["controller"]), []).append(m)
     return groups
 
 
@@ -42,14 +45,12 @@ def _fmt(values, fmt, missing="-"):
 def table(groups: dict[str, list[dict]]) -> str:
     lines = ["| controller | runs | economic cost | constr. viols. [%] | avg. size | time per step [ms] "
              "| paper: cost / viols. / size |", "|---|---|---|---|---|---|---|"]
-    for kind in ORDER:
-        runs = groups.get(kind)
-        if not runs:
-            continue
+    for kind in [k for k in ORDER if k in groups] + sorted(set(groups) - set(ORDER)):
+        runs = groups[kind]
         paper = PAPER.get(kind)
         paper_s = (f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] is not None else '-'}" if paper else "")
         lines.append(
-            f"| {NAMES[kind]} | {len(runs)} | {_fmt([r['economic_cost'] for r in runs], '.3f')} "
+            f"| {NAMES.get(kind, kind)} | {len(runs)} | {_fmt([r['economic_cost'] for r in runs], '.3f')} "
             f"| {_fmt([r['violation_pct'] for r in runs], '.2f')} | {_fmt([r['avg_violation_size'] for r in runs], '.1e')} "
             f"| {_fmt([1e3 * r['time_per_step_median_s'] for r in runs], '.2f')} | {paper_s} |")
     return "\n".join(lines) + "\n"

@@ -26,6 +26,9 @@ class EnvConfig:
 
     alpha: float = 1e-4  # weight of the cost reward r_cost [EUR/MWh * 1/h * h] -> about 1 per hour of savings
     constraint_weight: float = 1e3  # weight on the squared violation, each relative to its variable's range
+    # Weight on the violation itself (0: SPEC 3's purely quadratic penalty). The square has zero slope at the
+    # bound, so without this term a violation of 1e-3 of the range is all but free (docs/results.md).
+    constraint_linear_weight: float = 0.0
     episode_length: int = 168  # hours per training episode (one week); test episodes cover the whole window
     storage_init: tuple[float, float] = (1.0, 2.0)  # training resets draw S uniformly from this interval
     substeps: int = DEFAULT_SUBSTEPS  # RK4 substeps per 15 minutes
@@ -43,8 +46,8 @@ class EnvConfig:
         lo, hi = self.storage_init
         if not C.S_LB <= lo <= hi <= C.S_UB:
             raise ValueError(f"storage_init must satisfy {C.S_LB} <= low <= high <= {C.S_UB}, got {self.storage_init}")
-        if self.alpha < 0 or self.constraint_weight < 0:
-            raise ValueError("alpha and constraint_weight must be >= 0")
+        if min(self.alpha, self.constraint_weight, self.constraint_linear_weight) < 0:
+            raise ValueError("alpha, constraint_weight and constraint_linear_weight must be >= 0")
         check_substeps(self.substeps)
 
 
@@ -146,6 +149,8 @@ class CSTREnv:
         r_cost = steady_state_cost - cost
         violation = self.violation(x_next, S_next)
         r_con = self.config.constraint_weight * (violation**2).sum(dim=1)
+        if self.config.constraint_linear_weight:
+            r_con = r_con + self.config.constraint_linear_weight * violation.sum(dim=1)
         reward = self.config.alpha * r_cost - r_con
 
         hour = self.t
