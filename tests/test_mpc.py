@@ -235,3 +235,36 @@ def test_outputs_are_freed_with_their_graph(model):
     ref = weakref.ref(v)
     del v
     assert ref() is None  # freed by reference counting alone, without waiting for the cycle collector
+
+
+def test_instances_where_the_ipm_stalls_get_valid_answers_and_finite_gradients():
+    """Eight exact-penalty QPs from SHAC rollouts on which the IPM stalled at round-off (degenerate bounds). On
+    them qpth returned moves up to 0.46 outside [-1, 1], and the compiled IPM's iterate of one overflowed to NaN,
+    which made the gradient of the shared A, B, C NaN for the whole batch."""
+    import pathlib
+    from training.koopman import KoopmanModel
+
+    data = torch.load(pathlib.Path(__file__).parent / "data" / "stalled_exact_qps.pt")
+    model = KoopmanModel()
+    with torch.no_grad():
+        for name in ("A", "B", "C"):
+            getattr(model, name).copy_(data[name])
+    cfg = MPCConfig(penalty="exact")
+    z0, S0, prices = data["z0"], data["S0"], data["prices"]
+    with torch.no_grad():
+        ref = solve_clarabel(condense(model.A, model.B, model.C, z0, S0, prices, cfg))
+    assert ref.solved.all()
+
+    v, converged, _ = solve_ipm(condense(model.A, model.B, model.C, z0, S0, prices, cfg))
+    assert torch.isfinite(v).all()
+    v[:, :2].sum().backward()
+    assert all(torch.isfinite(p.grad).all() for p in (model.A, model.B, model.C))
+    model.zero_grad()
+
+    pol = KoopmanMPC(model, cfg)
+    u, info = pol.solve(z0.clone().requires_grad_(), S0, prices)
+    assert info["not_converged"] > 0  # (the reason for this test; if the IPM learns to converge here, drop it)
+    assert (u.abs() <= 1 + 1e-9).all()
+    assert (u - torch.as_tensor(ref.x[:, :2])).abs().max() < 1e-4
+    u.sum().backward()
+    assert all(torch.isfinite(p.grad).all() for p in (model.A, model.B, model.C))

@@ -202,6 +202,7 @@ class RunCallback(BaseCallback):
         rec("charts/rollout_sps", rewards.size / elapsed)
         rec("charts/solver_not_converged", tr.policy.mpc.stats["not_converged"])
         rec("charts/solver_fallbacks", tr.policy.mpc.stats["fallbacks"])
+        rec("charts/solver_fallback_rejected", tr.policy.mpc.stats["fallback_rejected"])
         if tr.episodes:
             cost, viol, ret = np.mean(np.array(tr.episodes), 0)
             rec("charts/episode_economic_cost", cost)

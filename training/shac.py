@@ -280,6 +280,7 @@ class SHAC:
             "violation_rate": float(w.violated.float().mean()),
             "solver_not_converged": self.policy.stats["not_converged"] - solves0["not_converged"],
             "solver_fallbacks": self.policy.stats["fallbacks"] - solves0["fallbacks"],
+            "solver_fallback_rejected": self.policy.stats["fallback_rejected"] - solves0["fallback_rejected"],
             "nonfinite_skips": self.counters["nonfinite_skips"], "sps": steps / elapsed, "iteration_s": elapsed,
             **{f"time_{k}": v for k, v in timers.items()},
         })

@@ -207,10 +207,15 @@ def _step(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, u_reg: float, M: floa
     sigma = (mu_aff / mu).clamp(0.0, 1.0) ** 3
     dv, ds, dt, dlam = direction(torch.addcmul(tl, dt, dlam) - (sigma * mu)[:, None, None])
     alpha = 0.99 * torch.minimum(_max_step(t, dt), _max_step(lam, dlam))
-    alpha = torch.where(~converged & (newton.info == 0), alpha, torch.zeros_like(alpha))
+    # An instance that has converged, whose Newton matrix is not positive definite or whose step overflowed (a
+    # stalled instance's row slacks can reach 1e-60 and their weights lam / t overflow) stays where it is.
+    finite = (torch.isfinite(dv).all(1) & torch.isfinite(ds).all(1) & torch.isfinite(dt).flatten(1).all(1)
+              & torch.isfinite(dlam).flatten(1).all(1))
+    move = ~converged & (newton.info == 0) & finite
+    alpha = torch.where(move, alpha, torch.zeros_like(alpha))
     a3 = alpha[:, None, None]
-    return (torch.addcmul(v, alpha[:, None], dv), torch.addcmul(s, alpha[:, None], ds), torch.addcmul(t, a3, dt),
-            torch.addcmul(lam, a3, dlam), converged, rel_gap)
+    keep = lambda x, dx, a: torch.where(move.view(-1, *[1] * (x.dim() - 1)), torch.addcmul(x, a, dx), x)  # noqa: E731
+    return keep(v, dv, alpha[:, None]), keep(s, ds, alpha[:, None]), keep(t, dt, a3), keep(lam, dlam, a3), converged, rel_gap
 
 
 @functools.lru_cache(maxsize=None)
@@ -294,14 +299,14 @@ class IPMFunction(torch.autograd.Function):
         # (output -> grad_fn -> ctx -> output) that is never freed (it leaked ~10 MB/s in SHAC).
         ctx.qp = CondensedQP(Phi.detach(), y0.detach(), c.detach(), lower, upper, config)
         ctx.s, ctx.t, ctx.lam = res.s, res.t, res.lam
-        ctx.save_for_backward(res.v)
+        ctx.save_for_backward(res.v, res.converged)
         ctx.mark_non_differentiable(res.converged, res.iterations)
         return res.v, res.converged, res.iterations
 
     @staticmethod
     def backward(ctx, grad_v, _grad_converged, _grad_iterations):
         qp = ctx.qp
-        (v,) = ctx.saved_tensors
+        v, converged = ctx.saved_tensors
         res = IPMResult(v, ctx.s, ctx.t, ctx.lam, None, None, None)
         rows = _Structure(qp)
         newton = _Newton(rows, res.lam / res.t, qp.config.u_reg, qp.config.M)
@@ -316,6 +321,12 @@ class IPMFunction(torch.autograd.Function):
         sign = rows.sign[:, :2]
         coef = -(sign * lam_y)  # [B, 2, n_y]
         grad_Phi = (coef.sum(1)[..., None] * a_v[:, None] + (coef * alam_y).sum(1)[..., None] * res.v[:, None])
+        # No gradient through an instance that did not converge: its point can be far from the KKT conditions,
+        # even non-finite, and one such instance would poison the gradient of a shared Phi. (The policy replaces
+        # its output by the fallback's, which carries that instance's gradient.)
+        ok = converged
+        grad_Phi, grad_y0, grad_c = (torch.where(ok.view(-1, *[1] * (g.dim() - 1)), g, torch.zeros_like(g))
+                                     for g in (grad_Phi, grad_y0, grad_c))
         if qp.Phi.shape[0] == 1 and grad_Phi.shape[0] != 1:
             grad_Phi = grad_Phi.sum(0, keepdim=True)
         return grad_Phi, grad_y0, grad_c, None, None, None

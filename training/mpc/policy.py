@@ -15,6 +15,8 @@ from .problem import N_U, MPCConfig, condense
 
 log = logging.getLogger(__name__)
 
+HARD_BOUND_TOL = 1e-6  # a fallback answer with a move beyond [-1, 1] by more than this is not a solution
+
 
 class KoopmanMPC(nn.Module):
     """Solve the SPEC section 6 QP for every observation of the batch and return the first hourly move.
@@ -22,19 +24,24 @@ class KoopmanMPC(nn.Module):
     Instances the IPM does not converge on are re-solved with ``config.fallback`` (qpth by default: exact, and
     about 40 ms per instance forward and backward, against 0.6 s for cvxpylayers' dense derivative) and counted
     in :attr:`stats`; with ``fallback="none"`` they are returned as they are, flagged in
-    ``info["converged"]``.
+    ``info["converged"]``. qpth reports no status, and on the degenerate instances where the IPM stalls it can
+    return moves outside the hard bounds (measured with the exact penalty, docs/mpc.md): such answers are
+    re-solved with cvxpylayers (Clarabel) and counted as ``fallback_rejected``.
     """
 
     def __init__(self, model: KoopmanModel, config: MPCConfig | None = None):
         super().__init__()
         self.model, self.config = model, config or MPCConfig()
-        self.stats = {"solves": 0, "not_converged": 0, "fallbacks": 0}
+        self.stats = {"solves": 0, "not_converged": 0, "fallbacks": 0, "fallback_rejected": 0}
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
         _check_obs(obs)
         x_scaled, S0, prices = obs[:, :2], obs[:, 2], obs[:, 3:3 + C.PRICE_HORIZON]
+        return self.solve(self.model.encode(x_scaled), S0, prices)
+
+    def solve(self, z0: torch.Tensor, S0: torch.Tensor, prices: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        """The first move from the initial latent state z0 [B, nz], storage S0 [B] and hourly prices [B, 9]."""
         m, cfg = self.model, self.config
-        z0 = m.encode(x_scaled)
         if cfg.backend == "cvxpylayers":
             v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg)
         else:
@@ -43,7 +50,7 @@ class KoopmanMPC(nn.Module):
             v, converged, iterations = solve(qp)
             v = self._fallback(v, converged, qp, z0, S0, prices)
         n_bad = int((~converged).sum())
-        self.stats["solves"] += obs.shape[0]
+        self.stats["solves"] += z0.shape[0]
         self.stats["not_converged"] += n_bad
         return v[:, :N_U], {"converged": converged, "iterations": iterations, "not_converged": n_bad}
 
@@ -57,10 +64,17 @@ class KoopmanMPC(nn.Module):
         log.warning("MPC: %d of %d instances did not converge; re-solving them with %s", len(bad), len(v),
                     cfg.fallback)
         self.stats["fallbacks"] += len(bad)
+        cvx = lambda i: backends.solve_cvxpylayers(m.A, m.B, m.C, z0[i], S0[i], prices[i], cfg)[0]  # noqa: E731
         if cfg.fallback == "cvxpylayers":
-            v_bad = backends.solve_cvxpylayers(m.A, m.B, m.C, z0[bad], S0[bad], prices[bad], cfg)[0]
-        else:
-            v_bad = backends.solve_qpth(backends.subset(qp, bad))[0]
+            return v.index_copy(0, bad, cvx(bad))
+        v_bad = backends.solve_qpth(backends.subset(qp, bad))[0]
+        rejected = (~torch.isfinite(v_bad).all(1) | (v_bad.detach().abs() > 1.0 + HARD_BOUND_TOL).any(1)).nonzero()
+        if len(rejected):
+            rejected = rejected.squeeze(1)
+            log.warning("MPC: qpth's answer to %d of them leaves the hard bounds on the moves; re-solving those "
+                        "with cvxpylayers", len(rejected))
+            self.stats["fallback_rejected"] += len(rejected)
+            v_bad = v_bad.index_copy(0, rejected, cvx(bad[rejected]))
         return v.index_copy(0, bad, v_bad)
 
 
