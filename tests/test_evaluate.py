@@ -45,6 +45,8 @@ def test_controllers_write_consistent_outputs(prices, tiny_si_model, tmp_path, k
     if kind == "nmpc":  # the true-model reference saves money and solves every step
         assert metrics["nmpc_failures"] == 0 and metrics["nmpc_solves"] == 72
         assert metrics["economic_cost"] < 0.95
+    else:
+        assert metrics["mpc_solves"] == 72 and metrics["mpc_fallbacks"] == metrics["mpc_not_converged"]
     write_outputs(tmp_path / "out", metrics, rows)
     saved = json.loads((tmp_path / "out" / "metrics.json").read_text())
     recomputed = metrics_from_rows(read_csv(tmp_path / "out" / "trajectory.csv"))

@@ -16,7 +16,9 @@ Writes to --out (default runs/eval/<label>_<window>/):
 
 Controllers: steady (steady-state controls), si (a Koopman-SI model, default runs/sysid/default/model.pt), shac and
 ppo (a run's selected.pt), nmpc (economic NMPC with the mechanistic model, CasADi and IPOPT: training/nmpc.py; it
-also reports its IPOPT iterations and failures).
+also reports its IPOPT iterations and failures). The Koopman controllers report their QP solves, the instances the
+IPM did not converge on and the fallback solves (mpc_solves, mpc_not_converged, mpc_fallbacks,
+mpc_fallback_rejected).
 """
 from __future__ import annotations
 
@@ -68,9 +70,21 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
     mpc = mpc or MPCConfig()
     if penalty is not None:
         mpc = dataclasses.replace(mpc, penalty=penalty)
-    policy = KoopmanMPC(model.to(dtype=dtype), mpc)
-    with torch.no_grad():
-        return (lambda obs: policy(obs)[0]), mpc.penalty
+    return KoopmanController(KoopmanMPC(model.to(dtype=dtype), mpc)), mpc.penalty
+
+
+class KoopmanController:
+    """A Koopman-eNMPC policy as a controller; statistics() reports its QP solves and fallbacks."""
+
+    def __init__(self, policy: KoopmanMPC):
+        self.policy = policy
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.policy(obs)[0]
+
+    def statistics(self) -> dict:
+        return {f"mpc_{k}": v for k, v in self.policy.stats.items()}
 
 
 def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None,
