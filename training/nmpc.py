@@ -11,8 +11,8 @@ with the default it predicts the Warp plant exactly up to round-off.
 Direct multiple shooting: unknowns are the moves, the scaled states at k = 1..35 and the slacks; CasADi builds the
 NLP and IPOPT solves it. Each solve starts from the previous solution shifted by one hour. (IPOPT's multiplier
 warm start, ``warm_start_init_point``, was measured slower here: 44 to 53 iterations against 24 for the primal
-start and 26 cold, on 72 test hours.) If IPOPT does not succeed, the failure is counted and the controller applies the first
-move of the previous plan shifted by one hour (on the first step, of IPOPT's last iterate).
+start and 26 cold, on 72 test hours.) If IPOPT does not succeed, the failure is counted and the controller applies
+the first move of the previous plan shifted by one hour (on the first step, of IPOPT's last iterate).
 """
 from __future__ import annotations
 

@@ -16,13 +16,13 @@ import statistics
 # Rows are evaluate.py's labels: the known ones in this order, then any others (e.g. set with --label) by name.
 # (docs/results.md's exact-penalty experiments: "+exact" = trained with M s^2, run with M (s + s^2); "trained_exact"
 # = trained and run with M (s + s^2).)
-ORDER = ("steady", "nmpc", "nmpc_exact", "si", "si_exact", "ppo", "ppo+exact", "ppo_exact", "ppo_trained_exact", "shac",
-         "shac+exact",
-         "shac_exact", "shac_trained_exact", "shac_trained_exact_w100")
+ORDER = ("steady", "nmpc", "nmpc_exact", "si", "si_exact", "ppo", "ppo+exact", "ppo_exact", "ppo_trained_exact",
+         "shac", "shac+exact", "shac_exact", "shac_trained_exact", "shac_trained_exact_w100")
 NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "nmpc_exact": "NMPC (true model, exact penalty)",
          "si": "Koopman-SI", "si_exact": "Koopman-SI, exact penalty", "shac": "Koopman-SHAC",
          "shac_exact": "Koopman-SHAC, exact penalty", "ppo": "Koopman-PPO", "ppo_exact": "Koopman-PPO, exact penalty",
-         "ppo+exact": "Koopman-PPO, run with the exact penalty", "shac+exact": "Koopman-SHAC, run with the exact penalty",
+         "ppo+exact": "Koopman-PPO, run with the exact penalty",
+         "shac+exact": "Koopman-SHAC, run with the exact penalty",
          "shac_trained_exact": "Koopman-SHAC, trained and run with the exact penalty",
          "ppo_trained_exact": "Koopman-PPO, trained and run with the exact penalty",
          "shac_trained_exact_w100": "Koopman-SHAC, exact penalty, linear violation weight 100"}

@@ -212,10 +212,14 @@ def _step(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, u_reg: float, M: floa
     finite = (torch.isfinite(dv).all(1) & torch.isfinite(ds).all(1) & torch.isfinite(dt).flatten(1).all(1)
               & torch.isfinite(dlam).flatten(1).all(1))
     move = ~converged & (newton.info == 0) & finite
-    alpha = torch.where(move, alpha, torch.zeros_like(alpha))
-    a3 = alpha[:, None, None]
-    keep = lambda x, dx, a: torch.where(move.view(-1, *[1] * (x.dim() - 1)), torch.addcmul(x, a, dx), x)  # noqa: E731
-    return keep(v, dv, alpha[:, None]), keep(s, ds, alpha[:, None]), keep(t, dt, a3), keep(lam, dlam, a3), converged, rel_gap
+    a2, a3 = alpha[:, None], alpha[:, None, None]
+    step = lambda x, a, dx: _where_instances(move, torch.addcmul(x, a, dx), x)  # noqa: E731
+    return step(v, a2, dv), step(s, a2, ds), step(t, a3, dt), step(lam, a3, dlam), converged, rel_gap
+
+
+def _where_instances(mask, x, y):
+    """x where the instance's mask [B] is set, else y (a select, so a NaN in the other branch does not leak)."""
+    return torch.where(mask.view(-1, *[1] * (x.dim() - 1)), x, y)
 
 
 @functools.lru_cache(maxsize=None)
@@ -324,8 +328,7 @@ class IPMFunction(torch.autograd.Function):
         # No gradient through an instance that did not converge: its point can be far from the KKT conditions,
         # even non-finite, and one such instance would poison the gradient of a shared Phi. (The policy replaces
         # its output by the fallback's, which carries that instance's gradient.)
-        ok = converged
-        grad_Phi, grad_y0, grad_c = (torch.where(ok.view(-1, *[1] * (g.dim() - 1)), g, torch.zeros_like(g))
+        grad_Phi, grad_y0, grad_c = (_where_instances(converged, g, torch.zeros_like(g))
                                      for g in (grad_Phi, grad_y0, grad_c))
         if qp.Phi.shape[0] == 1 and grad_Phi.shape[0] != 1:
             grad_Phi = grad_Phi.sum(0, keepdim=True)
