@@ -4,14 +4,12 @@ import pytest
 import torch
 
 from warp_cstr import synthetic_prices
-from warp_cstr.prices import load_prices
 
 from training.mpc import MPCConfig, condense
 from training.mpc.backends import solve_cvxpylayers, subset, solve_ipm, solve_qpth
+from training.mpc.ipm import solve as ipm_solve
 from training.mpc.policy import KoopmanMPC
 from training.mpc.reference import solve_clarabel
-
-from conftest import PRICE_FILE
 
 N_INSTANCES = 200
 QPTH_INSTANCES = N_INSTANCES
@@ -27,14 +25,14 @@ def model(tiny_si_model):
 
 
 def instances(n, seed=0):
-    """States near and beyond the bounds, storage at 0, 6 and in between, 9-hour windows of real prices (of the
-    synthetic ones when the data file is absent)."""
+    """States near and beyond the bounds, storage at 0, 6 and in between, 9-hour windows of the synthetic training
+    prices (the same instances on every machine, whether or not the real price file is there)."""
     g = torch.Generator().manual_seed(seed)
     x = 1.4 * (2 * torch.rand(n, 2, generator=g, dtype=torch.float64) - 1)
     S0 = torch.where(torch.arange(n) % 3 == 0, torch.zeros(n, dtype=torch.float64),
                      torch.where(torch.arange(n) % 3 == 1, torch.full((n,), 6.0, dtype=torch.float64),
                                  6 * torch.rand(n, generator=g, dtype=torch.float64)))
-    series = load_prices(PRICE_FILE, "train") if PRICE_FILE.is_file() else synthetic_prices("train")
+    series = synthetic_prices("train")
     starts = torch.randint(0, series.n_hours - 9, (n,), generator=g)
     prices = torch.as_tensor(series.prices)[starts[:, None] + torch.arange(9)]
     return x, S0, prices
@@ -114,7 +112,19 @@ def _first_move_ref(model, params, x, S0, prices):
     return ref.v[:, :2], ref.row_slack < 1e-7
 
 
-def test_gradients_match_finite_differences(model):
+FD_EPS = 1e-6
+DIRECTIONS = ("x", "prices", "theta")
+# A row whose slack t and multiplier lambda both stay above this at the IPM's tolerance is not yet resolved as
+# active or inactive (lambda / t ~ 0.1-1, where the QP's curvature in its flat directions is u_reg = 1e-6): there
+# the implicit derivative is that of the barrier problem, not of the QP, and differs from it by about min(t, lambda)
+# (measured: 2.3e-5 at min(t, lambda) = 2.2e-5). Such instances are left out of the comparison.
+UNDECIDED = 1e-6
+
+
+@pytest.fixture(scope="module")
+def fd_problem(model):
+    """40 instances with random directions in x, the prices and all model parameters theta; central differences
+    of the Clarabel reference's first move (computed once, shared by the checks of right and wrong backwards)."""
     n = 40
     x, S0, prices = instances(n, seed=7)
     g = torch.Generator().manual_seed(11)
@@ -123,43 +133,84 @@ def test_gradients_match_finite_differences(model):
     directions = {k: torch.randn(p.shape, generator=g, dtype=torch.float64) for k, p in params.items()}
     d_prices = torch.randn(n, 9, generator=g, dtype=torch.float64)
     d_x = torch.randn(n, 2, generator=g, dtype=torch.float64)
-    for p in _params(model).values():
+    _, active0 = _first_move_ref(model, params, x, S0, prices)
+    fd, comparable = {}, {}
+    for name in DIRECTIONS:
+        step = {k: (FD_EPS * directions[k] if name == "theta" else 0) for k in params}
+        dx = FD_EPS * d_x if name == "x" else 0.0
+        dp = FD_EPS * d_prices if name == "prices" else 0.0
+        up, act_up = _first_move_ref(model, {k: params[k] + step[k] for k in params}, x + dx, S0, prices + dp)
+        dn, act_dn = _first_move_ref(model, {k: params[k] - step[k] for k in params}, x - dx, S0, prices - dp)
+        fd[name] = ((up - dn) * w.numpy()).sum(1) / (2 * FD_EPS)
+        # the reference's active set is the same at both ends of the step: no kink inside it
+        comparable[name] = (act_up == active0).all(1) & (act_dn == active0).all(1)
+    with torch.no_grad():
+        res = ipm_solve(build(model, x, S0, prices))
+    decided = ~(torch.minimum(res.t, res.lam).flatten(1) > UNDECIDED).any(1).numpy()
+    for name in DIRECTIONS:
+        comparable[name] &= decided
+    return dict(x=x, S0=S0, prices=prices, w=w, directions=directions, d_x=d_x, d_prices=d_prices, fd=fd,
+                comparable=comparable)
+
+
+def _directional_derivatives(model, prob):
+    """The IPM backward's derivative of w_i . v_i[:2] along the three directions, per instance (one backward each,
+    so that a shared parameter's gradient holds one instance only)."""
+    x, S0, prices, w = prob["x"], prob["S0"], prob["prices"], prob["w"]
+    params = _params(model)
+    for p in params.values():
         p.requires_grad_(True)
     try:
         xg, pg = x.clone().requires_grad_(), prices.clone().requires_grad_()
         v, converged, _ = solve_ipm(build(model, xg, S0, pg))
         assert converged.all()
-        per_instance = []  # analytical directional derivatives per instance need one backward each
-        for i in range(n):
-            grads = torch.autograd.grad((v[i, :2] * w[i]).sum(), [xg, pg, *_params(model).values()],
-                                        retain_graph=True, allow_unused=True)
+        out = {name: np.zeros(len(x)) for name in DIRECTIONS}
+        for i in range(len(x)):
+            grads = torch.autograd.grad((v[i, :2] * w[i]).sum(), [xg, pg, *params.values()], retain_graph=True,
+                                        allow_unused=True)
             gx, gp, *gparams = [torch.zeros(()) if t is None else t for t in grads]
-            per_instance.append({"x": float((gx[i] * d_x[i]).sum()), "prices": float((gp[i] * d_prices[i]).sum()),
-                                 "theta": float(sum((gq * directions[k]).sum() for gq, k in zip(gparams, params)))})
+            out["x"][i] = float((gx[i] * prob["d_x"][i]).sum())
+            out["prices"][i] = float((gp[i] * prob["d_prices"][i]).sum())
+            out["theta"][i] = float(sum((gq * prob["directions"][k]).sum() for gq, k in zip(gparams, params)))
     finally:
-        for p in _params(model).values():
+        for p in params.values():
             p.requires_grad_(False)
-    eps = 1e-6
-    base, active0 = _first_move_ref(model, params, x, S0, prices)
-    checked, total = 0, 0
-    for name in ("x", "prices", "theta"):
-        plus_p = {k: params[k] + (eps * directions[k] if name == "theta" else 0) for k in params}
-        minus_p = {k: params[k] - (eps * directions[k] if name == "theta" else 0) for k in params}
-        dx = eps * d_x if name == "x" else 0.0
-        dp = eps * d_prices if name == "prices" else 0.0
-        up, act_up = _first_move_ref(model, plus_p, x + dx, S0, prices + dp)
-        dn, act_dn = _first_move_ref(model, minus_p, x - dx, S0, prices - dp)
-        fd = ((up - dn) * w.numpy()).sum(1) / (2 * eps)
-        stable = (act_up == active0).all(1) & (act_dn == active0).all(1)
-        for i in range(n):
-            total += 1
-            if not stable[i]:
-                continue
-            checked += 1
-            an = per_instance[i][name]
-            # absolute floor: directional derivatives are O(1) here; a saturated move gives ~0 (barrier noise 1e-6)
-            assert an == pytest.approx(fd[i], rel=1e-3, abs=1e-5), (name, i, an, fd[i])
-    assert checked >= 0.8 * total, f"only {checked} of {total} instances kept their active set"
+    return out
+
+
+def _gradient_mismatches(model, prob):
+    """(direction, instance, analytical, finite difference) wherever they disagree, over the comparable instances."""
+    an = _directional_derivatives(model, prob)
+    bad = []
+    for name in DIRECTIONS:
+        for i in np.flatnonzero(prob["comparable"][name]):
+            # directional derivatives are O(1) here; the floor covers a saturated move's ~0 (barrier noise 1e-6)
+            if abs(an[name][i] - prob["fd"][name][i]) > 1e-5 + 1e-3 * abs(prob["fd"][name][i]):
+                bad.append((name, int(i), an[name][i], prob["fd"][name][i]))
+    return bad
+
+
+def test_gradients_match_finite_differences(model, fd_problem):
+    assert _gradient_mismatches(model, fd_problem) == []
+    checked = sum(int(c.sum()) for c in fd_problem["comparable"].values())
+    assert checked >= 0.75 * 3 * len(fd_problem["x"]), f"only {checked} (instance, direction) pairs comparable"
+
+
+@pytest.mark.parametrize("wrong", ["Phi", "y0", "c"])
+def test_the_gradient_check_fails_on_a_wrong_backward(model, fd_problem, monkeypatch, wrong):
+    """The check above can fail: a backward whose gradient to one input is 1 % off is caught."""
+    from training.mpc import ipm
+
+    right = ipm.IPMFunction.backward
+    position = {"Phi": 0, "y0": 1, "c": 2}[wrong]
+
+    def backward(ctx, *grads):
+        out = list(right(ctx, *grads))
+        out[position] = 1.01 * out[position]
+        return tuple(out)
+
+    monkeypatch.setattr(ipm.IPMFunction, "backward", staticmethod(backward))
+    assert len(_gradient_mismatches(model, fd_problem)) >= 3
 
 
 def test_backends_agree_on_gradients(model):

@@ -14,7 +14,8 @@ Newton system in closed form: every step solves one batched 18x18 Cholesky syste
 with row weights W = lambda / t; the form has no cancellation, even where a weight is huge.
 
 The backward pass differentiates the KKT conditions at the solution (as OptNet does). Its adjoint system has the
-same matrix, and gradients flow to Phi, y0 and c.
+same matrix, and gradients flow to Phi, y0 and c. The multiplier adjoints are (G a) / t; on an active row t falls
+to 1e-15 and G a is round-off, so t is floored at BACKWARD_T_FLOOR there (docs/mpc.md, "Gradient accuracy").
 """
 from __future__ import annotations
 
@@ -292,6 +293,13 @@ def _capture(fn, args):
 _GRAPHS: dict = {}
 
 
+# Floor of the row slacks t in the backward. An active row's t ends near 1e-15, where a_lam = (G a) / t turns the
+# round-off of G a (~1e-16 |a|) into O(1) errors of the gradient; 1e-11 still weights such a row by lam / t >= 1e11,
+# far above the problem's curvature (2 M |Phi|^2 ~ 1e5). Measured against central differences of the Clarabel
+# reference (519 instance-directions): worst relative error 5.8e-3 -> 2.4e-4, 99th percentile 1.2e-3 -> 9.3e-6.
+BACKWARD_T_FLOOR = 1e-11
+
+
 class IPMFunction(torch.autograd.Function):
     """(Phi, y0, c) -> optimal moves v [B, 18]; backward by implicit differentiation of the KKT conditions."""
 
@@ -311,7 +319,7 @@ class IPMFunction(torch.autograd.Function):
     def backward(ctx, grad_v, _grad_converged, _grad_iterations):
         qp = ctx.qp
         v, converged = ctx.saved_tensors
-        res = IPMResult(v, ctx.s, ctx.t, ctx.lam, None, None, None)
+        res = IPMResult(v, ctx.s, ctx.t.clamp(min=BACKWARD_T_FLOOR), ctx.lam, None, None, None)
         rows = _Structure(qp)
         newton = _Newton(rows, res.lam / res.t, qp.config.u_reg, qp.config.M)
         a_v, a_s = newton.solve(grad_v.contiguous(), torch.zeros_like(res.s))
