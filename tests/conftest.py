@@ -9,6 +9,13 @@ from warp_cstr.prices import DEFAULT_PRICE_FILE
 PRICE_FILE = pathlib.Path(os.environ.get("WARP_CSTR_PRICE_FILE", DEFAULT_PRICE_FILE))
 
 
+@pytest.fixture(autouse=True)
+def no_price_file_lookup(monkeypatch, tmp_path_factory):
+    """Code that looks for the price file by itself (`prices=auto`) finds none, so that no test's data depends on
+    which files the machine has: tests that need the real prices take `price_file` and pass its path."""
+    monkeypatch.setenv("WARP_CSTR_PRICE_FILE", str(tmp_path_factory.getbasetemp() / "no-price-file.csv"))
+
+
 @pytest.fixture(scope="session")
 def price_file() -> pathlib.Path:
     if not PRICE_FILE.is_file():

@@ -13,14 +13,12 @@ from warp_cstr.prices import get_prices
 
 from training.evaluate import evaluate, main, metrics_from_rows, write_outputs
 
-from conftest import PRICE_FILE
-
 WINDOW = "2018-04-02..2018-04-04"  # three days of the test half-year
 
 
 @pytest.fixture(scope="module")
 def prices():
-    return get_prices(PRICE_FILE if PRICE_FILE.is_file() else None, WINDOW)
+    return get_prices(None, WINDOW)  # synthetic: the same on every machine
 
 
 def read_csv(path):
@@ -78,10 +76,12 @@ def test_bad_inputs_are_refused(prices, tiny_si_model, tmp_path):
         evaluate("nmpc", prices, str(tmp_path / "si.pt"))
     with pytest.raises(ValueError, match="not to steady"):
         evaluate("steady", prices, penalty="exact")
-    if PRICE_FILE.is_file():  # (synthetic prices exist for any window)
-        with pytest.raises(SystemExit, match="evaluate: .*2030"):
-            main(["--controller", "steady", "--window", "2030-01-01..2030-01-02", "--prices", str(PRICE_FILE),
-                  "--out", str(tmp_path / "x")])
+
+
+def test_a_window_outside_the_price_file_is_refused(price_file, tmp_path):
+    with pytest.raises(SystemExit, match="evaluate: .*2030"):
+        main(["--controller", "steady", "--window", "2030-01-01..2030-01-02", "--prices", str(price_file),
+              "--out", str(tmp_path / "x")])
 
 
 def test_penalty_override_changes_the_mpc_and_the_label(prices, tiny_si_model, tmp_path):

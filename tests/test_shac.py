@@ -85,6 +85,28 @@ def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_pa
         assert torch.equal(a, b)
 
 
+def test_a_corrupt_checkpoint_falls_back_to_the_previous_one(init_model, tmp_path, capsys):
+    from test_checkpoint import damage
+    from training.evaluate import main as evaluate_main
+
+    args = ["--num-envs", "4", "--name", "cli", *TINY[1:], f"init_model={init_model}", f"out_dir={tmp_path}"]
+    main(args)  # 3 iterations, checkpoints after 2 (now checkpoint.prev.pt) and 3
+    run = tmp_path / "cli"
+    assert torch.load(run / "checkpoint.prev.pt", weights_only=False)["iteration"] == 2
+    damage(run / "checkpoint.pt", "truncated")
+    capsys.readouterr()
+    main(["--resume", str(run), "iterations=4"])
+    assert "resuming from the previous checkpoint checkpoint.prev.pt" in capsys.readouterr().out
+    assert torch.load(run / "checkpoint.pt", weights_only=False)["iteration"] == 4
+    damage(run / "checkpoint.pt", "truncated")
+    damage(run / "checkpoint.prev.pt", "garbage")
+    with pytest.raises(SystemExit, match=r"shac: .*checkpoint\.pt cannot be read .* start the run again"):
+        main(["--resume", str(run), "iterations=5"])
+    damage(run / "selected.pt", "truncated")
+    with pytest.raises(SystemExit, match=r"evaluate: .*selected\.pt \(Koopman model, \d+ bytes\) cannot be read"):
+        evaluate_main(["--controller", "shac", "--checkpoint", str(run / "selected.pt"), "--out", str(tmp_path / "eval")])
+
+
 def test_same_seed_same_run(init_model, tmp_path):
     a = train(tiny_config(init_model, tmp_path / "a", "iterations=2"), tmp_path / "a" / "run", log=quiet)
     b = train(tiny_config(init_model, tmp_path / "b", "iterations=2"), tmp_path / "b" / "run", log=quiet)

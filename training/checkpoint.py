@@ -1,15 +1,32 @@
-"""Atomic checkpoint files: written to a temporary file in the same directory, fsync'ed, then renamed, so that a
-crash leaves either the previous file or the new one, never a torn one."""
+"""Checkpoint files that survive crashes and bad disks.
+
+Writes are atomic: a temporary file in the same directory, fsync'ed, then renamed, so that a crash leaves either
+the previous file or the new one, never a torn one. A training checkpoint also keeps its predecessor beside it
+(`checkpoint.prev.pt`), so that a file damaged after it was written (a full disk, a copy cut short) costs one
+checkpoint interval, not the run. Reads turn torch's low-level errors into a message that names the file and
+what to do.
+"""
 from __future__ import annotations
 
 import os
 import pathlib
-from typing import Any
+from typing import Any, Callable
 
 import torch
 
 
-def atomic_save(obj: Any, path: str | pathlib.Path) -> None:
+class CorruptFileError(ValueError):
+    """A file that exists but cannot be read back (truncated, overwritten, not a torch file)."""
+
+
+def previous_path(path: str | pathlib.Path) -> pathlib.Path:
+    """checkpoint.pt -> checkpoint.prev.pt"""
+    path = pathlib.Path(path)
+    return path.with_name(f"{path.stem}.prev{path.suffix}")
+
+
+def atomic_save(obj: Any, path: str | pathlib.Path, keep_previous: bool = False) -> None:
+    """Write `obj` to `path` atomically; with `keep_previous`, the file it replaces becomes previous_path(path)."""
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
@@ -17,17 +34,53 @@ def atomic_save(obj: Any, path: str | pathlib.Path) -> None:
         torch.save(obj, f)
         f.flush()
         os.fsync(f.fileno())
-    tmp.replace(path)
+    if keep_previous and path.exists():
+        # a crash between the two renames leaves only the previous file, which load_checkpoint falls back to
+        os.replace(path, previous_path(path))
+    os.replace(tmp, path)
 
 
-def load_kind(path: str | pathlib.Path, kind: str, what: str, weights_only: bool = True) -> dict:
+def load_kind(path: str | pathlib.Path, kind: str, what: str, weights_only: bool = True,
+              remedy: str = "make it again") -> dict:
     """Load a file written by atomic_save and check that it holds a dict of the expected ``kind``; `what` names
-    the kind in messages ("Koopman model")."""
+    the kind in messages ("Koopman model"), `remedy` says what to do if the file is unreadable."""
     path = pathlib.Path(path)
     if not path.is_file():
         raise FileNotFoundError(f"{what} not found: {path}")
-    blob = torch.load(path, map_location="cpu", weights_only=weights_only)
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=weights_only)
+    except Exception as e:  # torch reports a torn zip archive, a stray pickle, an empty file in many ways
+        reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
+        raise CorruptFileError(f"{path} ({what}, {path.stat().st_size} bytes) cannot be read: it is truncated "
+                               f"or corrupt ({reason[:120]}); {remedy}") from None
     found = blob.get("kind") if isinstance(blob, dict) else None
     if found != kind:
         raise ValueError(f"{path} is not a {what} file (kind {found!r}, expected {kind!r})")
     return blob
+
+
+def has_checkpoint(path: str | pathlib.Path) -> bool:
+    """Whether a run can resume from `path` or its predecessor."""
+    return pathlib.Path(path).is_file() or previous_path(path).is_file()
+
+
+def load_checkpoint(path: str | pathlib.Path, kind: str, what: str, log: Callable[[str], None] = print) -> dict:
+    """A training checkpoint: `path`, or its predecessor (saying so) where `path` is missing or unreadable."""
+    path, prev = pathlib.Path(path), previous_path(path)
+    try:
+        return load_kind(path, kind, what, weights_only=False)
+    except (FileNotFoundError, CorruptFileError) as e:
+        if not prev.is_file():
+            if isinstance(e, CorruptFileError):
+                raise CorruptFileError(f"{e}; there is no previous checkpoint ({prev.name}) to fall back to: "
+                                       f"start the run again under a new name") from None
+            raise
+        problem = "is missing" if isinstance(e, FileNotFoundError) else "cannot be read (truncated or corrupt)"
+        try:
+            blob = load_kind(prev, kind, what, weights_only=False)
+        except CorruptFileError as e2:
+            raise CorruptFileError(f"{path} {problem}, and its predecessor cannot be read either: {e2}; start the "
+                                   "run again under a new name") from None
+        log(f"warning: {path} {problem}; resuming from the previous checkpoint {prev.name} instead "
+            f"(one checkpoint interval of work is repeated)")
+        return blob

@@ -38,6 +38,7 @@ from warp_cstr.prices import PriceDataError, PriceSeries
 
 from training.mpc.policy import KoopmanMPC
 from training.mpc.problem import MPCConfig
+from training.progress import Progress
 from training.rollout import load_controller
 
 CONTROLLERS = ("steady", "si", "shac", "ppo", "nmpc")
@@ -88,14 +89,16 @@ class KoopmanController:
 
 
 def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None,
-             penalty: str | None = None, label: str | None = None):
+             penalty: str | None = None, label: str | None = None, progress: bool = False):
     """Run the controller over the whole window; returns (metrics, trajectory rows). label names the row
-    in training/report.py (default: the controller, with "_exact" where its MPC uses the exact penalty)."""
+    in training/report.py (default: the controller, with "_exact" where its MPC uses the exact penalty);
+    `progress` shows the hours done on stderr."""
     env = CSTREnv(1, prices, env_config or EnvConfig(), mode="test")
     controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty)
     obs = env.observation()
     rows, seconds = [], []
     cost = ss_cost = 0.0
+    bar = Progress(env.episode_length, f"evaluate {label or kind}", "h", enabled=progress)
     for hour in range(env.episode_length):
         t0 = time.perf_counter()
         with torch.no_grad():
@@ -109,6 +112,8 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
                      "c": float(x[0]), "T": float(x[1]), "S": float(end[2])})
         cost += float(info["cost"][0])
         ss_cost += float(info["steady_state_cost"][0])
+        bar.update(note=f"economic cost so far {cost / ss_cost:.4f}")
+    bar.close()
     metrics = metrics_from_rows(rows)
     metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
                     "label": label or (f"{kind}_exact" if mpc_penalty == "exact" else kind),
@@ -194,7 +199,8 @@ def main(argv=None) -> None:
     a = p.parse_args(argv)
     try:
         prices = resolve_prices(a.prices, a.window)
-        metrics, rows = evaluate(a.controller, prices, a.checkpoint, penalty=a.penalty, label=a.label)
+        metrics, rows = evaluate(a.controller, prices, a.checkpoint, penalty=a.penalty, label=a.label,
+                                 progress=True)
     except (FileNotFoundError, ValueError, PriceDataError) as e:
         sys.exit(f"evaluate: {e}")
     out = a.out or pathlib.Path("runs/eval") / f"{metrics['label']}_{a.window.replace('..', '_')}"

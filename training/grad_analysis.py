@@ -28,6 +28,7 @@ import torch
 from warp_cstr.config import load_config
 
 from training.koopman import KoopmanModel
+from training.progress import Progress
 
 PAPER = {"ppo": 0.22, "shac": 0.94}
 
@@ -54,20 +55,20 @@ def shac_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: 
     cfg = load_config(SHACConfig, None, overrides)
     trainer = SHAC(cfg, model, log)
     timers = dict.fromkeys(("qp_forward", "simulation", "backward", "critic"), 0.0)
-    for i in range(fit_iterations):
-        with torch.no_grad():
-            _, w = trainer.rollout(timers)
-        stats = trainer.update_critic(w, timers)
-        if (i + 1) % 10 == 0:
-            log(f"shac: critic fit {i + 1}/{fit_iterations}, loss {stats['critic_loss']:.3e}")
+    with Progress(fit_iterations, "shac: critic fit", "windows") as bar:
+        for _ in range(fit_iterations):
+            with torch.no_grad():
+                _, w = trainer.rollout(timers)
+            stats = trainer.update_critic(w, timers)
+            bar.update(note=f"loss {stats['critic_loss']:.3e}")
     params = list(trainer.model.parameters())
     grads = []
-    for i in range(n):
-        actor_loss, w = trainer.rollout(timers)
-        grads.append(_flat_grad(actor_loss, params))
-        trainer.update_critic(w, timers)
-        if (i + 1) % 10 == 0:
-            log(f"shac: gradient {i + 1}/{n}")
+    with Progress(n, "shac: gradients", "") as bar:
+        for _ in range(n):
+            actor_loss, w = trainer.rollout(timers)
+            grads.append(_flat_grad(actor_loss, params))
+            trainer.update_critic(w, timers)
+            bar.update()
     return torch.stack(grads)
 
 
@@ -101,13 +102,13 @@ def ppo_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: l
                 critic_opt.step()
         return float(loss.detach())
 
-    for i in range(fit_iterations):
-        loss = fit_critic(collect())
-        if (i + 1) % 10 == 0:
-            log(f"ppo: critic fit {i + 1}/{fit_iterations}, loss {loss:.3e}")
+    with Progress(fit_iterations, "ppo: critic fit", "rollouts") as bar:
+        for _ in range(fit_iterations):
+            bar.update(note=f"loss {fit_critic(collect()):.3e}")
     params = list(policy.koopman.parameters())
     grads = []
-    for i in range(n):
+    bar = Progress(n, "ppo: gradients", "")
+    for _ in range(n):
         obs = collect()
         actions = torch.as_tensor(buf.actions.reshape(-1, 2), dtype=torch.float64)
         adv = torch.as_tensor(buf.advantages.reshape(-1), dtype=torch.float64)
@@ -122,8 +123,8 @@ def ppo_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: l
             g += _flat_grad(-(adv[sl] * ratio).sum() / len(obs), params)
         grads.append(g)
         fit_critic(obs)
-        if (i + 1) % 10 == 0:
-            log(f"ppo: gradient {i + 1}/{n}")
+        bar.update()
+    bar.close()
     return torch.stack(grads)
 
 

@@ -76,7 +76,9 @@ class KoopmanModel(nn.Module):
 
     @classmethod
     def load(cls, path: str | pathlib.Path) -> "KoopmanModel":
-        blob = load_kind(path, "koopman", "Koopman model")
+        blob = load_kind(path, "koopman", "Koopman model",
+                         remedy="make it again (python training/sysid.py writes SI models; a training run writes "
+                                "its selected.pt)")
         model = cls(from_dict(KoopmanConfig, blob["config"], f"{path}: config"), dtype=getattr(torch, blob["dtype"]))
         model.load_state_dict(blob["state_dict"])
         model.extra = blob.get("extra", {})

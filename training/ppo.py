@@ -37,7 +37,7 @@ from warp_cstr import EnvConfig, constants as C
 from warp_cstr.config import to_dict
 
 from training import run_cli
-from training.checkpoint import atomic_save, load_kind
+from training.checkpoint import atomic_save, load_checkpoint
 from training.critic import Critic
 from training.koopman import KoopmanModel
 from training.mpc import MPCConfig
@@ -263,7 +263,7 @@ class PPOTrainer:
         np.random.set_state(blob["rng"]["numpy"])
 
     def save_checkpoint(self) -> None:
-        atomic_save(self.state_dict(), self.run_dir / "checkpoint.pt")
+        atomic_save(self.state_dict(), self.run_dir / "checkpoint.pt", keep_previous=True)
         self.last_checkpoint = self.updates
 
     def learn(self) -> None:
@@ -279,8 +279,7 @@ def train(cfg: PPOConfig, run_dir: pathlib.Path, resume: bool = False, log=print
     if cfg.threads:
         torch.set_num_threads(cfg.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
-    blob = load_kind(run_dir / "checkpoint.pt", "ppo_checkpoint", "PPO checkpoint", weights_only=False) \
-        if resume else None
+    blob = load_checkpoint(run_dir / "checkpoint.pt", "ppo_checkpoint", "PPO checkpoint", log) if resume else None
     model = KoopmanModel.load(cfg.init_model) if resume else load_initial_model(cfg, log)
     trainer = PPOTrainer(cfg, model, run_dir, log)
     if blob is not None:

@@ -17,19 +17,20 @@ from warp_cstr.prices import PriceSeries
 from training.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
+from training.progress import Progress
 
 
 @torch.no_grad()
 def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Optional[EnvConfig] = None,
                     mpc_config: Optional[MPCConfig] = None, num_envs: int = 64, seed: int = 12345,
-                    hours: Optional[int] = None) -> dict:
+                    hours: Optional[int] = None, progress: Optional[str] = None) -> dict:
     """Run `num_envs` training-mode episodes (the same starts for the same seed, so that two controllers are
     compared on the same episodes) for `hours` (default one episode) and return
 
     avg_reward (per environment-hour), economic_cost (total electricity cost over that of steady-state
     production), violation_pct (share of steps ending outside a bound of c, T or S), avg_violation_size (the
     distance outside a bound over the variable's feasible range, averaged over the violations; None without any)
-    and solver counts."""
+    and solver counts. `progress`, if given, labels a progress line on stderr."""
     env_config = env_config or EnvConfig()
     env = CSTREnv(num_envs, prices, env_config, mode="train", seed=seed)
     hours = hours or env.episode_length
@@ -39,6 +40,7 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
     policy = KoopmanMPC(model, mpc_config)
     obs = env.observation()
     reward = cost = ss_cost = violations = size_sum = size_count = 0.0
+    bar = Progress(hours, progress or "", "h", enabled=progress is not None)
     for _ in range(hours):
         u, _ = policy(obs)
         obs, r, _, info = env.step(u)
@@ -49,6 +51,8 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
         violations += float(violated.any(1).sum())
         size_sum += float(info["violation"][violated].sum())
         size_count += float(violated.sum())
+        bar.update()
+    bar.close()
     steps = hours * num_envs
     return {"avg_reward": reward / steps, "economic_cost": cost / ss_cost, "violation_pct": 100 * violations / steps,
             "avg_violation_size": size_sum / size_count if size_count else None,
@@ -74,6 +78,9 @@ def main(argv=None) -> None:
     import argparse
     import json
     import pathlib
+    import sys
+
+    from warp_cstr.prices import PriceDataError
 
     from training.shac import resolve_prices
 
@@ -84,11 +91,17 @@ def main(argv=None) -> None:
     p.add_argument("--prices", default="auto")
     p.add_argument("--json", type=pathlib.Path, default=None)
     a = p.parse_args(argv)
-    prices = resolve_prices(a.prices, "train")
+    try:
+        prices = resolve_prices(a.prices, "train")
+        controllers = {str(path): load_controller(path) for path in a.models}  # every file readable, first
+    except (FileNotFoundError, ValueError, PriceDataError) as e:
+        sys.exit(f"rollout: {e}")
     rows = {}
     print(f"{'model':<48} {'avg reward':>11} {'economic cost':>14} {'violations [%]':>15} {'avg size':>9}")
     for path in a.models:
-        r = rows[str(path)] = evaluate_file(path, prices, num_envs=a.num_envs, seed=a.seed)
+        model, mpc = controllers[str(path)]
+        r = rows[str(path)] = evaluate_policy(model, prices, None, mpc, num_envs=a.num_envs, seed=a.seed,
+                                              progress=f"rollout {path}")
         size = f"{r['avg_violation_size']:.1e}" if r["avg_violation_size"] is not None else "-"
         print(f"{str(path):<48} {r['avg_reward']:>11.4f} {r['economic_cost']:>14.4f} {r['violation_pct']:>15.2f} "
               f"{size:>9}", flush=True)

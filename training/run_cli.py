@@ -10,6 +10,8 @@ import sys
 
 from warp_cstr.config import ConfigError, load_config
 
+from training.checkpoint import CorruptFileError, has_checkpoint
+
 
 def parse_args(doc: str, config_file: str, example: str, argv=None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -34,14 +36,14 @@ def resolve_run(prog: str, config_cls, a: argparse.Namespace):
             run_dir = pathlib.Path(a.resume)
             if not run_dir.is_dir():
                 run_dir = pathlib.Path(config_cls.out_dir) / a.resume
-            if not (run_dir / "checkpoint.pt").is_file():
+            if not has_checkpoint(run_dir / "checkpoint.pt"):
                 sys.exit(f"{prog}: no checkpoint to resume in {run_dir}")
             return load_config(config_cls, run_dir / "config.yaml", overrides), run_dir
         cfg = load_config(config_cls, a.config, overrides)
         if cfg.name is None:
             cfg = dataclasses.replace(cfg, name=f"seed{cfg.seed}_{datetime.datetime.now():%Y%m%d-%H%M%S}")
         run_dir = pathlib.Path(cfg.out_dir) / cfg.name
-        if (run_dir / "checkpoint.pt").exists():
+        if has_checkpoint(run_dir / "checkpoint.pt"):
             sys.exit(f"{prog}: {run_dir} already holds a run; continue it with --resume {run_dir} or pick --name")
         return cfg, run_dir
     except (ConfigError, ValueError) as e:
@@ -53,8 +55,8 @@ def run_training(prog: str, train, cfg, run_dir: pathlib.Path, resume: bool, err
     try:
         train(cfg, run_dir, resume=resume)
     except errors as e:
-        kept = (f"; the last checkpoint in {run_dir} is intact" if (run_dir / "checkpoint.pt").is_file()
-                else "")
+        kept = (f"; the last checkpoint in {run_dir} is intact"
+                if (run_dir / "checkpoint.pt").is_file() and not isinstance(e, CorruptFileError) else "")
         sys.exit(f"{prog}: {e}{kept}")
     except KeyboardInterrupt:
         sys.exit(f"{prog}: interrupted; continue with --resume {run_dir}")

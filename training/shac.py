@@ -34,7 +34,7 @@ from warp_cstr.config import to_dict
 from warp_cstr.prices import default_price_file, get_prices
 
 from training import run_cli
-from training.checkpoint import atomic_save, load_kind
+from training.checkpoint import atomic_save, load_checkpoint
 from training.critic import Critic, td_lambda_targets
 from training.koopman import KoopmanModel
 from training.mpc import MPCConfig
@@ -362,7 +362,7 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, resume: bool = False, log=prin
         torch.set_num_threads(cfg.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path = run_dir / "checkpoint.pt"
-    blob = load_kind(ckpt_path, "shac_checkpoint", "SHAC checkpoint", weights_only=False) if resume else None
+    blob = load_checkpoint(ckpt_path, "shac_checkpoint", "SHAC checkpoint", log) if resume else None
     model = KoopmanModel.load(cfg.init_model) if resume else load_initial_model(cfg, log)
     trainer = SHAC(cfg, model, log)
     if blob is not None:
@@ -386,7 +386,7 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, resume: bool = False, log=prin
             log_scalars(writer, stats, it)
             log(progress_line(it, cfg.iterations, stats, trainer.best_reward))
             if it % cfg.checkpoint_every == 0 or it == cfg.iterations:
-                atomic_save(trainer.state_dict(), ckpt_path)
+                atomic_save(trainer.state_dict(), ckpt_path, keep_previous=True)
     finally:
         writer.close()
     log(f"done: {trainer.iteration} iterations in {time.perf_counter() - t_start:.1f} s this session; "

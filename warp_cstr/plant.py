@@ -6,7 +6,11 @@ unrolled (``wp.static``) so that Warp's adjoint is exact.
 """
 from typing import Optional
 
+import contextlib
 import functools
+import os
+import sys
+import tempfile
 
 import torch
 import warp as wp
@@ -154,8 +158,34 @@ def integrate_unchecked(x: torch.Tensor, u: torch.Tensor, substeps: int) -> torc
     return IntegrateFunction.apply(x, u, substeps)
 
 
+# What Warp's native library prints on a machine without an NVIDIA driver: expected here (the CPU is the default
+# device), so not passed on.
+_NO_DRIVER = "Could not find or load the NVIDIA CUDA driver"
+
+
+@contextlib.contextmanager
+def _filtered_native_stderr(drop: str):
+    """Capture what C code writes to file descriptor 2 and pass on every line but those containing `drop`."""
+    sys.stderr.flush()
+    saved = os.dup(2)
+    with tempfile.TemporaryFile(mode="w+b") as captured:
+        os.dup2(captured.fileno(), 2)
+        try:
+            yield
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+            captured.seek(0)
+            text = captured.read().decode(errors="replace")
+            kept = "".join(line for line in text.splitlines(keepends=True) if drop not in line)
+            if kept:
+                sys.stderr.write(kept)
+
+
 @functools.lru_cache(maxsize=None)
 def init() -> None:
-    """Initialise Warp once (quietly); needed before wp.from_torch."""
+    """Initialise Warp once (quietly: without its warning that a CPU-only machine has no CUDA driver); needed
+    before wp.from_torch."""
     wp.config.log_level = wp.LOG_WARNING
-    wp.init()
+    with _filtered_native_stderr(_NO_DRIVER):
+        wp.init()
