@@ -36,6 +36,40 @@ def smooth(y: np.ndarray, window: int) -> np.ndarray:
     return np.convolve(padded, kernel, mode="valid")
 
 
+def plot_mean_std(out: pathlib.Path, curves: list[tuple[np.ndarray, np.ndarray]], title: str, ylabel: str,
+                  smooth_window: int = 10, reference: dict | None = None, reference_label: str = "reference",
+                  xlabel: str = "update (one actor update; 2048 environment hours each by default)") -> dict:
+    """Mean +- std over runs of curves [(steps, values)] (cut to the shortest), as a PNG and its JSON beside it;
+    returns the JSON's content."""
+    n = min(len(s) for s, _ in curves)
+    steps = curves[0][0][:n]
+    ys = np.stack([smooth(np.asarray(y[:n], float), smooth_window) for _, y in curves])
+    mean, std = ys.mean(0), ys.std(0)
+
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.6))
+    ax.plot(steps, mean, color="C0", label=f"{title}: mean over {len(curves)} run(s)")
+    ax.fill_between(steps, mean - std, mean + std, color="C0", alpha=0.25, label="+- 1 std")
+    if reference is not None:
+        r_mean, r_std = np.array(reference["mean"]), np.array(reference["std"])
+        ax.plot(reference["steps"], r_mean, color="C1",
+                label=f"{reference_label}: mean over {len(reference['runs'])} run(s)")
+        ax.fill_between(reference["steps"], r_mean - r_std, r_mean + r_std, color="C1", alpha=0.25)
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(f"{ylabel} (moving average {smooth_window})")
+    ax.set_title(title)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    out.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(out, dpi=150)
+    plt.close(fig)
+    return {"smooth": smooth_window, "steps": np.asarray(steps).tolist(), "mean": mean.tolist(), "std": std.tolist()}
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", type=pathlib.Path)
@@ -47,36 +81,11 @@ def main(argv=None) -> None:
     p.add_argument("--reference", type=pathlib.Path, default=None, help="a curve's JSON to overlay")
     p.add_argument("--reference-label", default="reference")
     a = p.parse_args(argv)
-    curves = [read_scalar(r, a.tag) for r in a.runs]
-    n = min(len(s) for s, _ in curves)
-    steps = curves[0][0][:n] / a.steps_per_update
-    ys = np.stack([smooth(y[:n], a.smooth) for _, y in curves])
-    mean, std = ys.mean(0), ys.std(0)
-
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 3.6))
-    ax.plot(steps, mean, color="C0", label=f"{a.title}: mean over {len(curves)} run(s)")
-    ax.fill_between(steps, mean - std, mean + std, color="C0", alpha=0.25, label="+- 1 std")
-    if a.reference is not None:
-        ref = json.loads(a.reference.read_text())
-        r_mean, r_std = np.array(ref["mean"]), np.array(ref["std"])
-        ax.plot(ref["steps"], r_mean, color="C1", label=f"{a.reference_label}: mean over {len(ref['runs'])} run(s)")
-        ax.fill_between(ref["steps"], r_mean - r_std, r_mean + r_std, color="C1", alpha=0.25)
-    ax.set_xlabel("update (one actor update; 2048 environment hours each by default)")
-    ax.set_ylabel(f"{a.tag} (moving average {a.smooth})")
-    ax.set_title(a.title)
-    ax.grid(alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    a.out.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(a.out, dpi=150)
-    a.out.with_suffix(".json").write_text(json.dumps(
-        {"tag": a.tag, "smooth": a.smooth, "runs": [str(r) for r in a.runs], "steps": steps.tolist(),
-         "mean": mean.tolist(), "std": std.tolist()}))
-    print(f"wrote {a.out} ({len(curves)} runs, {n} iterations)")
+    curves = [(s / a.steps_per_update, y) for s, y in (read_scalar(r, a.tag) for r in a.runs)]
+    reference = json.loads(a.reference.read_text()) if a.reference is not None else None
+    blob = plot_mean_std(a.out, curves, a.title, a.tag, a.smooth, reference, a.reference_label)
+    a.out.with_suffix(".json").write_text(json.dumps({"tag": a.tag, "runs": [str(r) for r in a.runs], **blob}))
+    print(f"wrote {a.out} ({len(curves)} runs, {len(blob['steps'])} iterations)")
 
 
 if __name__ == "__main__":

@@ -1,10 +1,14 @@
-"""Table 1 of the paper from every evaluated run: one row per controller type, with the mean and standard
-deviation over runs (seeds) where there are several, beside the paper's numbers (SPEC section 8).
+"""Table 1 of the paper from evaluated runs, with the mean and standard deviation over seeds, beside the paper's
+numbers (SPEC section 8).
 
+    python training/report.py docs/results/SWEEP     # or runs/sweeps/SWEEP: a sweep's summary (training/sweep.py)
     python training/report.py [--runs runs/eval] [--window-start 2018-03-26T00] [--out runs/eval/table1.md]
 
-Reads every metrics.json under --runs that training/evaluate.py wrote; only runs on the same window are
-compared (the test window by default).
+A sweep's summary has one row per configuration and evaluation (the selected controller on the test window, with
+its own and with the exact slack penalty) with the number of seeds, the training-distribution rollout beside it,
+and a learning-curve figure over seeds per configuration; it writes table.md, summary.json (with every seed's
+metrics) and curves/<configuration>.png into the sweep's folder. Without a sweep, every metrics.json under --runs
+that training/evaluate.py wrote is grouped by its label; only runs on the same window are compared.
 """
 from __future__ import annotations
 
@@ -12,6 +16,8 @@ import argparse
 import json
 import pathlib
 import statistics
+
+RUN_INFO = "sweep_run.json"  # (training/sweep.py)
 
 # Rows are evaluate.py's labels: the known ones in this order, then any others (e.g. set with --label) by name.
 # (docs/results.md's exact-penalty experiments: "+exact" = trained with M s^2, run with M (s + s^2); "trained_exact"
@@ -64,12 +70,122 @@ def table(groups: dict[str, list[dict]]) -> str:
     return "\n".join(lines) + "\n"
 
 
+# --- a sweep's summary -------------------------------------------------------------------------------------------
+# metrics.json and rollout.json keys summarised per configuration (mean, std over seeds)
+TEST_KEYS = ("economic_cost", "violation_pct", "violation_pct_gt_1e-4", "violation_pct_gt_1e-3", "avg_violation_size")
+ROLLOUT_KEYS = ("avg_reward", "economic_cost", "violation_pct")
+
+
+def _mean_std(values) -> dict | None:
+    values = [v for v in values if v is not None]
+    if not values:
+        return None
+    return {"mean": statistics.mean(values), "std": statistics.pstdev(values), "n": len(values)}
+
+
+def sweep_runs(root: pathlib.Path) -> list[dict]:
+    """Every run folder under `root` with its sweep_run.json, evaluations, rollout and learning curve."""
+    runs = []
+    for info_path in sorted(root.glob(f"*/{RUN_INFO}")):
+        d = info_path.parent
+        info = json.loads(info_path.read_text())
+        evals = {p.parent.name[len("eval_"):]: json.loads(p.read_text()) for p in sorted(d.glob("eval_*/metrics.json"))}
+        read = lambda name: json.loads((d / name).read_text()) if (d / name).is_file() else None  # noqa: E731
+        runs.append({"run": info["run"], "config": info["config_name"], "algorithm": info["algorithm"],
+                     "seed": info["seed"], "finished": info.get("finished"), "evaluations": evals,
+                     "rollout": read("rollout.json"), "curve": read("curve.json")})
+    return runs
+
+
+def sweep_summary(root: pathlib.Path) -> dict:
+    runs = sweep_runs(root)
+    configs: dict[str, dict] = {}
+    for r in runs:
+        c = configs.setdefault(r["config"], {"algorithm": r["algorithm"], "seeds": [], "runs": []})
+        c["seeds"].append(r["seed"])
+        c["runs"].append(r["run"])
+    for name, c in configs.items():
+        members = [r for r in runs if r["config"] == name]
+        variants = sorted({v for r in members for v in r["evaluations"]})
+        c["evaluations"] = {v: {"n": sum(v in r["evaluations"] for r in members),
+                                **{k: _mean_std([r["evaluations"][v].get(k) for r in members if v in r["evaluations"]])
+                                   for k in TEST_KEYS}} for v in variants}
+        rollouts = [r["rollout"] for r in members if r["rollout"]]
+        c["rollout"] = {"n": len(rollouts), **{k: _mean_std([x.get(k) for x in rollouts]) for k in ROLLOUT_KEYS}}
+    per_run = {r["run"]: {"config": r["config"], "seed": r["seed"], "finished": r["finished"],
+                          "evaluations": {v: {k: m.get(k) for k in TEST_KEYS + ("time_per_step_median_s",)}
+                                          for v, m in r["evaluations"].items()},
+                          "rollout": {k: r["rollout"].get(k) for k in ROLLOUT_KEYS} if r["rollout"] else None}
+               for r in runs}
+    return {"root": str(root), "configs": configs, "runs": per_run}
+
+
+def _ms(stat, fmt: str, scale: float = 1.0) -> str:
+    if stat is None:
+        return "-"
+    if stat["n"] == 1:
+        return format(scale * stat["mean"], fmt)
+    return f"{format(scale * stat['mean'], fmt)} +- {format(scale * stat['std'], fmt)}"
+
+
+def sweep_table(summary: dict) -> str:
+    lines = ["| configuration | evaluation | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
+             "| train-dist. reward | train-dist. viols. [%] |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for name, c in summary["configs"].items():
+        ro = c["rollout"]
+        for v, e in c["evaluations"].items() or {"-": None}.items():
+            cells = ([str(e["n"]), _ms(e["economic_cost"], ".3f"), _ms(e["violation_pct"], ".2f"),
+                      _ms(e["violation_pct_gt_1e-4"], ".2f"), _ms(e["violation_pct_gt_1e-3"], ".2f"),
+                      _ms(e["avg_violation_size"], ".1e")] if e else [str(len(c["seeds"]))] + ["-"] * 5)
+            lines.append(f"| {name} | {v} | " + " | ".join(cells) +
+                         f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} |")
+    return "\n".join(lines) + "\n"
+
+
+def sweep_curves(root: pathlib.Path, out_dir: pathlib.Path) -> list[pathlib.Path]:
+    """One learning-curve figure (mean +- std over seeds) per configuration with curves."""
+    import numpy as np
+
+    from training.plot_curves import plot_mean_std
+
+    written = []
+    by_config: dict[str, list] = {}
+    for r in sweep_runs(root):
+        if r["curve"]:
+            by_config.setdefault(r["config"], []).append((np.array(r["curve"]["steps"]), np.array(r["curve"]["values"])))
+    for name, curves in by_config.items():
+        path = out_dir / "curves" / f"{name}.png"
+        smooth_window = max(1, min(10, min(len(s) for s, _ in curves) // 5))
+        blob = plot_mean_std(path, curves, name, "charts/avg_reward", smooth_window, xlabel="actor update")
+        path.with_suffix(".json").write_text(json.dumps(blob))
+        written.append(path)
+    return written
+
+
+def report_sweep(root: pathlib.Path, out_dir: pathlib.Path | None = None) -> str:
+    out_dir = out_dir or root
+    summary = sweep_summary(root)
+    text = sweep_table(summary)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "table.md").write_text(text)
+    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    figures = sweep_curves(root, out_dir)
+    return text + f"wrote {out_dir}/table.md, summary.json and {len(figures)} learning-curve figure(s) in curves/"
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("root", nargs="?", type=pathlib.Path, default=None,
+                   help="a sweep's results or runs folder (else: --runs)")
     p.add_argument("--runs", type=pathlib.Path, default=pathlib.Path("runs/eval"))
     p.add_argument("--window-start", default="2018-03-26T00", help="the first hour of the window to compare")
     p.add_argument("--out", type=pathlib.Path, default=None)
     a = p.parse_args(argv)
+    if a.root is not None and any(a.root.glob(f"*/{RUN_INFO}")):
+        print(report_sweep(a.root, a.out))
+        return
+    if a.root is not None:
+        a.runs = a.root
     groups = collect(a.runs, a.window_start)
     if not groups:
         raise SystemExit(f"report: no metrics.json of the window starting {a.window_start} under {a.runs}")

@@ -1,0 +1,162 @@
+"""Sweeps on Ray (training/sweep.py): the sweep file, run names and identities, a tiny sweep under a local Ray
+with its summary, and a sweep killed after its first finished run and started again."""
+import json
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from warp_cstr import ConfigError
+
+from training import report
+from training.sweep import Paths, check_identity, expand, identity, load_sweep, resolve
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+TINY_SHAC = ["num_envs=4", "horizon=4", "iterations=3", "checkpoint_every=2", "critic_iterations=2",
+             "critic_minibatches=2", "env.episode_length=6", "mpc.compile=false"]
+TINY_PPO = ["num_envs=4", "rollout_steps=16", "batch_size=8", "total_timesteps=48", "checkpoint_every=1",
+            "env.episode_length=6", "mpc.compile=false"]
+WINDOW = "2018-04-02..2018-04-03"
+
+
+def write_sweep(path, init_model, with_ppo=True):
+    groups = [{"name": "shac", "algorithm": "shac", "seeds": 2, "overrides": TINY_SHAC + [f"init_model={init_model}"],
+               "grid": {"actor_lr": [1.0e-5, 2.0e-5]}}]
+    if with_ppo:
+        groups.append({"name": "ppo", "algorithm": "ppo", "seeds": [0],
+                       "overrides": TINY_PPO + [f"init_model={init_model}"]})
+    path.write_text(json.dumps({"name": "tiny", "threads": 1, "groups": groups,
+                                "evaluate": {"window": WINDOW, "exact": True, "rollout_envs": 4}}))
+    return path
+
+
+def sweep_cmd(sweep_file, base, *extra):
+    return [sys.executable, str(ROOT / "training" / "sweep.py"), str(sweep_file), "--runs-dir", str(base / "runs"),
+            "--results-dir", str(base / "results"), "--status-every", "5", *extra]
+
+
+def comparable(summary):
+    """A summary's per-run metrics without what differs between two runs of the same computation (when, how fast)."""
+    runs = {}
+    for name, r in summary["runs"].items():
+        evals = {v: {k: x for k, x in m.items() if k != "time_per_step_median_s"} for v, m in r["evaluations"].items()}
+        runs[name] = {"config": r["config"], "seed": r["seed"], "evaluations": evals, "rollout": r["rollout"]}
+    return runs
+
+
+# --- the sweep file and run identities --------------------------------------------------------------------------
+
+def test_runs_are_named_by_configuration_and_seed(tmp_path, init_model):
+    sweep = load_sweep(write_sweep(tmp_path / "tiny.yaml", init_model))
+    runs = expand(sweep)
+    assert [r.name for r in runs] == ["shac_actor_lr-1e-5_seed0", "shac_actor_lr-1e-5_seed1",
+                                      "shac_actor_lr-2e-5_seed0", "shac_actor_lr-2e-5_seed1", "ppo_seed0"]
+    assert runs[2].overrides[-1] == "actor_lr=2e-05" and runs[2].config == "shac_actor_lr-2e-5"
+    cfg = resolve(runs[2], sweep, tmp_path / "runs")
+    assert cfg.actor_lr == 2e-5 and cfg.seed == 0 and cfg.threads == 1 and cfg.name == runs[2].name
+
+
+@pytest.mark.parametrize("text, message", [
+    ("groups: []", "at least one group"),
+    ("grups: [{name: a, algorithm: shac}]", "unknown key"),
+    ("groups: [{name: a, algorithm: sac}]", "algorithm must be one of"),
+    ("groups: [{name: a, algorithm: shac, seeds: 0}]", "seeds must be"),
+    ("groups: [{name: a b, algorithm: shac}]", "must be letters"),
+    ("groups: [{name: a, algorithm: shac, overrides: [lr]}]", "KEY=VALUE"),
+    ("groups: [{name: a, algorithm: shac}, {name: a, algorithm: shac}]", "two runs are named a_seed0"),
+    ("groups: [{name: a, algorithm: shac}]\nevaluate: {windw: test}", "evaluate: unknown key"),
+    ("groups: [{name: a, algorithm: shac, overrides: [no_such_key=1]}]", "run a_seed0: .*unknown key"),
+    ("groups: [", "not valid YAML"),
+])
+def test_bad_sweep_files_are_refused_with_the_reason(tmp_path, text, message):
+    path = tmp_path / "bad.yaml"
+    path.write_text(text)
+    with pytest.raises(ConfigError, match=message):
+        sweep = load_sweep(path)
+        for run in expand(sweep):
+            resolve(run, sweep, tmp_path)
+
+
+def test_a_changed_configuration_under_the_same_name_is_refused(tmp_path, init_model):
+    sweep = load_sweep(write_sweep(tmp_path / "tiny.yaml", init_model))
+    run = expand(sweep)[0]
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    cfg = resolve(run, sweep, paths.runs)
+    blob = pathlib.Path(init_model).read_bytes()
+    stored = paths.results / "tiny" / run.name / "sweep_run.json"
+    stored.parent.mkdir(parents=True)
+    stored.write_text(json.dumps({**identity(cfg, sweep, blob), "finished": "2026-12-15T00:00:00"}))
+    assert check_identity(run, identity(cfg, sweep, blob), paths) == "finished"
+    changed = resolve(type(run)(**{**run.__dict__, "overrides": run.overrides + ["gamma=0.9"]}), sweep, paths.runs)
+    with pytest.raises(ConfigError, match=r"another configuration .*gamma: 0.99 -> 0.9"):
+        check_identity(run, identity(changed, sweep, blob), paths)
+    with pytest.raises(ConfigError, match="init_model_sha256"):
+        check_identity(run, identity(cfg, sweep, blob + b"x"), paths)
+
+
+# --- sweeps under a local Ray -------------------------------------------------------------------------------------
+
+@pytest.fixture(scope="module")
+def tiny_sweep(init_model, tmp_path_factory):
+    """The tiny sweep (2 configurations x 2 seeds of tiny SHAC runs, one tiny PPO run), uninterrupted."""
+    base = tmp_path_factory.mktemp("sweep")
+    sweep_file = write_sweep(base / "tiny.yaml", init_model)
+    done = subprocess.run(sweep_cmd(sweep_file, base), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
+    return base, done.stdout
+
+
+def test_a_tiny_sweep_runs_everything_and_summarises_it(tiny_sweep):
+    base, out = tiny_sweep
+    assert "5 finished" in out and "| shac_actor_lr-2e-5 | " in out  # the status lines and the summary
+    summary = json.loads((base / "results" / "tiny" / "summary.json").read_text())
+    configs = summary["configs"]
+    assert {k: len(c["seeds"]) for k, c in configs.items()} == {"ppo": 1, "shac_actor_lr-1e-5": 2,
+                                                                "shac_actor_lr-2e-5": 2}
+    for c in configs.values():
+        assert set(c["evaluations"]) == {WINDOW, f"{WINDOW}_exact"}
+        assert all(e["n"] == len(c["seeds"]) and 0 < e["economic_cost"]["mean"] < 2 for e in c["evaluations"].values())
+        assert c["rollout"]["n"] == len(c["seeds"])
+    run = base / "results" / "tiny" / "shac_actor_lr-1e-5_seed1"
+    for f in ("selected.pt", "config.yaml", "curve.json", "rollout.json", f"eval_{WINDOW}/metrics.json"):
+        assert (run / f).is_file(), f
+    assert (base / "results" / "tiny" / "curves" / "shac_actor_lr-1e-5.png").is_file()
+    table = (base / "results" / "tiny" / "table.md").read_text()
+    assert table.count("\n") == 2 + 3 * 2  # header + 3 configurations x 2 evaluations
+    # the report reads the run directories too (same layout), and says the same
+    assert report.sweep_summary(base / "runs" / "tiny")["configs"].keys() == configs.keys()
+
+
+def test_a_sweep_started_again_runs_nothing_twice(tiny_sweep):
+    base, _ = tiny_sweep
+    again = subprocess.run(sweep_cmd(base / "tiny.yaml", base), cwd=ROOT, capture_output=True, text=True,
+                           timeout=300)
+    assert again.returncode == 0 and "5 finished before, 0 to run" in again.stdout
+
+
+def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tiny_sweep, init_model, tmp_path):
+    sweep_file = write_sweep(tmp_path / "tiny.yaml", init_model)
+    results = tmp_path / "results" / "tiny"
+    proc = subprocess.Popen(sweep_cmd(sweep_file, tmp_path, "--max-parallel", "1"), cwd=ROOT,
+                            stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not list(results.glob("*/sweep_run.json")) and time.monotonic() < deadline:
+            time.sleep(0.5)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the driver, its local Ray and its workers, at once
+        proc.wait()
+    first = [p.parent.name for p in results.glob("*/sweep_run.json")]
+    assert len(first) == 1 and len(list(results.glob("*_seed*/sweep_run.json"))) == 1
+    again = subprocess.run(sweep_cmd(sweep_file, tmp_path), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    assert "1 finished before, 4 to run" in again.stdout
+    log = (tmp_path / "runs" / "tiny" / first[0] / "log.txt").read_text()
+    assert log.count(f"run {first[0]} (") == 1  # the finished run was not repeated
+    resumed = json.loads((results / "summary.json").read_text())
+    uninterrupted = json.loads((tiny_sweep[0] / "results" / "tiny" / "summary.json").read_text())
+    assert comparable(resumed) == comparable(uninterrupted)
