@@ -50,6 +50,7 @@ EXECUTION_KEYS = ("name", "out_dir", "threads", "init_model", "make_sysid_if_mis
 
 @dataclasses.dataclass
 class Evaluation:
+    test: bool = True  # the selected controller on `window` (evaluate.py); off for tuning on training prices
     window: str = "test"  # evaluate.py's window for the selected controller
     exact: bool = False  # also run it with the exact slack penalty M (s + s^2) (evaluate.py --penalty exact)
     rollout: bool = True  # the training distribution (rollout.py)
@@ -290,8 +291,8 @@ def _evaluate(run: Run, sweep: Sweep, controller: pathlib.Path, run_dir: pathlib
 
     ev = sweep.evaluate
     kind = "si" if run.algorithm == "sysid" else run.algorithm
-    prices = resolve_prices(ev.prices, ev.window)
-    for penalty in (None, "exact") if ev.exact else (None,):
+    prices = resolve_prices(ev.prices, ev.window) if ev.test else None
+    for penalty in ((None, "exact") if ev.exact else (None,)) if ev.test else ():
         out = run_dir / (f"eval_{_value_name(ev.window)}" + ("_exact" if penalty else ""))
         if (out / "metrics.json").is_file():
             continue
