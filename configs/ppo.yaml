@@ -24,8 +24,9 @@ prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/d
 checkpoint_every: 10     # updates between checkpoints (and one at the end)
 threads: 0               # torch CPU threads (0: torch's default)
 env:                     # warp_cstr.EnvConfig (configs/env.yaml)
-  alpha: 1.0e-04
-  constraint_weight: 1000.0
+  alpha: 2.5e-05
+  constraint_weight: 1.0
+  penalty: relu_sq
   constraint_linear_weight: 0.0
   episode_length: 168
   storage_init: [1.0, 2.0]

@@ -26,8 +26,9 @@ checkpoint_every: 10     # iterations between checkpoints (and one at the end)
 max_nonfinite: 5         # consecutive skipped updates (NaN/inf loss or gradient) before the run stops
 threads: 0               # torch CPU threads (0: torch's default)
 env:                     # warp_cstr.EnvConfig (configs/env.yaml); env.device places the whole run (cpu | cuda)
-  alpha: 1.0e-04
-  constraint_weight: 1000.0
+  alpha: 2.5e-05
+  constraint_weight: 1.0
+  penalty: relu_sq
   constraint_linear_weight: 0.0
   episode_length: 168
   storage_init: [1.0, 2.0]

@@ -29,7 +29,7 @@ def test_observation_layout_and_reset_distribution():
 
 
 def test_storage_cost_and_reward_by_hand():
-    env = make_env(n=3, alpha=2e-4, constraint_weight=50.0)
+    env = make_env(n=3, alpha=2e-4, constraint_weight=50.0, penalty="squared")
     S0, t0 = env.S.clone(), env.t.clone()
     action = torch.tensor([[0.5, -1.0], [-1.0, 1.0], [0.0, 0.2]], dtype=torch.float64)
     obs, reward, done, info = env.step(action)
@@ -61,7 +61,7 @@ def test_violation_is_relative_to_the_feasible_range():
 
 
 def test_constraint_penalty_when_storage_overflows():
-    env = make_env(n=2, constraint_weight=10.0)
+    env = make_env(n=2, constraint_weight=10.0, penalty="squared")
     env.S = torch.tensor([5.95, 3.0], dtype=torch.float64)
     _, reward, _, info = env.step(torch.tensor([[1.0, 0.1143], [1.0, 0.1143]], dtype=torch.float64))
     assert info["violation"][0, 2] == pytest.approx(0.15 / 6.0)  # S = 6.15, range 6
@@ -69,11 +69,49 @@ def test_constraint_penalty_when_storage_overflows():
     assert info["r_con"][0] >= 10.0 * (0.15 / 6.0) ** 2
 
 
+@pytest.mark.parametrize("penalty", ["relu_sq", "squared"])
+@pytest.mark.parametrize("var", [0, 1, 2])  # c, T, S
+@pytest.mark.parametrize("where", ["inside", "lower", "upper", "below", "above", "grazing above"])
+def test_constraint_penalty_and_its_gradient_by_hand(penalty, var, where):
+    """r_con at, inside and outside each bound, and its derivative with respect to the variable, against the
+    hand formulas: relu_sq = w/3 (4 v + 4 v^2) per variable (slope 4 w / (3 range) at the bound), squared = w v^2
+    (slope zero at the bound)."""
+    w = 2.0
+    env = make_env(n=1, penalty=penalty, constraint_weight=w)
+    lb, ub = (C.X_LB + (C.S_LB,))[var], (C.X_UB + (C.S_UB,))[var]
+    span = ub - lb
+    d = {"inside": -0.3 * span, "lower": 0.0, "upper": 0.0, "below": 0.1 * span, "above": 0.1 * span,
+         "grazing above": 1e-9 * span}[where]
+    value = {"inside": ub + d, "lower": lb, "upper": ub, "below": lb - d, "above": ub + d, "grazing above": ub + d}[where]
+    sign = -1.0 if where in ("below", "lower") else 1.0
+    mid = [(a + b) / 2 for a, b in zip(C.X_LB + (C.S_LB,), C.X_UB + (C.S_UB,))]
+    state = torch.tensor([value if i == var else mid[i] for i in range(3)], dtype=torch.float64, requires_grad=True)
+    x, S = state[None, :2], state[None, 2]
+    r_con = env.constraint_penalty(x, S, env.violation(x, S))[0]
+    (grad,) = torch.autograd.grad(r_con, state)
+    v = max(d, 0.0) / span if where not in ("lower", "upper", "inside") else 0.0
+    if penalty == "relu_sq":
+        expected, slope = w / 3 * (4 * v + 4 * v**2), (w / 3 * (4 + 8 * v) / span if v > 0 else 0.0)
+    else:
+        expected, slope = w * v**2, w * 2 * v / span
+    assert float(r_con.detach()) == pytest.approx(expected, rel=1e-9, abs=1e-15)
+    assert float(grad[var]) == pytest.approx(sign * slope, rel=1e-6, abs=1e-12)
+    assert all(float(grad[i]) == 0.0 for i in range(3) if i != var)
+    if where == "grazing above":  # the point of relu_sq: a graze costs at the first order
+        assert (slope > 1.0 / span) == (penalty == "relu_sq")
+
+
+def test_the_penalty_is_named_and_checked():
+    assert EnvConfig().penalty == "relu_sq" and EnvConfig().alpha == 2.5e-5 and EnvConfig().constraint_weight == 1.0
+    with pytest.raises(ValueError, match="penalty must be one of"):
+        EnvConfig(penalty="cubic")
+
+
 def test_linear_constraint_weight_adds_the_violation_itself():
     actions = torch.tensor([[1.0, 0.1143], [1.0, 0.1143]], dtype=torch.float64)
     infos = []
     for w1 in (0.0, 7.0):
-        env = make_env(n=2, constraint_weight=10.0, constraint_linear_weight=w1)
+        env = make_env(n=2, constraint_weight=10.0, constraint_linear_weight=w1, penalty="squared")
         env.S = torch.tensor([5.95, 3.0], dtype=torch.float64)
         infos.append(env.step(actions)[3])
     v = infos[0]["violation"].sum(dim=1)

@@ -1,7 +1,9 @@
 """Batched, differentiable CSTR environment with product storage (SPEC section 3), on torch tensors.
 
 Observation ``[c~, T~, S, p_t .. p_{t+8}]`` (scaled state, storage in hours, prices in EUR/MWh); action the scaled
-controls ``u~`` in [-1, 1]^2 held for one hour; reward ``r_t = alpha * r_cost_t - r_con_t``. The next
+controls ``u~`` in [-1, 1]^2 held for one hour; reward ``r_t = alpha * r_cost_t - r_con_t`` with the penalty
+``r_con_t = w * mean over (c, T, S) of relu(x~^2 - 1)`` (``relu_sq``, SPEC 3 revised) or the first SPEC's
+``w * sum of v^2`` (``squared``; v the violation over the variable's range), plus an optional linear term. The next
 observation and the reward are differentiable with respect to the action and the previous state; call
 :meth:`CSTREnv.detach` to cut the graph (between SHAC windows).
 """
@@ -18,16 +20,20 @@ from .prices import PriceSeries
 from .reference import integrate_torch
 
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
+PENALTIES = ("relu_sq", "squared")
 
 
 @dataclasses.dataclass
 class EnvConfig:
     """Environment settings; the reward weights are hyperparameters (SPEC 3, choice)."""
 
-    alpha: float = 1e-4  # weight of the cost reward r_cost [EUR/MWh * 1/h * h] -> about 1 per hour of savings
-    constraint_weight: float = 1e3  # weight on the squared violation, each relative to its variable's range
-    # Weight on the violation itself (0: SPEC 3's purely quadratic penalty). The square has zero slope at the
-    # bound, so without this term a violation of 1e-3 of the range is all but free (docs/results.md).
+    alpha: float = 2.5e-5  # weight of the cost reward r_cost [EUR/MWh * 1/h * h] (the group's default)
+    constraint_weight: float = 1.0  # w, the weight of the penalty r_con
+    # r_con: "relu_sq" = mean over (c, T, S) of relu(x~^2 - 1), x~ scaled so that the bounds are -1 and 1 (SPEC 3,
+    # the group's form: 4 v + 4 v^2 per variable at a violation v, slope 4 at the bound); "squared" = sum of v^2
+    # (the first SPEC: slope zero at the bound, so that grazes are all but free; kept for the comparison)
+    penalty: str = "relu_sq"
+    # Weight on the sum of the violations themselves, added to r_con beside w times either form (0: none).
     constraint_linear_weight: float = 0.0
     episode_length: int = 168  # hours per training episode (one week); test episodes cover the whole window
     storage_init: tuple[float, float] = (1.0, 2.0)  # training resets draw S uniformly from this interval
@@ -37,6 +43,8 @@ class EnvConfig:
     device: str = "cpu"
 
     def __post_init__(self):
+        if self.penalty not in PENALTIES:
+            raise ValueError(f"penalty must be one of {PENALTIES}, got {self.penalty!r}")
         if self.plant not in ("warp", "torch"):
             raise ValueError(f"plant must be 'warp' or 'torch', got {self.plant!r}")
         if self.dtype not in _DTYPES:
@@ -148,9 +156,7 @@ class CSTREnv:
         steady_state_cost = price * C.F_ss * C.DT_CTRL
         r_cost = steady_state_cost - cost
         violation = self.violation(x_next, S_next)
-        r_con = self.config.constraint_weight * (violation**2).sum(dim=1)
-        if self.config.constraint_linear_weight:
-            r_con = r_con + self.config.constraint_linear_weight * violation.sum(dim=1)
+        r_con = self.constraint_penalty(x_next, S_next, violation)
         reward = self.config.alpha * r_cost - r_con
 
         hour = self.t
@@ -168,6 +174,19 @@ class CSTREnv:
             "price": price, "hour": hour,
         }
         return obs, reward, done, info
+
+    def constraint_penalty(self, x: torch.Tensor, S: torch.Tensor, violation: torch.Tensor) -> torch.Tensor:
+        """r_con [N] of the state reached: w times the configured form, plus the linear term."""
+        if self.config.penalty == "relu_sq":
+            v = torch.cat([x, S[:, None]], dim=1)
+            scaled = C.to_scaled(v, self._v_lb, self._v_ub)  # bounds at -1 and 1 (storage: (S - 3) / 3)
+            form = torch.relu(scaled**2 - 1).mean(dim=1)
+        else:
+            form = (violation**2).sum(dim=1)
+        r_con = self.config.constraint_weight * form
+        if self.config.constraint_linear_weight:
+            r_con = r_con + self.config.constraint_linear_weight * violation.sum(dim=1)
+        return r_con
 
     def violation(self, x: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
         """Distance outside the bounds of (c, T, S), each over its feasible range: [N, 3], zero inside."""
