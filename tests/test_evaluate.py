@@ -111,3 +111,20 @@ def test_report_groups_runs_by_controller(tmp_path):
     assert "| Koopman-SHAC | 2 | 0.910 +- 0.010 | 2.00 +- 1.00 | - |" in text
     assert "steady state | 1 | 1.000" in text and "Koopman-SI" not in text  # another window
     assert "| shac_w1 | 1 | 0.800 |" in text
+
+
+def test_violation_shares_above_thresholds_by_hand():
+    """SPEC 8 beyond the paper: shares of hours violating by more than 1e-4, 1e-3 and 1e-2 of the range."""
+    c_span, T_span = C.X_UB[0] - C.X_LB[0], C.X_UB[1] - C.X_LB[1]
+    inside = {"price": 50.0, "F": C.F_ss, "c": C.X_SS[0], "T": C.X_SS[1], "S": 3.0}
+    rows = [dict(inside) for _ in range(10)]
+    rows[0]["c"] = C.X_UB[0] + 5e-5 * c_span  # a graze: counts at 0 only
+    rows[1]["c"] = C.X_UB[0] + 5e-4 * c_span  # > 1e-4
+    rows[2]["T"] = C.X_LB[1] - 5e-3 * T_span  # > 1e-3
+    rows[3]["S"] = 6.0 + 0.1 * 6              # > 1e-2
+    rows[3]["c"] = C.X_UB[0] + 2e-3 * c_span  # same hour: counted once in the total
+    m = metrics_from_rows(rows)
+    assert m["violation_pct"] == 40.0
+    assert (m["violation_pct_gt_1e-4"], m["violation_pct_gt_1e-3"], m["violation_pct_gt_1e-2"]) == (30.0, 20.0, 10.0)
+    assert m["violation_pct_gt_1e-3_by_variable"] == {"c": 10.0, "T": 10.0, "S": 10.0}
+    assert m["violation_pct_gt_1e-4_by_variable"] == {"c": 20.0, "T": 10.0, "S": 10.0}

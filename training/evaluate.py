@@ -10,7 +10,9 @@ Writes to --out (default runs/eval/<label>_<window>/):
   metrics.json    economic_cost (total electricity cost over that of steady-state production), violation_pct
                   (share of control steps whose end state violates a bound of c, T or S), avg_violation_size
                   (distance outside the bound over the variable's feasible range, averaged over the violations;
-                  null if none), hours, controller time per step (median and 95th percentile)
+                  null if none), violation_pct_gt_1e-4, _gt_1e-3, _gt_1e-2 (the share of steps violating by more
+                  than that share of the range; with _by_variable: per c, T, S), hours, controller time per step
+                  (median and 95th percentile)
   trajectory.csv  one row per hour: hour, utc_timestamp, price, rho, F (applied during the hour), c, T, S (at its end)
   trajectory.png  price against coolant flow, the states with their bounds, the storage (first two weeks)
 
@@ -125,6 +127,9 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
     return metrics, rows
 
 
+VIOLATION_THRESHOLDS = {"1e-4": 1e-4, "1e-3": 1e-3, "1e-2": 1e-2}  # relative to the variable's feasible range
+
+
 def metrics_from_rows(rows: list[dict]) -> dict:
     """The SPEC 8 metrics from a trajectory (so that metrics.json can be recomputed from trajectory.csv)."""
     a = {k: np.array([float(r[k]) for r in rows]) for k in ("price", "F", "c", "T", "S")}
@@ -135,9 +140,16 @@ def metrics_from_rows(rows: list[dict]) -> dict:
     v = np.stack([a["c"], a["T"], a["S"]], 1)
     distance = (np.maximum(lb - v, 0) + np.maximum(v - ub, 0)) / (ub - lb)
     violated = distance > 0
-    return {"economic_cost": float(cost / ss_cost), "violation_pct": float(100 * violated.any(1).mean()),
-            "avg_violation_size": float(distance[violated].mean()) if violated.any() else None,
-            "hours": len(rows)}
+    metrics = {"economic_cost": float(cost / ss_cost), "violation_pct": float(100 * violated.any(1).mean()),
+               "avg_violation_size": float(distance[violated].mean()) if violated.any() else None,
+               "hours": len(rows)}
+    # Beyond the paper (SPEC 8): the share of hours violating by more than a threshold, which separates grazes of
+    # a bound from real violations, in all and per variable.
+    for name, threshold in VIOLATION_THRESHOLDS.items():
+        above = distance > threshold
+        metrics[f"violation_pct_gt_{name}"] = float(100 * above.any(1).mean())
+        metrics[f"violation_pct_gt_{name}_by_variable"] = dict(zip(("c", "T", "S"), (100 * above.mean(0)).tolist()))
+    return metrics
 
 
 def write_outputs(out: pathlib.Path, metrics: dict, rows: list[dict]) -> None:
@@ -207,7 +219,8 @@ def main(argv=None) -> None:
     write_outputs(out, metrics, rows)
     size = f"{metrics['avg_violation_size']:.2e}" if metrics["avg_violation_size"] is not None else "-"
     print(f"{metrics['label']}: {metrics['hours']} h, economic cost {metrics['economic_cost']:.4f}, violations "
-          f"{metrics['violation_pct']:.2f} % (avg size {size}), {1e3 * metrics['time_per_step_median_s']:.1f} ms "
+          f"{metrics['violation_pct']:.2f} % (> 1e-4: {metrics['violation_pct_gt_1e-4']:.2f} %, > 1e-3: "
+          f"{metrics['violation_pct_gt_1e-3']:.2f} %; avg size {size}), {1e3 * metrics['time_per_step_median_s']:.1f} ms "
           f"per step (p95 {1e3 * metrics['time_per_step_p95_s']:.1f}); wrote {out}")
 
 
