@@ -47,3 +47,6 @@ mpc:                     # training.mpc.MPCConfig (docs/mpc.md)
   compile: true
   cuda_graphs: false
   fallback: qpth
+validation:              # validated.pt: the best deterministic rollout on held-out training weeks (SPEC 7)
+  every: 50              # iterations between validations (and one at the start and the end); 0: none
+  weeks: 8               # held-out weeks of the training window, out of the training episodes

@@ -118,15 +118,16 @@ def test_a_tiny_sweep_runs_everything_and_summarises_it(tiny_sweep):
     assert {k: len(c["seeds"]) for k, c in configs.items()} == {"ppo": 1, "shac_actor_lr-1e-5": 2,
                                                                 "shac_actor_lr-2e-5": 2}
     for c in configs.values():
-        assert set(c["evaluations"]) == {WINDOW, f"{WINDOW}_exact"}
+        assert set(c["evaluations"]) == {WINDOW, f"{WINDOW}_exact", f"{WINDOW}_validated", f"{WINDOW}_validated_exact"}
         assert all(e["n"] == len(c["seeds"]) and 0 < e["economic_cost"]["mean"] < 2 for e in c["evaluations"].values())
         assert c["rollout"]["n"] == len(c["seeds"])
     run = base / "results" / "tiny" / "shac_actor_lr-1e-5_seed1"
-    for f in ("selected.pt", "config.yaml", "curve.json", "rollout.json", f"eval_{WINDOW}/metrics.json"):
+    for f in ("selected.pt", "validated.pt", "config.yaml", "curve.json", "rollout.json", f"eval_{WINDOW}/metrics.json",
+              f"eval_{WINDOW}_validated_exact/metrics.json"):
         assert (run / f).is_file(), f
     assert (base / "results" / "tiny" / "curves" / "shac_actor_lr-1e-5.png").is_file()
     table = (base / "results" / "tiny" / "table.md").read_text()
-    assert table.count("\n") == 2 + 3 * 2  # header + 3 configurations x 2 evaluations
+    assert table.count("\n") == 2 + 3 * 4  # header + 3 configurations x 2 selections x 2 penalties
     # the report reads the run directories too (same layout), and says the same
     assert report.sweep_summary(base / "runs" / "tiny")["configs"].keys() == configs.keys()
 

@@ -42,7 +42,8 @@ from training.critic import Critic
 from training.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
-from training.shac import load_initial_model, resolve_prices, save_selected
+from training.shac import load_initial_model, log_validation, resolve_prices, save_selected
+from training.validation import ValidationConfig, Validator
 from training.vec_env import CSTRVecEnv
 
 
@@ -73,6 +74,7 @@ class PPOConfig:
     threads: int = 0
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
+    validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
 
     def __post_init__(self):
         for key in ("num_envs", "rollout_steps", "batch_size", "n_epochs", "total_timesteps", "checkpoint_every"):
@@ -209,6 +211,10 @@ class RunCallback(BaseCallback):
             rec("charts/episode_violation_pct", viol)
             rec("charts/episode_reward", ret)
             tr.episodes.clear()
+        if tr.validator and tr.validator.due(tr.updates):
+            # the parameters that made this rollout, i.e. after `updates` updates
+            v = tr.validator.keep_best(tr.policy.koopman, tr.run_dir, "ppo", cfg, tr.updates)
+            log_validation(rec, self.log, v, tr.updates, tr.validator.best)
         tr.updates += 1
         total = cfg.total_timesteps // cfg.rollout_steps
         self.log(f"[{tr.updates:>5}/{total}] steps {self.num_timesteps} reward {avg_reward:+.4f} viol "
@@ -222,7 +228,10 @@ class PPOTrainer:
     def __init__(self, cfg: PPOConfig, model: KoopmanModel, run_dir: pathlib.Path, log=print):
         self.cfg, self.run_dir, self.log = cfg, run_dir, log
         prices = resolve_prices(cfg.prices, "train", log)
-        self.env = CSTRVecEnv(cfg.num_envs, prices, cfg.env, mode="train", seed=cfg.seed)
+        # the held-out validation weeks, out of the training episodes
+        self.validator = Validator(prices, cfg.env, cfg.mpc, cfg.validation) if cfg.validation.every else None
+        starts = self.validator.training_starts() if self.validator else None
+        self.env = CSTRVecEnv(cfg.num_envs, prices, cfg.env, mode="train", seed=cfg.seed, starts=starts)
         policy_kwargs = {"koopman": model, "mpc": cfg.mpc, "noise_std": cfg.noise_std,
                          "critic_hidden": cfg.critic_hidden, "critic_lr": cfg.critic_lr}
         self.algo = KoopmanPPO(
@@ -245,6 +254,7 @@ class PPOTrainer:
         return {"kind": "ppo_checkpoint", "config": to_dict(self.cfg), "updates": self.updates,
                 "num_timesteps": a.num_timesteps, "n_updates": a._n_updates, "policy": self.policy.state_dict(),
                 "optimizer": self.policy.optimizer.state_dict(), "best_reward": self.best_reward,
+                "best_validation": self.validator.best if self.validator else None,
                 "last_obs": a._last_obs, "last_episode_starts": a._last_episode_starts, "env": self.env.state_dict(),
                 "mpc_stats": dict(self.policy.mpc.stats),
                 "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state()}}
@@ -256,6 +266,8 @@ class PPOTrainer:
         self.policy.load_state_dict(blob["policy"])
         self.policy.optimizer.load_state_dict(blob["optimizer"])
         self.best_reward = blob["best_reward"]
+        if self.validator and blob.get("best_validation") is not None:
+            self.validator.best = blob["best_validation"]
         self.env.load_state_dict(blob["env"])
         a._last_obs, a._last_episode_starts = blob["last_obs"], blob["last_episode_starts"]
         self.policy.mpc.stats.update(blob["mpc_stats"])
@@ -272,6 +284,9 @@ class PPOTrainer:
         if remaining > 0:
             a.learn(remaining, callback=RunCallback(self, self.log), log_interval=1,
                     reset_num_timesteps=a._last_obs is None)
+        if self.validator and self.validator.due(self.updates, self.updates):  # the final parameters
+            v = self.validator.keep_best(self.policy.koopman, self.run_dir, "ppo", cfg, self.updates)
+            log_validation(lambda *_: None, self.log, v, self.updates, self.validator.best)
         self.save_checkpoint()
 
 

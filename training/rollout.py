@@ -31,8 +31,16 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
     production), violation_pct (share of steps ending outside a bound of c, T or S), avg_violation_size (the
     distance outside a bound over the variable's feasible range, averaged over the violations; None without any)
     and solver counts. `progress`, if given, labels a progress line on stderr."""
-    env_config = env_config or EnvConfig()
-    env = CSTREnv(num_envs, prices, env_config, mode="train", seed=seed)
+    env = CSTREnv(num_envs, prices, env_config or EnvConfig(), mode="train", seed=seed)
+    return {**run_episode(env, model, mpc_config, hours, progress), "seed": seed}
+
+
+@torch.no_grad()
+def run_episode(env: CSTREnv, model: KoopmanModel, mpc_config: Optional[MPCConfig] = None,
+                hours: Optional[int] = None, progress: Optional[str] = None) -> dict:
+    """The controller `model` deterministically on `env` from its current state for `hours` (default: one
+    episode); the metrics of evaluate_policy."""
+    num_envs = env.num_envs
     hours = hours or env.episode_length
     if hours > env.episode_length:
         raise ValueError(f"hours {hours} exceeds the episode length {env.episode_length}")
@@ -56,7 +64,7 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
     steps = hours * num_envs
     return {"avg_reward": reward / steps, "economic_cost": cost / ss_cost, "violation_pct": 100 * violations / steps,
             "avg_violation_size": size_sum / size_count if size_count else None,
-            "num_envs": num_envs, "hours": hours, "seed": seed, **{f"solver_{k}": v for k, v in policy.stats.items()}}
+            "num_envs": num_envs, "hours": hours, **{f"solver_{k}": v for k, v in policy.stats.items()}}
 
 
 def load_controller(path) -> tuple[KoopmanModel, Optional[MPCConfig]]:

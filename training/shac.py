@@ -39,6 +39,7 @@ from training.critic import Critic, td_lambda_targets
 from training.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
+from training.validation import ValidationConfig, Validator
 
 
 @dataclasses.dataclass
@@ -70,6 +71,7 @@ class SHACConfig:
     threads: int = 0  # torch CPU threads (0: torch's default)
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
+    validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
 
     def __post_init__(self):
         for key in ("num_envs", "horizon", "iterations", "critic_iterations", "critic_minibatches",
@@ -147,7 +149,10 @@ class SHAC:
         self.cfg, self.log = cfg, log
         device = torch.device(cfg.env.device)  # the environment's device holds everything
         prices = resolve_prices(cfg.prices, "train", log)
-        self.env = CSTREnv(cfg.num_envs, prices, cfg.env, mode="train", seed=cfg.seed)
+        # the held-out validation weeks, out of the training episodes
+        self.validator = Validator(prices, cfg.env, cfg.mpc, cfg.validation) if cfg.validation.every else None
+        starts = self.validator.training_starts() if self.validator else None
+        self.env = CSTREnv(cfg.num_envs, prices, cfg.env, mode="train", seed=cfg.seed, starts=starts)
         dtype = self.env.dtype
         self.model = model.to(device=device, dtype=dtype)
         self.policy = KoopmanMPC(self.model, cfg.mpc)
@@ -313,6 +318,7 @@ class SHAC:
             "model": self.model.state_dict(), "critic": self.critic.state_dict(),
             "target_critic": self.target_critic.state_dict(), "actor_opt": self.actor_opt.state_dict(),
             "critic_opt": self.critic_opt.state_dict(), "best_reward": self.best_reward,
+            "best_validation": self.validator.best if self.validator else None,
             "nonfinite_in_a_row": self.nonfinite_in_a_row, "counters": dict(self.counters),
             "episode": {k: v.cpu() for k, v in self.episode.items()},
             "env": {"x": env.x.detach().cpu(), "S": env.S.detach().cpu(), "t": env.t.cpu(), "steps": env.steps,
@@ -332,6 +338,8 @@ class SHAC:
         self.actor_opt.load_state_dict(blob["actor_opt"])
         self.critic_opt.load_state_dict(blob["critic_opt"])
         self.best_reward, self.nonfinite_in_a_row = blob["best_reward"], blob["nonfinite_in_a_row"]
+        if self.validator and blob.get("best_validation") is not None:
+            self.validator.best = blob["best_validation"]
         self.counters = dict(blob["counters"])
         self.episode = {k: v.to(device) for k, v in blob["episode"].items()}
         e = blob["env"]
@@ -376,15 +384,22 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, resume: bool = False, log=prin
         f"{cfg.iterations}, run directory {run_dir}")
     t_start = time.perf_counter()
     try:
+        if trainer.validator and trainer.iteration == 0:  # the initial (SI) model is a candidate too
+            v = trainer.validator.keep_best(trainer.model, run_dir, "shac", cfg, 0)
+            log_validation(writer.add_scalar, log, v, 0, trainer.validator.best)
         while trainer.iteration < cfg.iterations:
             params_before = {k: v.detach().clone() for k, v in trainer.model.state_dict().items()}
             stats = trainer.iterate()
             it = trainer.iteration
             if stats["avg_reward"] > trainer.best_reward:  # the parameters that produced this window
                 trainer.best_reward = stats["avg_reward"]
-                save_selected(run_dir, trainer.model, params_before, "shac", cfg, it - 1, stats)
+                save_selected(run_dir, trainer.model, params_before, "shac", cfg, it - 1,
+                              {k: stats[k] for k in ("avg_reward", "violation_rate")})
             log_scalars(writer, stats, it)
             log(progress_line(it, cfg.iterations, stats, trainer.best_reward))
+            if trainer.validator and trainer.validator.due(it, cfg.iterations):
+                v = trainer.validator.keep_best(trainer.model, run_dir, "shac", cfg, it)
+                log_validation(writer.add_scalar, log, v, it, trainer.validator.best)
             if it % cfg.checkpoint_every == 0 or it == cfg.iterations:
                 atomic_save(trainer.state_dict(), ckpt_path, keep_previous=True)
     finally:
@@ -394,15 +409,26 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, resume: bool = False, log=prin
     return trainer
 
 
-def save_selected(run_dir, model: KoopmanModel, state: dict, algorithm: str, cfg, iteration: int, stats: dict) -> None:
-    """The run's controller: `model` with the parameters `state`, its MPC settings (cfg.mpc) and where it came
-    from, as selected.pt (what training/evaluate.py reads) and selected.json."""
+def save_selected(run_dir, model: KoopmanModel, state: dict, algorithm: str, cfg, iteration: int, stats: dict,
+                  name: str = "selected") -> None:
+    """A run's controller: `model` with the parameters `state`, its MPC settings (cfg.mpc) and where it came
+    from, as <name>.pt (what training/evaluate.py reads) and <name>.json; `stats` holds avg_reward and
+    violation_rate and may hold more."""
     selected = copy.deepcopy(model)
     selected.load_state_dict(state)
-    info = {"algorithm": algorithm, "iteration": iteration, "avg_reward": stats["avg_reward"],
-            "violation_rate": stats["violation_rate"], "mpc": to_dict(cfg.mpc), "seed": cfg.seed}
-    selected.save(run_dir / "selected.pt", **info)
-    (run_dir / "selected.json").write_text(json.dumps(info, indent=2))
+    info = {"algorithm": algorithm, "selection": name, "iteration": iteration, **stats, "mpc": to_dict(cfg.mpc),
+            "seed": cfg.seed}
+    selected.save(run_dir / f"{name}.pt", **info)
+    (run_dir / f"{name}.json").write_text(json.dumps(info, indent=2))
+
+
+def log_validation(add_scalar, log, v: dict, step: int, best: float) -> None:
+    """A validation's scalars (charts/validation_*) and line."""
+    for key in ("avg_reward", "economic_cost", "violation_pct"):
+        add_scalar(f"charts/validation_{key}", v[key], step)
+    log(f"validation at {step}: reward {v['avg_reward']:+.4f}, economic cost {v['economic_cost']:.4f}, violations "
+        f"{v['violation_pct']:.1f} % on {v['num_envs']} held-out weeks" +
+        (" (best so far: validated.pt)" if v["improved"] else f" (best {best:+.4f})"))
 
 
 def progress_line(it: int, total: int, s: dict, best: float) -> str:

@@ -40,7 +40,8 @@ from warp_cstr.config import ConfigError, load_config, to_dict
 ALGORITHMS = ("sysid", "shac", "ppo")
 RUN_INFO = "sweep_run.json"  # in a run directory and in its results folder: what the run is (and, there, that it finished)
 # A run's small artifacts, copied to the results folder once it finished (paths relative to the run directory).
-ARTIFACTS = ("config.yaml", "selected.pt", "selected.json", "model.pt", "seeds.json", "curve.json", "rollout.json")
+ARTIFACTS = ("config.yaml", "selected.pt", "selected.json", "validated.pt", "validated.json", "model.pt", "seeds.json",
+             "curve.json", "rollout.json")
 # Keys of a run's config that say where and how fast it runs, not what it computes (the initial model counts by
 # its content, init_model_sha256).
 EXECUTION_KEYS = ("name", "out_dir", "threads", "init_model", "make_sysid_if_missing")
@@ -292,14 +293,17 @@ def _evaluate(run: Run, sweep: Sweep, controller: pathlib.Path, run_dir: pathlib
     ev = sweep.evaluate
     kind = "si" if run.algorithm == "sysid" else run.algorithm
     prices = resolve_prices(ev.prices, ev.window) if ev.test else None
-    for penalty in ((None, "exact") if ev.exact else (None,)) if ev.test else ():
-        out = run_dir / (f"eval_{_value_name(ev.window)}" + ("_exact" if penalty else ""))
-        if (out / "metrics.json").is_file():
-            continue
-        metrics, rows = evaluate(kind, prices, str(controller), penalty=penalty, progress=True)
-        write_outputs(out, metrics, rows)
-        print(f"evaluated on {ev.window}" + (" with the exact penalty" if penalty else "") +
-              f": economic cost {metrics['economic_cost']:.4f}, violations {metrics['violation_pct']:.2f} %")
+    # both selections (SPEC 7): the paper's (selected.pt) and the validation's (validated.pt), where there is one
+    controllers = {"": controller, "_validated": controller.with_name("validated.pt")}
+    for selection, path in controllers.items() if ev.test else ():
+        for penalty in (None, "exact") if ev.exact else (None,):
+            out = run_dir / (f"eval_{_value_name(ev.window)}{selection}" + ("_exact" if penalty else ""))
+            if not path.is_file() or (out / "metrics.json").is_file():
+                continue
+            metrics, rows = evaluate(kind, prices, str(path), penalty=penalty, progress=True)
+            write_outputs(out, metrics, rows)
+            print(f"evaluated {path.name} on {ev.window}" + (" with the exact penalty" if penalty else "") +
+                  f": economic cost {metrics['economic_cost']:.4f}, violations {metrics['violation_pct']:.2f} %")
     if ev.rollout and not (run_dir / "rollout.json").is_file():
         r = evaluate_file(controller, resolve_prices(ev.prices, "train"), num_envs=ev.rollout_envs,
                           seed=ev.rollout_seed, progress="rollout")

@@ -28,8 +28,8 @@ def spaces() -> tuple[gym.spaces.Box, gym.spaces.Box]:
 
 class CSTRVecEnv(VecEnv):
     def __init__(self, num_envs: int, prices: PriceSeries, config: Optional[EnvConfig] = None, mode: str = "train",
-                 seed: Optional[int] = None):
-        self.env = CSTREnv(num_envs, prices, config, mode=mode, seed=seed)
+                 seed: Optional[int] = None, starts=None):
+        self.env = CSTREnv(num_envs, prices, config, mode=mode, seed=seed, starts=starts)
         self.render_mode = None
         super().__init__(num_envs, *spaces())
         self._actions: Optional[np.ndarray] = None

@@ -62,7 +62,10 @@ class EnvConfig:
 class CSTREnv:
     """`num_envs` CSTRs with product storage driven by one price series.
 
-    mode "train": steady-state start, S ~ U(storage_init), random start hour, episodes of `episode_length`.
+    mode "train": steady-state start, S ~ U(storage_init), random start hour (among `starts` if given: the
+    allowed start hours), episodes of `episode_length`.
+    mode "validate": steady-state start, S at the middle of storage_init, environment i starting at hour
+    `starts[i]` at every reset, episodes of `episode_length` (deterministic, for validation rollouts).
     mode "test": steady-state start, S = 0, hour 0, one episode over the whole price window.
     The environments run in lockstep (one episode length, no early termination), so they finish together; they
     are then reset automatically inside :meth:`step`, and ``info["terminal_obs"]`` keeps the observation reached
@@ -70,19 +73,20 @@ class CSTREnv:
     """
 
     def __init__(self, num_envs: int, prices: PriceSeries, config: Optional[EnvConfig] = None,
-                 mode: str = "train", seed: Optional[int] = None):
+                 mode: str = "train", seed: Optional[int] = None, starts=None):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if mode not in ("train", "test"):
-            raise ValueError(f"mode must be 'train' or 'test', got {mode!r}")
+        if mode not in ("train", "validate", "test"):
+            raise ValueError(f"mode must be 'train', 'validate' or 'test', got {mode!r}")
         if not isinstance(prices, PriceSeries):
             raise TypeError(f"prices must be a warp_cstr.prices.PriceSeries, got {type(prices).__name__}")
         self.config = config = config or EnvConfig()
         self.num_envs, self.mode, self.price_series = num_envs, mode, prices
         self.dtype, self.device = _DTYPES[config.dtype], torch.device(config.device)
-        self.episode_length = config.episode_length if mode == "train" else prices.n_hours
+        self.episode_length = config.episode_length if mode != "test" else prices.n_hours
         if self.episode_length > prices.n_hours:
             raise ValueError(f"episode_length {self.episode_length} h exceeds the price window ({prices.n_hours} h)")
+        self._starts = self._check_starts(starts, mode, num_envs, prices.n_hours - self.episode_length)
         self.prices = torch.as_tensor(prices.prices, dtype=self.dtype, device=self.device)
         self._horizon = torch.arange(C.PRICE_HORIZON, device=self.device)
         # Bounds as device tensors, made once: a per-step host-to-device copy would stall a GPU.
@@ -105,13 +109,20 @@ class CSTREnv:
             self._generator.manual_seed(seed)
         n = self.num_envs
         x = self._x_ss.expand(n, 2).clone()
+        lo, hi = self.config.storage_init
         if self.mode == "test":
             S = torch.zeros(n, dtype=self.dtype, device=self.device)
             t = torch.zeros(n, dtype=torch.long, device=self.device)
+        elif self.mode == "validate":
+            S = torch.full((n,), (lo + hi) / 2, dtype=self.dtype, device=self.device)
+            t = self._starts.to(self.device)
         else:
-            lo, hi = self.config.storage_init
             S = lo + (hi - lo) * torch.rand(n, generator=self._generator, dtype=self.dtype)
-            t = torch.randint(0, self.price_series.n_hours - self.episode_length + 1, (n,), generator=self._generator)
+            if self._starts is None:
+                t = torch.randint(0, self.price_series.n_hours - self.episode_length + 1, (n,),
+                                  generator=self._generator)
+            else:
+                t = self._starts[torch.randint(0, len(self._starts), (n,), generator=self._generator)]
             S, t = S.to(self.device), t.to(self.device)
         self.x, self.S, self.t = x, S, t
         self.steps = 0
@@ -192,6 +203,25 @@ class CSTREnv:
         """Distance outside the bounds of (c, T, S), each over its feasible range: [N, 3], zero inside."""
         v = torch.cat([x, S[:, None]], dim=1)
         return (torch.relu(self._v_lb - v) + torch.relu(v - self._v_ub)) / (self._v_ub - self._v_lb)
+
+    @staticmethod
+    def _check_starts(starts, mode: str, num_envs: int, last: int) -> Optional[torch.Tensor]:
+        """Start hours as a long tensor (None: any), checked against the window and the mode."""
+        if starts is None:
+            if mode == "validate":
+                raise ValueError("mode 'validate' needs the start hours (starts=[...], one per environment)")
+            return None
+        if mode == "test":
+            raise ValueError("mode 'test' starts at hour 0; starts must be None")
+        starts = torch.as_tensor(starts, dtype=torch.long).flatten()
+        if len(starts) == 0:
+            raise ValueError("starts is empty")
+        if mode == "validate" and len(starts) != num_envs:
+            raise ValueError(f"mode 'validate' needs one start hour per environment ({num_envs}), got {len(starts)}")
+        if starts.min() < 0 or starts.max() > last:
+            raise ValueError(f"start hours must lie in [0, {last}] (the window less one episode), got "
+                             f"{int(starts.min())}..{int(starts.max())}")
+        return starts
 
     def _check_action(self, action) -> torch.Tensor:
         if not isinstance(action, torch.Tensor):

@@ -1,0 +1,92 @@
+"""The validation-selected controller (SPEC 7, beyond the paper).
+
+The paper keeps the parameters with the highest average reward of one training window (selected.pt). That window
+is noisy and its prices are random, so the rule favours lucky prices (one seed picked the same iteration in three
+runs). Beside it, every `every` iterations (SHAC) or updates (PPO) the current controller runs deterministically
+(no exploration noise) on `weeks` fixed weeks of the training window, held out of the training episodes, and the
+best of those is kept as validated.pt. The test window is never used.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import pathlib
+from typing import Optional
+
+import torch
+
+from warp_cstr import CSTREnv, EnvConfig
+from warp_cstr import constants as C
+from warp_cstr.prices import PriceSeries
+
+from training.koopman import KoopmanModel
+from training.mpc import MPCConfig
+from training.rollout import run_episode
+
+
+@dataclasses.dataclass
+class ValidationConfig:
+    every: int = 50  # iterations (SHAC) or updates (PPO) between validations, and one at the end; 0: none
+    weeks: int = 8  # held-out episodes of the training window, evenly spaced, one environment each
+
+    def __post_init__(self):
+        if self.every < 0 or self.weeks < 1:
+            raise ValueError(f"validation needs every >= 0 and weeks >= 1, got {self.every} and {self.weeks}")
+
+
+def held_out_starts(n_hours: int, episode_length: int, weeks: int) -> list[int]:
+    """Start hours of `weeks` episodes evenly spaced over a window of `n_hours` (each in the middle of its share)."""
+    span = n_hours - episode_length
+    starts = [round((k + 0.5) * span / weeks) for k in range(weeks)]
+    if weeks > 1 and starts[1] - starts[0] < episode_length + C.PRICE_HORIZON:
+        raise ValueError(f"{weeks} validation episodes of {episode_length} h do not fit apart in {n_hours} h")
+    return starts
+
+
+def training_starts(n_hours: int, episode_length: int, held_out: list[int]) -> torch.Tensor:
+    """Every start hour of a training episode whose prices (with the forecast) do not overlap a held-out one."""
+    reach = episode_length + C.PRICE_HORIZON  # hours of prices an episode observes
+    t = torch.arange(n_hours - episode_length + 1)
+    ok = torch.ones_like(t, dtype=torch.bool)
+    for s in held_out:
+        ok &= (t + reach <= s) | (t >= s + reach)
+    return t[ok]
+
+
+class Validator:
+    """Deterministic rollouts of a controller on the held-out weeks; call it with the model to validate."""
+
+    def __init__(self, prices: PriceSeries, env_config: EnvConfig, mpc_config: Optional[MPCConfig],
+                 cfg: ValidationConfig):
+        self.starts = held_out_starts(prices.n_hours, env_config.episode_length, cfg.weeks)
+        self.env = CSTREnv(cfg.weeks, prices, env_config, mode="validate", starts=self.starts)
+        self.mpc_config, self.every = mpc_config, cfg.every
+        self.best = -math.inf  # the best validation reward so far (saved in the trainers' checkpoints)
+        self.last_step: Optional[int] = None
+
+    def training_starts(self) -> torch.Tensor:
+        return training_starts(self.env.price_series.n_hours, self.env.episode_length, self.starts)
+
+    def due(self, step: int, last: Optional[int] = None) -> bool:
+        """Whether to validate after `step` updates: every `every`, from step 0 (the initial model), and at `last`."""
+        return step != self.last_step and (step % self.every == 0 or step == last)
+
+    @torch.no_grad()
+    def __call__(self, model: KoopmanModel) -> dict:
+        self.env.reset()
+        return run_episode(self.env, model, self.mpc_config)
+
+    def keep_best(self, model: KoopmanModel, run_dir: pathlib.Path, algorithm: str, cfg, step: int) -> dict:
+        """Validate `model` (the parameters after `step` updates); if it is the best so far, save it as
+        validated.pt and validated.json. Returns the validation metrics, with `improved`."""
+        from training.shac import save_selected
+
+        stats = self(model)
+        self.last_step = step
+        stats["improved"] = stats["avg_reward"] > self.best
+        if stats["improved"]:
+            self.best = stats["avg_reward"]
+            save_selected(run_dir, model, model.state_dict(), algorithm, cfg, step,
+                          {"avg_reward": stats["avg_reward"], "violation_rate": stats["violation_pct"] / 100,
+                           "economic_cost": stats["economic_cost"], "weeks": self.starts}, name="validated")
+        return stats
