@@ -127,3 +127,60 @@ def test_run_writes_everything(tmp_path):
     assert set(metrics["prediction_rmse_scaled"]) >= {"1h", "3h", "9h"}
     assert len(list((out / "tb").glob("seed_*/events.out.tfevents.*"))) == 2
     assert KoopmanModel.load(out / "model.pt").extra["seed"] == metrics["best_seed"]
+
+
+# --- data schemes (SPEC 4 revised) ------------------------------------------------------------------------------
+
+def test_the_first_versions_data_keeps_its_file_name():
+    assert DataConfig().default_path().name == "sysid_data_ebfa4d51992c.npz"
+    assert DataConfig(restart=True).default_path() != DataConfig().default_path()
+    with pytest.raises(ValueError, match="controls must be one of"):
+        DataConfig(controls="sine")
+
+
+def test_restarts_start_again_at_the_steady_state_and_no_window_crosses_them():
+    cfg = DataConfig(num_trajectories=16, hours=48, num_train=12, seed=2, restart=True)
+    data = generate(cfg)
+    assert (~data.valid).sum() > 0  # uniform controls leave the region within hours, so restarts happen
+    x_ss = C.scale_x(torch.tensor(C.X_SS, dtype=torch.float64)).numpy()
+    hour_ends = data.x[:, C.N_QUARTERS::C.N_QUARTERS]  # [n, hours, 2]
+    for i, k in zip(*np.nonzero(~data.valid)):
+        assert k % C.N_QUARTERS == C.N_QUARTERS - 1  # only the hour's last quarter leads into a restart
+        assert np.allclose(data.x[i, k + 1], x_ss)
+    assert (hour_ends[:, :-1] ** 2 - 1 <= 1 + 1e-12).all()  # no hour ends beyond the restart rule
+    # every other transition is the plant's: re-simulate each valid hour from its stored start
+    for i in range(3):
+        for h in range(cfg.hours):
+            k = h * C.N_QUARTERS
+            quarters = integrate(torch.as_tensor(C.unscale_x(torch.as_tensor(data.x[i, k])))[None],
+                                 C.unscale_u(torch.as_tensor(data.u[i, k]))[None])
+            ok = data.valid[i, k:k + C.N_QUARTERS]
+            sim = C.scale_x(quarters[0]).numpy()
+            assert np.allclose(sim[ok], data.x[i, k + 1:k + 1 + C.N_QUARTERS][ok], atol=1e-9)
+    xw, uw = windows(*data.train, 8)
+    xw_all, _ = windows(data.train[0], data.train[1], None, 8)
+    assert len(xw) < len(xw_all)
+    assert not any(np.allclose(w[j + 1], x_ss) and not np.allclose(w[j], x_ss) and (w[j] ** 2 > 1.5).any()
+                   for w in xw.numpy() for j in range(8))  # no window jumps from far out back to the steady state
+
+
+def test_controls_around_the_steady_state_are_held_and_bounded():
+    cfg = DataConfig(num_trajectories=20, hours=96, num_train=15, seed=3, controls="around_ss")
+    data = generate(cfg)
+    u = data.u[:, ::C.N_QUARTERS]  # hourly
+    assert np.abs(u).max() <= 1 and data.valid.all()
+    u_ss = C.scale_u(torch.tensor(C.U_SS, dtype=torch.float64)).numpy()
+    assert np.abs(np.median(u, axis=(0, 1)) - u_ss).max() < 0.1
+    changes = (np.abs(np.diff(u, axis=1)) > 0).any(-1).mean()
+    assert 0.3 < changes < 0.6  # holds of 1 to 4 hours: a new level in about 40 % of the hours
+    share = (np.abs(data.x) <= 1.2).all(-1).mean()
+    share_uniform = (np.abs(generate(DataConfig(num_trajectories=20, hours=96, num_train=15, seed=3)).x) <= 1.2).all(-1).mean()
+    assert share > share_uniform
+
+
+def test_saved_data_keep_their_restarts(tmp_path):
+    cfg = DataConfig(num_trajectories=6, hours=24, num_train=4, seed=5, restart=True)
+    data = generate(cfg)
+    save(data, tmp_path / "d.npz")
+    back = load(tmp_path / "d.npz", cfg)
+    assert np.array_equal(back.valid, data.valid) and np.array_equal(back.x, data.x)

@@ -41,7 +41,7 @@ ALGORITHMS = ("sysid", "shac", "ppo")
 RUN_INFO = "sweep_run.json"  # in a run directory and in its results folder: what the run is (and, there, that it finished)
 # A run's small artifacts, copied to the results folder once it finished (paths relative to the run directory).
 ARTIFACTS = ("config.yaml", "selected.pt", "selected.json", "validated.pt", "validated.json", "model.pt", "seeds.json",
-             "curve.json", "rollout.json")
+             "metrics.json", "curve.json", "rollout.json")
 # Keys of a run's config that say where and how fast it runs, not what it computes (the initial model counts by
 # its content, init_model_sha256).
 EXECUTION_KEYS = ("name", "out_dir", "threads", "init_model", "make_sysid_if_missing")
@@ -177,8 +177,8 @@ def resolve(run: Run, sweep: Sweep, runs_root: pathlib.Path):
     seed_key = "first_seed" if run.algorithm == "sysid" else "seed"
     extra = [f"{seed_key}={run.seed}", f"threads={sweep.threads}", f"out_dir={runs_root / run.sweep}",
              f"name={run.name}"]
-    if run.algorithm == "sysid":
-        extra.append("num_seeds=1")
+    if run.algorithm == "sysid" and not any(o.startswith("num_seeds=") for o in run.overrides):
+        extra.append("num_seeds=1")  # one model per run, unless the group trains several (the best is kept)
     try:
         return load_config(config_class(run.algorithm), None, run.overrides + extra)
     except (ConfigError, ValueError) as e:
@@ -530,7 +530,9 @@ def main(argv=None) -> None:
                 state = "finished" if info.is_file() and json.loads(info.read_text()).get("finished") else "to run"
                 print(f"{run.name:<40} {run.algorithm:<6} {state:<9} {' '.join(run.overrides)}")
             return
-        states = run_sweep(sweep, paths, a.address, a.max_parallel, a.status_every)
+        # flushed: a sweep's output usually goes to a log file, which must show where it is
+        states = run_sweep(sweep, paths, a.address, a.max_parallel, a.status_every,
+                           log=lambda line: print(line, flush=True))
     except (ConfigError, FileNotFoundError, ValueError) as e:
         sys.exit(f"sweep: {e}")
     except KeyboardInterrupt:

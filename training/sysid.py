@@ -165,6 +165,9 @@ def run(cfg: SysIdConfig, log=print) -> dict:
         "best_seed": best_seed,
         "val_loss": seeds[str(best_seed)]["val_loss"],
         "rollout_steps": cfg.loss.rollout_steps,
+        # SPEC 4: how much of the data lies in the operating region (|c~|, |T~| <= 1.2), and restarts
+        "share_within_1.2_bounds": float((np.abs(data.x) <= 1.2).all(-1).mean()),
+        "restarts": int((~data.valid).sum()),
         "prediction_rmse_scaled": prediction_rmse(best_model, *data.val, HORIZONS),
         "prediction_rmse_scaled_in_bounds_starts": prediction_rmse(best_model, *data.val, HORIZONS,
                                                                    in_bounds_only=True),
@@ -189,7 +192,7 @@ def plot_prediction(model: KoopmanModel, data: SysIdData, path: pathlib.Path, tr
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    x, u = (a[traj] for a in data.val)
+    x, u, _ = (a[traj] for a in data.val)
     K = HORIZONS["9h"]
     t = np.arange(len(x)) / 4.0
     fig, axes = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True)

@@ -1,5 +1,14 @@
 """System-identification data (SPEC section 4): the Warp plant driven by random controls, all trajectories in
-one batch. Scaled states at the 15-minute points and the scaled control held over each quarter hour."""
+one batch. Scaled states at the 15-minute points and the scaled control held over each quarter hour.
+
+Schemes (SPEC 4 revised; docs/sysid.md compares them):
+- controls "uniform": u~ ~ U[-1, 1]^2, a new draw every hour (the first version);
+- controls "around_ss": the steady-state input plus a per-trajectory random amplitude A ~ U[0.2, 1] times
+  U[-1, 1]^2, held for a random 1 to 4 hours, clipped to [-1, 1];
+- restart: after an hour whose end state has x~^2 - 1 > 1 in c or T (|x~| > sqrt 2, the authors' rule) the next
+  hour starts at the steady state. The transition into a restart is not a transition of the plant: it is marked
+  invalid, and no training window crosses it.
+"""
 from __future__ import annotations
 
 import dataclasses
@@ -22,9 +31,13 @@ class DataConfig:
     num_train: int = 63  # the first 63 train, the remaining 21 validate
     seed: int = 0
     substeps: int = DEFAULT_SUBSTEPS
+    controls: str = "uniform"  # "uniform" | "around_ss" (see the module's doc)
+    restart: bool = False  # restart at the steady state after an hour ending with x~^2 - 1 > 1
     path: Optional[str] = None  # default: runs/sysid/data/sysid_data_<config hash>.npz
 
     def __post_init__(self):
+        if self.controls not in CONTROLS:
+            raise ValueError(f"controls must be one of {CONTROLS}, got {self.controls!r}")
         if not 0 < self.num_train < self.num_trajectories:
             raise ValueError(f"num_train must be in 1..num_trajectories-1, got {self.num_train} "
                              f"of {self.num_trajectories}")
@@ -32,9 +45,12 @@ class DataConfig:
             raise ValueError(f"hours must be >= 1, got {self.hours}")
 
     def generating(self) -> dict:
-        """The fields that determine the data (everything but where it is stored)."""
+        """The fields that determine the data (everything but where it is stored; the scheme's fields only where
+        they differ from the first version, so that its files keep their names)."""
         d = dataclasses.asdict(self)
         d.pop("path")
+        if d["controls"] == "uniform" and not d["restart"]:
+            d.pop("controls"), d.pop("restart")
         return d
 
     def default_path(self, root: str | pathlib.Path = "runs/sysid/data") -> pathlib.Path:
@@ -42,46 +58,83 @@ class DataConfig:
         return pathlib.Path(root) / f"sysid_data_{digest}.npz"
 
 
+CONTROLS = ("uniform", "around_ss")
+RESTART_EXCESS = 1.0  # restart once x~^2 - 1 exceeds this in c or T (the authors' rule)
+
+
 @dataclasses.dataclass
 class SysIdData:
     x: np.ndarray  # [n_traj, 4 * hours + 1, 2] scaled states, 15-minute grid, x[:, 0] the steady state
     u: np.ndarray  # [n_traj, 4 * hours, 2] scaled control over each quarter hour (held for 4 quarters)
     config: DataConfig
+    valid: Optional[np.ndarray] = None  # [n_traj, 4 * hours] bool: transition k is the plant's (None: all are)
+
+    def __post_init__(self):
+        if self.valid is None:
+            self.valid = np.ones(self.u.shape[:2], dtype=bool)
 
     @property
-    def train(self) -> tuple[np.ndarray, np.ndarray]:
+    def train(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = self.config.num_train
-        return self.x[:n], self.u[:n]
+        return self.x[:n], self.u[:n], self.valid[:n]
 
     @property
-    def val(self) -> tuple[np.ndarray, np.ndarray]:
+    def val(self) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         n = self.config.num_train
-        return self.x[n:], self.u[n:]
+        return self.x[n:], self.u[n:], self.valid[n:]
+
+
+def hourly_controls(config: DataConfig, g: torch.Generator) -> torch.Tensor:
+    """The scaled controls of every trajectory and hour [n, hours, 2] of the configured scheme."""
+    n, hours = config.num_trajectories, config.hours
+    if config.controls == "uniform":
+        return 2 * torch.rand(n, hours, 2, generator=g, dtype=torch.float64) - 1
+    u_ss = C.scale_u(torch.tensor(C.U_SS, dtype=torch.float64))
+    amplitude = 0.2 + 0.8 * torch.rand(n, 1, generator=g, dtype=torch.float64)
+    levels = u_ss + amplitude[..., None] * (2 * torch.rand(n, hours, 2, generator=g, dtype=torch.float64) - 1)
+    holds = torch.randint(1, 5, (n, hours), generator=g)  # hours each level is held
+    out = torch.empty_like(levels)
+    for i in range(n):  # a new level when the previous one's hold is over
+        h = 0
+        while h < hours:
+            out[i, h:h + int(holds[i, h])] = levels[i, h]
+            h += int(holds[i, h])
+    return out.clamp(-1.0, 1.0)
 
 
 def generate(config: DataConfig) -> SysIdData:
-    """Simulate all trajectories at once: steady-state start, u~ ~ U[-1, 1]^2 held for one hour, seeded."""
+    """Simulate all trajectories at once from the steady state with the configured scheme, seeded."""
     g = torch.Generator().manual_seed(config.seed)
     n = config.num_trajectories
-    u_hourly = 2 * torch.rand(n, config.hours, 2, generator=g, dtype=torch.float64) - 1
-    x = torch.tensor(C.X_SS, dtype=torch.float64).expand(n, 2).contiguous()
+    u_hourly = hourly_controls(config, g)
+    x_ss = torch.tensor(C.X_SS, dtype=torch.float64).expand(n, 2)
+    x = x_ss.clone()
     states = [C.scale_x(x)[:, None]]
+    valid = torch.ones(n, config.hours, C.N_QUARTERS, dtype=torch.bool)
     for h in range(config.hours):
         quarters = integrate(x, C.unscale_u(u_hourly[:, h]), config.substeps)
-        states.append(C.scale_x(quarters))
+        scaled = C.scale_x(quarters)
         x = quarters[:, -1]
+        if config.restart and h < config.hours - 1:
+            out = (scaled[:, -1] ** 2 - 1 > RESTART_EXCESS).any(-1)
+            # the hour's last state is replaced by the steady state the next hour starts from
+            x = torch.where(out[:, None], x_ss, x)
+            scaled = scaled.clone()
+            scaled[out, -1] = C.scale_x(x_ss[out])
+            valid[out, h, -1] = False
+        states.append(scaled)
     xs = torch.cat(states, 1)
     us = u_hourly.repeat_interleave(C.N_QUARTERS, dim=1)
     if not torch.isfinite(xs).all():
         raise RuntimeError("system-identification data: the simulation produced non-finite states")
-    return SysIdData(xs.numpy(), us.numpy(), config)
+    return SysIdData(xs.numpy(), us.numpy(), config, valid.reshape(n, -1).numpy())
 
 
 def save(data: SysIdData, path: str | pathlib.Path) -> None:
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, x=data.x, u=data.u, config=json.dumps(data.config.generating(), sort_keys=True))
+    np.savez(tmp, x=data.x, u=data.u, valid=data.valid, config=json.dumps(data.config.generating(), sort_keys=True))
     tmp.replace(path)
 
 
@@ -92,6 +145,7 @@ def load(path: str | pathlib.Path, config: DataConfig) -> SysIdData:
         with np.load(path) as f:
             stored = json.loads(str(f["config"]))
             x, u = f["x"], f["u"]
+            valid = f["valid"] if "valid" in f.files else None
     except (OSError, KeyError, ValueError) as e:
         raise ValueError(f"{path}: not a system-identification data file ({e})") from None
     wanted = config.generating()
@@ -105,7 +159,7 @@ def load(path: str | pathlib.Path, config: DataConfig) -> SysIdData:
     if x.shape != expected or u.shape != (expected[0], expected[1] - 1, 2):
         raise ValueError(f"{path}: arrays of shape {x.shape} and {u.shape} do not match the config "
                          f"(expected {expected})")
-    return SysIdData(x, u, config)
+    return SysIdData(x, u, config, valid)
 
 
 def load_or_generate(config: DataConfig, root: str | pathlib.Path = "runs/sysid/data",

@@ -21,15 +21,25 @@ class LossConfig:
             raise ValueError(f"rollout_steps must be >= 1, got {self.rollout_steps}")
 
 
-def windows(x: np.ndarray, u: np.ndarray, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """All windows of `steps` transitions: x [n, T+1, 2], u [n, T, 2] -> [W, steps+1, 2], [W, steps, 2]."""
+def window_mask(valid: np.ndarray, steps: int) -> np.ndarray:
+    """[n * (T - steps + 1)] bool, in the order of `windows`: the window's transitions are all the plant's."""
+    return np.lib.stride_tricks.sliding_window_view(valid, steps, axis=1).all(-1).reshape(-1)
+
+
+def windows(x: np.ndarray, u: np.ndarray, valid: np.ndarray | None, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """All windows of `steps` transitions that cross no restart: x [n, T+1, 2], u [n, T, 2], valid [n, T] (None:
+    every transition is the plant's) -> [W, steps+1, 2], [W, steps, 2]."""
     n, T = u.shape[:2]
     if steps > T:
         raise ValueError(f"rollout of {steps} steps is longer than the trajectories ({T} steps)")
     xw = np.lib.stride_tricks.sliding_window_view(x, steps + 1, axis=1)  # [n, T-steps+1, 2, steps+1]
     uw = np.lib.stride_tricks.sliding_window_view(u, steps, axis=1)[:, : T - steps + 1]
     to = lambda a: torch.as_tensor(np.ascontiguousarray(a.transpose(0, 1, 3, 2).reshape(-1, a.shape[-1], 2)))  # noqa: E731
-    return to(xw), to(uw)
+    xw, uw = to(xw), to(uw)
+    if valid is not None:
+        keep = torch.as_tensor(window_mask(valid, steps))
+        xw, uw = xw[keep], uw[keep]
+    return xw, uw
 
 
 def sysid_loss(model: KoopmanModel, x: torch.Tensor, u: torch.Tensor, cfg: LossConfig) -> dict[str, torch.Tensor]:
@@ -47,14 +57,18 @@ def sysid_loss(model: KoopmanModel, x: torch.Tensor, u: torch.Tensor, cfg: LossC
 
 
 @torch.no_grad()
-def prediction_rmse(model: KoopmanModel, x: np.ndarray, u: np.ndarray, horizons: dict[str, int],
-                    start_every: int = 4, in_bounds_only: bool = False) -> dict[str, dict[str, float]]:
-    """Open-loop prediction error: from every `start_every`-th state, encode and roll out with the true controls;
-    scaled RMSE of c and T at each horizon (in model steps). `in_bounds_only` keeps starts with |x~| <= 1."""
+def prediction_rmse(model: KoopmanModel, x: np.ndarray, u: np.ndarray, valid: np.ndarray | None,
+                    horizons: dict[str, int], start_every: int = 4,
+                    in_bounds_only: bool = False) -> dict[str, dict[str, float]]:
+    """Open-loop prediction error: from every `start_every`-th state whose rollout crosses no restart, encode and
+    roll out with the true controls; scaled RMSE of c and T at each horizon (in model steps). `in_bounds_only`
+    keeps starts with |x~| <= 1."""
     K = max(horizons.values())
-    xw, uw = windows(x, u, K)
+    xw, uw = windows(x, u, None, K)
     n_starts = u.shape[1] - K + 1
     keep = (torch.arange(xw.shape[0]) % n_starts) % start_every == 0
+    if valid is not None:
+        keep &= torch.as_tensor(window_mask(valid, K))
     if in_bounds_only:
         keep &= (xw[:, 0].abs() <= 1).all(-1)
     xw, uw = xw[keep], uw[keep]

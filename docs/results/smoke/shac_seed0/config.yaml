@@ -28,8 +28,9 @@ checkpoint_every: 10
 max_nonfinite: 5
 threads: 1
 env:
-  alpha: 0.0001
-  constraint_weight: 1000.0
+  alpha: 2.5e-05
+  constraint_weight: 1.0
+  penalty: relu_sq
   constraint_linear_weight: 0.0
   episode_length: 168
   storage_init:
@@ -50,3 +51,6 @@ mpc:
   compile: true
   cuda_graphs: false
   fallback: qpth
+validation:
+  every: 50
+  weeks: 8
