@@ -37,3 +37,40 @@ def test_tiny_analysis_gives_similarities_in_range(tiny_si_model, tmp_path):
     import numpy as np
     G = np.load(tmp_path / "out" / "gradients.npz")
     assert G["shac"].shape == G["ppo"].shape == (3, sum(p.numel() for p in tiny_si_model.parameters()))
+
+
+def test_cli_passes_overrides_freezes_the_critic_and_keeps_n_h(tiny_si_model, tmp_path, monkeypatch):
+    from training import grad_analysis
+
+    path = tmp_path / "si.pt"
+    tiny_si_model.save(path)
+    seen = {}
+
+    def fake_run(model_path, n, fit, overrides, algorithms, out, log=print, freeze_critic=False):
+        seen.update(overrides=overrides, freeze=freeze_critic)
+        return {a: {"mean_pairwise_cosine": 0.5, "std_pairwise_cosine": 0.1, "grad_norm_mean": 1.0, "seconds": 0.0}
+                for a in algorithms}
+
+    monkeypatch.setattr(grad_analysis, "run", fake_run)
+    grad_analysis.main(["--model", str(path), "--num-envs", "4", "--horizon", "8", "--freeze-critic",
+                        "--set", "env.alpha=2.5e-5", "--shac-set", "critic_iterations=2"])
+    assert seen["freeze"] is True
+    assert {"horizon=8", "num_envs=16", "env.alpha=2.5e-5", "critic_iterations=2"} <= set(seen["overrides"]["shac"])
+    assert {"num_envs=4", "rollout_steps=128", "env.alpha=2.5e-5"} <= set(seen["overrides"]["ppo"])
+    assert "critic_iterations=2" not in seen["overrides"]["ppo"]
+    with pytest.raises(SystemExit, match="must divide"):
+        grad_analysis.main(["--model", str(path), "--num-envs", "4", "--horizon", "5"])
+
+
+def test_a_frozen_critic_is_not_refitted(tiny_si_model, tmp_path, monkeypatch):
+    from training.shac import SHAC
+
+    calls = []
+    original = SHAC.update_critic
+    monkeypatch.setattr(SHAC, "update_critic", lambda self, *a: calls.append(1) or original(self, *a))
+    path = tmp_path / "si.pt"
+    tiny_si_model.save(path)
+    overrides = {"shac": ["num_envs=4", "prices=null", "env.episode_length=6", "horizon=4", "critic_iterations=2",
+                          "critic_minibatches=2"]}
+    run(str(path), 3, 2, overrides, ["shac"], tmp_path / "out", log=lambda *_: None, freeze_critic=True)
+    assert len(calls) == 2  # the fit only

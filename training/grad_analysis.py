@@ -4,6 +4,8 @@ report how well their directions agree (average pairwise cosine similarity; the 
 
     python training/grad_analysis.py [--num-gradients 100] [--fit-iterations 50] [--num-envs 64] [--seed 0]
                                      [--model runs/sysid/default/model.pt] [--out runs/grad_analysis]
+                                     [--set KEY=VALUE ...] [--shac-set ...] [--ppo-set ...] [--freeze-critic]
+                                     [--horizon H]
 
 Each gradient is with respect to the Koopman model's parameters (encoder, A, B, C) and uses as many transitions
 for both algorithms (num_envs x horizon = rollout_steps = 2048 by default):
@@ -12,7 +14,9 @@ for both algorithms (num_envs x horizon = rollout_steps = 2048 by default):
   PPO:  the gradient of SB3's clipped surrogate over one rollout at the rollout's own parameters (ratio 1):
         -mean(A_hat grad log pi), with GAE advantages from the fitted critic, normalised over the rollout.
 The critics are fitted with the policy fixed: `fit_iterations` windows (rollouts) first, and one more fit after
-every recorded gradient. Writes grad_analysis.json, the gradients (gradients.npz, one [n, P] array per
+every recorded gradient (none with --freeze-critic, so that every gradient sees the same critic). --set passes
+config overrides to both algorithms (e.g. env.alpha=2.5e-5), --shac-set and --ppo-set to one; --horizon H runs
+SHAC with windows of H hours and 2048 / H environments (the same transitions per gradient). Writes grad_analysis.json, the gradients (gradients.npz, one [n, P] array per
 algorithm) and a histogram of the pairwise similarities (grad_analysis.png).
 """
 from __future__ import annotations
@@ -25,7 +29,7 @@ import time
 import numpy as np
 import torch
 
-from warp_cstr.config import load_config
+from warp_cstr.config import ConfigError, load_config
 
 from training.koopman import KoopmanModel
 from training.progress import Progress
@@ -49,7 +53,8 @@ def _flat_grad(loss: torch.Tensor, params) -> torch.Tensor:
     return torch.cat([g.reshape(-1) for g in torch.autograd.grad(loss, params)])
 
 
-def shac_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: list[str], log=print) -> torch.Tensor:
+def shac_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: list[str], log=print,
+                   freeze_critic: bool = False) -> torch.Tensor:
     from training.shac import SHAC, SHACConfig
 
     cfg = load_config(SHACConfig, None, overrides)
@@ -67,13 +72,14 @@ def shac_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: 
         for _ in range(n):
             actor_loss, w = trainer.rollout(timers)
             grads.append(_flat_grad(actor_loss, params))
-            trainer.update_critic(w, timers)
+            if not freeze_critic:
+                trainer.update_critic(w, timers)
             bar.update()
     return torch.stack(grads)
 
 
 def ppo_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: list[str], log=print,
-                  critic_epochs: int = 10) -> torch.Tensor:
+                  freeze_critic: bool = False, critic_epochs: int = 10) -> torch.Tensor:
     from training.ppo import PPOConfig, PPOTrainer
 
     cfg = load_config(PPOConfig, None, overrides)
@@ -122,7 +128,8 @@ def ppo_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: l
             ratio = torch.exp(log_prob - log_prob.detach())
             g += _flat_grad(-(adv[sl] * ratio).sum() / len(obs), params)
         grads.append(g)
-        fit_critic(obs)
+        if not freeze_critic:
+            fit_critic(obs)
         bar.update()
     bar.close()
     return torch.stack(grads)
@@ -154,18 +161,19 @@ def plot(path: pathlib.Path, results: dict) -> None:
 
 
 def run(model_path: str, num_gradients: int, fit_iterations: int, overrides: dict[str, list[str]], algorithms,
-        out: pathlib.Path, log=print) -> dict:
+        out: pathlib.Path, log=print, freeze_critic: bool = False) -> dict:
     """Record and summarise the gradients of each algorithm; `overrides` holds config overrides per algorithm."""
     results, gradients = {}, {}
     for algo in algorithms:
         t0 = time.perf_counter()
         model = KoopmanModel.load(model_path)  # the fixed policy (never updated)
         fn = shac_gradients if algo == "shac" else ppo_gradients
-        G = gradients[algo] = fn(model, num_gradients, fit_iterations, overrides.get(algo, []), log)
+        G = gradients[algo] = fn(model, num_gradients, fit_iterations, overrides.get(algo, []), log, freeze_critic)
         results[algo] = summarise(G)
         results[algo]["seconds"] = time.perf_counter() - t0
     out.mkdir(parents=True, exist_ok=True)
-    blob = {"model": model_path, "fit_iterations": fit_iterations, "paper": PAPER,
+    blob = {"model": model_path, "fit_iterations": fit_iterations, "freeze_critic": freeze_critic,
+            "overrides": overrides, "paper": PAPER,
             "results": {k: {kk: vv for kk, vv in v.items() if kk != "pairwise"} for k, v in results.items()}}
     (out / "grad_analysis.json").write_text(json.dumps(blob, indent=2))
     np.savez(out / "gradients.npz", **{k: G.numpy() for k, G in gradients.items()})  # [n, P] per algorithm
@@ -183,14 +191,29 @@ def main(argv=None) -> None:
     p.add_argument("--algorithms", nargs="+", choices=("shac", "ppo"), default=["shac", "ppo"])
     p.add_argument("--prices", default="auto")
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/grad_analysis"))
+    p.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE", help="config overrides for both algorithms")
+    p.add_argument("--shac-set", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--ppo-set", nargs="*", default=[], metavar="KEY=VALUE")
+    p.add_argument("--freeze-critic", action="store_true", help="no critic fit between the recorded gradients")
+    p.add_argument("--horizon", type=int, default=None,
+                   help="SHAC's window h, with num_envs * 32 / h environments (the same transitions per gradient)")
     a = p.parse_args(argv)
     if a.num_gradients < 2 or a.fit_iterations < 0 or a.num_envs < 1:
         raise SystemExit("grad_analysis: need --num-gradients >= 2, --fit-iterations >= 0, --num-envs >= 1")
+    if a.horizon is not None and (a.horizon < 1 or (a.num_envs * 32) % a.horizon):
+        raise SystemExit(f"grad_analysis: --horizon must divide num_envs * 32 = {a.num_envs * 32}")
     if not pathlib.Path(a.model).is_file():
         raise SystemExit(f"grad_analysis: no Koopman-SI model at {a.model} (python training/sysid.py makes it)")
-    common = [f"num_envs={a.num_envs}", f"seed={a.seed}", f"prices={a.prices}"]
-    overrides = {"shac": common, "ppo": common + [f"rollout_steps={a.num_envs * 32}"]}
-    results = run(a.model, a.num_gradients, a.fit_iterations, overrides, a.algorithms, a.out)
+    common = [f"seed={a.seed}", f"prices={a.prices}", *a.set]
+    shac = [f"num_envs={a.num_envs}"] if a.horizon is None else [f"horizon={a.horizon}",
+                                                                  f"num_envs={a.num_envs * 32 // a.horizon}"]
+    overrides = {"shac": shac + common + a.shac_set,
+                 "ppo": [f"num_envs={a.num_envs}", f"rollout_steps={a.num_envs * 32}"] + common + a.ppo_set}
+    try:
+        results = run(a.model, a.num_gradients, a.fit_iterations, overrides, a.algorithms, a.out,
+                      freeze_critic=a.freeze_critic)
+    except (ConfigError, ValueError) as e:
+        raise SystemExit(f"grad_analysis: {e}")
     print(f"{'algorithm':<10} {'mean pairwise cosine':>21} {'std':>6} {'paper':>6} {'|grad| mean':>12} {'time [s]':>9}")
     for algo, r in results.items():
         print(f"{algo:<10} {r['mean_pairwise_cosine']:>21.3f} {r['std_pairwise_cosine']:>6.3f} {PAPER[algo]:>6.2f} "
