@@ -108,9 +108,9 @@ def test_training_lowers_validation_loss_and_beats_untrained_prediction(small_da
         loss0 = float(sysid_loss(untrained, x_va, u_va, cfg.loss)["total"])
     model, info = train_seed(cfg, small_data, seed=0, log=lambda *_: None)
     assert info["val_loss"] < 0.2 * loss0
-    bound = 0.5  # scaled RMSE after 1 h, averaged over c and T (untrained: about 1.7, trained: about 0.26)
+    # scaled RMSE after 1 h, averaged over c and T (measured: untrained 0.42, trained 0.03 on these data)
     err = lambda m: np.mean(list(prediction_rmse(m, *small_data.val, {"1h": 4})["1h"].values()))  # noqa: E731
-    assert err(model) < bound < err(untrained)
+    assert err(model) < 0.25 * err(untrained)
 
 
 def test_run_writes_everything(tmp_path):
@@ -132,14 +132,15 @@ def test_run_writes_everything(tmp_path):
 # --- data schemes (SPEC 4 revised) ------------------------------------------------------------------------------
 
 def test_the_first_versions_data_keeps_its_file_name():
-    assert DataConfig().default_path().name == "sysid_data_ebfa4d51992c.npz"
-    assert DataConfig(restart=True).default_path() != DataConfig().default_path()
+    first = DataConfig(controls="uniform", restart=False)
+    assert first.default_path().name == "sysid_data_ebfa4d51992c.npz"
+    assert DataConfig().default_path() != first.default_path()
     with pytest.raises(ValueError, match="controls must be one of"):
         DataConfig(controls="sine")
 
 
 def test_restarts_start_again_at_the_steady_state_and_no_window_crosses_them():
-    cfg = DataConfig(num_trajectories=16, hours=48, num_train=12, seed=2, restart=True)
+    cfg = DataConfig(num_trajectories=16, hours=48, num_train=12, seed=2, controls="uniform", restart=True)
     data = generate(cfg)
     assert (~data.valid).sum() > 0  # uniform controls leave the region within hours, so restarts happen
     x_ss = C.scale_x(torch.tensor(C.X_SS, dtype=torch.float64)).numpy()
@@ -165,7 +166,7 @@ def test_restarts_start_again_at_the_steady_state_and_no_window_crosses_them():
 
 
 def test_controls_around_the_steady_state_are_held_and_bounded():
-    cfg = DataConfig(num_trajectories=20, hours=96, num_train=15, seed=3, controls="around_ss")
+    cfg = DataConfig(num_trajectories=20, hours=96, num_train=15, seed=3, controls="around_ss", restart=False)
     data = generate(cfg)
     u = data.u[:, ::C.N_QUARTERS]  # hourly
     assert np.abs(u).max() <= 1 and data.valid.all()
@@ -174,7 +175,8 @@ def test_controls_around_the_steady_state_are_held_and_bounded():
     changes = (np.abs(np.diff(u, axis=1)) > 0).any(-1).mean()
     assert 0.3 < changes < 0.6  # holds of 1 to 4 hours: a new level in about 40 % of the hours
     share = (np.abs(data.x) <= 1.2).all(-1).mean()
-    share_uniform = (np.abs(generate(DataConfig(num_trajectories=20, hours=96, num_train=15, seed=3)).x) <= 1.2).all(-1).mean()
+    uniform = DataConfig(num_trajectories=20, hours=96, num_train=15, seed=3, controls="uniform", restart=False)
+    share_uniform = (np.abs(generate(uniform).x) <= 1.2).all(-1).mean()
     assert share > share_uniform
 
 

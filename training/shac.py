@@ -99,11 +99,11 @@ def load_initial_model(cfg: SHACConfig, log=print) -> KoopmanModel:
     if not path.is_file():
         if not cfg.make_sysid_if_missing:
             raise FileNotFoundError(f"no Koopman-SI model at {path}: make one with `python training/sysid.py` "
-                                    "(about 8 min on 2 cores), or set init_model=PATH")
+                                    "(about 1 min on 2 cores), or set init_model=PATH")
         from training import sysid
 
         log(f"no Koopman-SI model at {path}: running system identification with its default config first "
-            "(python training/sysid.py; about 8 min on 2 cores)")
+            "(python training/sysid.py; about 1 min on 2 cores)")
         sys_cfg = sysid.SysIdConfig(out_dir=str(path.parent.parent), name=path.parent.name)
         sysid.run(sys_cfg, log=log)
     return KoopmanModel.load(path)

@@ -390,7 +390,7 @@ def ensure_init_models(runs: list[tuple[Run, Any]], sweep: Sweep, paths: Paths, 
             log(f"restored the initial model {path} from {store}")
         if not target.is_file():
             log(f"no initial model at {path}: running system identification with its default config first "
-                "(python training/sysid.py; about 8 min on 2 cores)")
+                "(python training/sysid.py; about 1 min on 2 cores)")
             submit(path)
         sha = file_sha256(target)
         if index.get(path) != sha:

@@ -179,7 +179,7 @@ def run(cfg: SysIdConfig, log=print) -> dict:
     plot_prediction(best_model, data, run_dir / "prediction.png")
     rm = metrics["prediction_rmse_scaled"]
     log(f"best seed {best_seed}: val loss {metrics['val_loss']:.4e}; open-loop RMSE (scaled) "
-        + ", ".join(f"{h}: c {rm[h]['c']:.3f} T {rm[h]['T']:.3f}" for h in HORIZONS))
+        + ", ".join(f"{h}: c {rm[h]['c']:.3f} T {rm[h]['T']:.3f}" if rm[h] else f"{h}: no window" for h in HORIZONS))
     log(f"wrote {run_dir}/ (model.pt, seeds.json, metrics.json, prediction.png, tb/) in {metrics['seconds']:.0f} s")
     return metrics
 

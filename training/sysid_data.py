@@ -31,8 +31,10 @@ class DataConfig:
     num_train: int = 63  # the first 63 train, the remaining 21 validate
     seed: int = 0
     substeps: int = DEFAULT_SUBSTEPS
-    controls: str = "uniform"  # "uniform" | "around_ss" (see the module's doc)
-    restart: bool = False  # restart at the steady state after an hour ending with x~^2 - 1 > 1
+    # the scheme (see the module's doc); the default was chosen by the SI controller's closed-loop reward on
+    # training-price episodes among the four combinations (docs/sysid.md)
+    controls: str = "around_ss"  # "uniform" | "around_ss"
+    restart: bool = True  # restart at the steady state after an hour ending with x~^2 - 1 > 1
     path: Optional[str] = None  # default: runs/sysid/data/sysid_data_<config hash>.npz
 
     def __post_init__(self):

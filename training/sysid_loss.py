@@ -73,8 +73,8 @@ def prediction_rmse(model: KoopmanModel, x: np.ndarray, u: np.ndarray, valid: np
         keep &= (xw[:, 0].abs() <= 1).all(-1)
     xw, uw = xw[keep], uw[keep]
     out = {"n_starts": int(keep.sum())}
-    if out["n_starts"] == 0:
-        return out
+    if out["n_starts"] == 0:  # (no window of the longest horizon crosses no restart)
+        return {**out, **dict.fromkeys(horizons)}
     pred = model.rollout(xw[:, 0], uw)
     for name, k in horizons.items():
         err = pred[:, k - 1] - xw[:, k]
