@@ -41,7 +41,8 @@ def make_tiny_si_model():
     from training.sysid import SysIdConfig, train_seed
     from training.sysid_data import DataConfig, generate
 
-    data = generate(DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1))
+    # the first version's data scheme, fixed here: the tests' QP instances and tolerances were chosen on this model
+    data = generate(DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1, controls="uniform", restart=False))
     cfg = load_config(SysIdConfig, None, ["train.max_epochs=20", "train.patience=20", "train.lr=3e-3",
                                           "loss.rollout_steps=8"])
     m, _ = train_seed(cfg, data, seed=0, log=lambda *_: None)
