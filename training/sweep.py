@@ -30,6 +30,7 @@ import re
 import shutil
 import sys
 import time
+import traceback
 from typing import Any, Optional
 
 import ray
@@ -257,11 +258,16 @@ def execute(run: Run, sweep: Sweep, runs_root: str, init_model: Optional[bytes] 
         with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
             print(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} run {run.name} ({run.algorithm}, seed {run.seed}) "
                   f"on {os.uname().nodename}")
-            report(phase="train")
-            controller = _train(run, cfg, run_dir)
-            report(phase="evaluate")
-            _evaluate(run, sweep, controller, run_dir)
-            _write_curve(run, cfg, run_dir)
+            try:
+                report(phase="train")
+                controller = _train(run, cfg, run_dir)
+                report(phase="evaluate")
+                _evaluate(run, sweep, controller, run_dir)
+                _write_curve(run, cfg, run_dir)
+            except BaseException:
+                traceback.print_exc()  # into the run's log, where the failure report points
+                print(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} run {run.name} failed")
+                raise
             print(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} run {run.name} finished")
     report(phase="done")
     return collect_artifacts(run_dir)
