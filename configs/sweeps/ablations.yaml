@@ -1,0 +1,23 @@
+# Ablations (issue 15, point 6): what made the difference between the first SPEC and the revised one. Three seeds
+# of SHAC each, everything else at the defaults, evaluated like Table 1:
+#   new_reward_old_data: the revised reward (relu_sq, alpha 2.5e-5, w 1) from the first version's SI model
+#                        (uniform controls, no restarts; committed by the sysid_schemes sweep);
+#   old_reward_new_data: the first SPEC's reward (1e3 sum v^2, alpha 1e-4) from the new default SI model.
+# (Both revised: table1.yaml. Both first: docs/results.md, "first SPEC".)
+#
+#   python training/sweep.py configs/sweeps/ablations.yaml       # about 1 h 20 min on 2 cores
+name: ablations
+threads: 1
+evaluate:
+  window: test
+  exact: true
+  rollout: true
+groups:
+  - name: shac_new_reward_old_data
+    algorithm: shac
+    seeds: 3
+    overrides: [init_model=docs/results/sysid_schemes/si_controls-uniform_restart-False_seed0/model.pt]
+  - name: shac_old_reward_new_data
+    algorithm: shac
+    seeds: 3
+    overrides: [env.penalty=squared, env.alpha=1.0e-4, env.constraint_weight=1000.0]
