@@ -82,7 +82,8 @@ def test_constraint_penalty_and_its_gradient_by_hand(penalty, var, where):
     span = ub - lb
     d = {"inside": -0.3 * span, "lower": 0.0, "upper": 0.0, "below": 0.1 * span, "above": 0.1 * span,
          "grazing above": 1e-9 * span}[where]
-    value = {"inside": ub + d, "lower": lb, "upper": ub, "below": lb - d, "above": ub + d, "grazing above": ub + d}[where]
+    value = {"inside": ub + d, "lower": lb, "upper": ub, "below": lb - d, "above": ub + d,
+             "grazing above": ub + d}[where]
     sign = -1.0 if where in ("below", "lower") else 1.0
     mid = [(a + b) / 2 for a, b in zip(C.X_LB + (C.S_LB,), C.X_UB + (C.S_UB,))]
     state = torch.tensor([value if i == var else mid[i] for i in range(3)], dtype=torch.float64, requires_grad=True)

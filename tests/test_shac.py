@@ -104,7 +104,8 @@ def test_a_corrupt_checkpoint_falls_back_to_the_previous_one(init_model, tmp_pat
         main(["--resume", str(run), "iterations=5"])
     damage(run / "selected.pt", "truncated")
     with pytest.raises(SystemExit, match=r"evaluate: .*selected\.pt \(Koopman model, \d+ bytes\) cannot be read"):
-        evaluate_main(["--controller", "shac", "--checkpoint", str(run / "selected.pt"), "--out", str(tmp_path / "eval")])
+        evaluate_main(["--controller", "shac", "--checkpoint", str(run / "selected.pt"),
+                       "--out", str(tmp_path / "eval")])
 
 
 def test_same_seed_same_run(init_model, tmp_path):

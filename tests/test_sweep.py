@@ -164,7 +164,8 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tiny_sweep, ini
 
 
 def test_a_failing_run_is_reported_with_its_log_and_does_not_stop_the_others(init_model, tmp_path):
-    groups = [{"name": "good", "algorithm": "shac", "seeds": [0], "overrides": TINY_SHAC + [f"init_model={init_model}"]},
+    groups = [{"name": "good", "algorithm": "shac", "seeds": [0],
+               "overrides": TINY_SHAC + [f"init_model={init_model}"]},
               {"name": "bad", "algorithm": "shac", "seeds": [0],
                "overrides": TINY_SHAC + [f"init_model={init_model}", f"prices={tmp_path}/missing.csv"]}]
     sweep_file = tmp_path / "fails.yaml"
@@ -173,7 +174,7 @@ def test_a_failing_run_is_reported_with_its_log_and_does_not_stop_the_others(ini
     done = subprocess.run(sweep_cmd(sweep_file, tmp_path), cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode != 0
     log = tmp_path / "runs" / "fails" / "bad_seed0" / "log.txt"
-    assert f"run bad_seed0 failed:" in done.stdout and f"log: {log}" in done.stdout
+    assert "run bad_seed0 failed:" in done.stdout and f"log: {log}" in done.stdout
     assert "missing.csv" in log.read_text()
     assert "1 run(s) failed: bad_seed0" in done.stderr
     assert (tmp_path / "results" / "fails" / "good_seed0" / "sweep_run.json").is_file()

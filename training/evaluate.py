@@ -220,7 +220,8 @@ def main(argv=None) -> None:
     size = f"{metrics['avg_violation_size']:.2e}" if metrics["avg_violation_size"] is not None else "-"
     print(f"{metrics['label']}: {metrics['hours']} h, economic cost {metrics['economic_cost']:.4f}, violations "
           f"{metrics['violation_pct']:.2f} % (> 1e-4: {metrics['violation_pct_gt_1e-4']:.2f} %, > 1e-3: "
-          f"{metrics['violation_pct_gt_1e-3']:.2f} %; avg size {size}), {1e3 * metrics['time_per_step_median_s']:.1f} ms "
+          f"{metrics['violation_pct_gt_1e-3']:.2f} %; avg size {size}), "
+          f"{1e3 * metrics['time_per_step_median_s']:.1f} ms "
           f"per step (p95 {1e3 * metrics['time_per_step_p95_s']:.1f}); wrote {out}")
 
 

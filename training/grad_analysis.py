@@ -16,8 +16,9 @@ for both algorithms (num_envs x horizon = rollout_steps = 2048 by default):
 The critics are fitted with the policy fixed: `fit_iterations` windows (rollouts) first, and one more fit after
 every recorded gradient (none with --freeze-critic, so that every gradient sees the same critic). --set passes
 config overrides to both algorithms (e.g. env.alpha=2.5e-5), --shac-set and --ppo-set to one; --horizon H runs
-SHAC with windows of H hours and 2048 / H environments (the same transitions per gradient). Writes grad_analysis.json, the gradients (gradients.npz, one [n, P] array per
-algorithm) and a histogram of the pairwise similarities (grad_analysis.png).
+SHAC with windows of H hours and 2048 / H environments (the same transitions per gradient). Writes
+grad_analysis.json, the gradients (gradients.npz, one [n, P] array per algorithm) and a histogram of the pairwise
+similarities (grad_analysis.png).
 """
 from __future__ import annotations
 

@@ -152,7 +152,8 @@ def sweep_curves(root: pathlib.Path, out_dir: pathlib.Path) -> list[pathlib.Path
     by_config: dict[str, list] = {}
     for r in sweep_runs(root):
         if r["curve"]:
-            by_config.setdefault(r["config"], []).append((np.array(r["curve"]["steps"]), np.array(r["curve"]["values"])))
+            curve = (np.array(r["curve"]["steps"]), np.array(r["curve"]["values"]))
+            by_config.setdefault(r["config"], []).append(curve)
     for name, curves in by_config.items():
         path = out_dir / "curves" / f"{name}.png"
         smooth_window = max(1, min(10, min(len(s) for s, _ in curves) // 5))

@@ -39,7 +39,8 @@ import yaml
 from warp_cstr.config import ConfigError, load_config, to_dict
 
 ALGORITHMS = ("sysid", "shac", "ppo")
-RUN_INFO = "sweep_run.json"  # in a run directory and in its results folder: what the run is (and, there, that it finished)
+# In a run directory and in its results folder: what the run is (and, in the results folder, that it finished).
+RUN_INFO = "sweep_run.json"
 # A run's small artifacts, copied to the results folder once it finished (paths relative to the run directory).
 ARTIFACTS = ("config.yaml", "selected.pt", "selected.json", "validated.pt", "validated.json", "model.pt", "seeds.json",
              "metrics.json", "curve.json", "rollout.json")
