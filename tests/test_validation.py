@@ -11,7 +11,6 @@ from warp_cstr import constants as C
 from training.koopman import KoopmanModel
 from training.validation import ValidationConfig, Validator, held_out_starts, training_starts
 
-from conftest import quiet
 
 PRICES = synthetic_prices("train", seed=4)
 
