@@ -127,7 +127,9 @@ def test_a_tiny_sweep_runs_everything_and_summarises_it(tiny_sweep):
         assert (run / f).is_file(), f
     assert (base / "results" / "tiny" / "curves" / "shac_actor_lr-1e-5.png").is_file()
     table = (base / "results" / "tiny" / "table.md").read_text()
-    assert table.count("\n") == 2 + 3 * 4  # header + 3 configurations x 2 selections x 2 penalties
+    evaluations, selection = table.split("\n\n")
+    assert evaluations.count("\n") == 1 + 3 * 4  # header + 3 configurations x 2 selections x 2 penalties
+    assert selection.count("\n") == 2 + 3 and "| validated at iteration |" in selection
     # the report reads the run directories too (same layout), and says the same
     assert report.sweep_summary(base / "runs" / "tiny")["configs"].keys() == configs.keys()
 

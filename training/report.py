@@ -74,6 +74,7 @@ def table(groups: dict[str, list[dict]]) -> str:
 # metrics.json and rollout.json keys summarised per configuration (mean, std over seeds)
 TEST_KEYS = ("economic_cost", "violation_pct", "violation_pct_gt_1e-4", "violation_pct_gt_1e-3", "avg_violation_size")
 ROLLOUT_KEYS = ("avg_reward", "economic_cost", "violation_pct")
+VALIDATION_KEYS = ("iteration", "avg_reward", "economic_cost", "violation_rate")  # validated.json (SPEC 7)
 
 
 def _mean_std(values) -> dict | None:
@@ -93,7 +94,8 @@ def sweep_runs(root: pathlib.Path) -> list[dict]:
         read = lambda name: json.loads((d / name).read_text()) if (d / name).is_file() else None  # noqa: E731
         runs.append({"run": info["run"], "config": info["config_name"], "algorithm": info["algorithm"],
                      "seed": info["seed"], "finished": info.get("finished"), "evaluations": evals,
-                     "rollout": read("rollout.json"), "curve": read("curve.json")})
+                     "rollout": read("rollout.json"), "curve": read("curve.json"),
+                     "validated": read("validated.json"), "selected": read("selected.json")})
     return runs
 
 
@@ -112,7 +114,13 @@ def sweep_summary(root: pathlib.Path) -> dict:
                                    for k in TEST_KEYS}} for v in variants}
         rollouts = [r["rollout"] for r in members if r["rollout"]]
         c["rollout"] = {"n": len(rollouts), **{k: _mean_std([x.get(k) for x in rollouts]) for k in ROLLOUT_KEYS}}
+        validated = [r["validated"] for r in members if r["validated"]]
+        c["validation"] = {"n": len(validated),
+                           **{k: _mean_std([x.get(k) for x in validated]) for k in VALIDATION_KEYS},
+                           "selected_iteration": _mean_std([r["selected"]["iteration"] for r in members
+                                                            if r["selected"]])}
     per_run = {r["run"]: {"config": r["config"], "seed": r["seed"], "finished": r["finished"],
+                          "validated": {k: r["validated"].get(k) for k in VALIDATION_KEYS} if r["validated"] else None,
                           "evaluations": {v: {k: m.get(k) for k in TEST_KEYS + ("time_per_step_median_s",)}
                                           for v, m in r["evaluations"].items()},
                           "rollout": {k: r["rollout"].get(k) for k in ROLLOUT_KEYS} if r["rollout"] else None}
@@ -139,6 +147,15 @@ def sweep_table(summary: dict) -> str:
                       _ms(e["avg_violation_size"], ".1e")] if e else [str(len(c["seeds"]))] + ["-"] * 5)
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} |")
+    validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
+    if validated:
+        lines += ["", "| configuration | seeds | validated at iteration | validation reward (own reward) "
+                  "| validation economic cost | validation viols. [%] | selected at iteration |",
+                  "|---|---|---|---|---|---|---|"]
+        for name, v in validated:
+            lines.append(f"| {name} | {v['n']} | {_ms(v['iteration'], '.0f')} | {_ms(v['avg_reward'], '.4f')} "
+                         f"| {_ms(v['economic_cost'], '.4f')} | {_ms(v['violation_rate'], '.2f', 100)} "
+                         f"| {_ms(v['selected_iteration'], '.0f')} |")
     return "\n".join(lines) + "\n"
 
 
