@@ -9,7 +9,7 @@ iterations: 1000         # windows in all (64 x 32 x 1000 = 2.0M environment hou
 gamma: 0.99
 lam: 0.95                # TD(lambda) targets of the critic
 noise_std: 0.05          # Gaussian exploration noise on the scaled first move, clipped to the bounds by the env
-actor_lr: 1.0e-05        # the policy is very sensitive to its parameters
+actor_lr: 3.0e-05        # SPEC 7: 1e-5; 3e-5 measured better on training prices (docs/shac.md, tune_shac sweep)
 betas: [0.7, 0.95]       # Adam, actor and critic
 grad_norm: 1.0           # actor gradient-norm clipping
 terminal_value: bootstrap # episode ends are time limits: bootstrap from V' of the last observation ("zero": none)
