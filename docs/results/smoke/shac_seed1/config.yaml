@@ -7,7 +7,7 @@ iterations: 50
 gamma: 0.99
 lam: 0.95
 noise_std: 0.05
-actor_lr: 1.0e-05
+actor_lr: 3.0e-05
 betas:
 - 0.7
 - 0.95
