@@ -42,7 +42,7 @@ from training.critic import Critic
 from training.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
-from training.shac import load_initial_model, log_validation, resolve_prices, save_selected
+from training.shac import load_initial_model, resolve_prices, save_selected
 from training.validation import ValidationConfig, Validator
 from training.vec_env import CSTRVecEnv
 
@@ -213,8 +213,7 @@ class RunCallback(BaseCallback):
             tr.episodes.clear()
         if tr.validator and tr.validator.due(tr.updates):
             # the parameters that made this rollout, i.e. after `updates` updates
-            v = tr.validator.keep_best(tr.policy.koopman, tr.run_dir, "ppo", cfg, tr.updates)
-            log_validation(rec, self.log, v, tr.updates, tr.validator.best)
+            tr.validator.keep_best(tr.policy.koopman, tr.run_dir, "ppo", cfg, tr.updates, rec, self.log)
         tr.updates += 1
         total = cfg.total_timesteps // cfg.rollout_steps
         self.log(f"[{tr.updates:>5}/{total}] steps {self.num_timesteps} reward {avg_reward:+.4f} viol "
@@ -285,8 +284,8 @@ class PPOTrainer:
             a.learn(remaining, callback=RunCallback(self, self.log), log_interval=1,
                     reset_num_timesteps=a._last_obs is None)
         if self.validator and self.validator.due(self.updates, self.updates):  # the final parameters
-            v = self.validator.keep_best(self.policy.koopman, self.run_dir, "ppo", cfg, self.updates)
-            log_validation(lambda *_: None, self.log, v, self.updates, self.validator.best)
+            # (after SB3's last update its logger writes no more: the line only)
+            self.validator.keep_best(self.policy.koopman, self.run_dir, "ppo", cfg, self.updates, None, self.log)
         self.save_checkpoint()
 
 

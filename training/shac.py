@@ -385,8 +385,7 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, resume: bool = False, log=prin
     t_start = time.perf_counter()
     try:
         if trainer.validator and trainer.iteration == 0:  # the initial (SI) model is a candidate too
-            v = trainer.validator.keep_best(trainer.model, run_dir, "shac", cfg, 0)
-            log_validation(writer.add_scalar, log, v, 0, trainer.validator.best)
+            trainer.validator.keep_best(trainer.model, run_dir, "shac", cfg, 0, writer.add_scalar, log)
         while trainer.iteration < cfg.iterations:
             params_before = {k: v.detach().clone() for k, v in trainer.model.state_dict().items()}
             stats = trainer.iterate()
@@ -398,8 +397,7 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, resume: bool = False, log=prin
             log_scalars(writer, stats, it)
             log(progress_line(it, cfg.iterations, stats, trainer.best_reward))
             if trainer.validator and trainer.validator.due(it, cfg.iterations):
-                v = trainer.validator.keep_best(trainer.model, run_dir, "shac", cfg, it)
-                log_validation(writer.add_scalar, log, v, it, trainer.validator.best)
+                trainer.validator.keep_best(trainer.model, run_dir, "shac", cfg, it, writer.add_scalar, log)
             if it % cfg.checkpoint_every == 0 or it == cfg.iterations:
                 atomic_save(trainer.state_dict(), ckpt_path, keep_previous=True)
     finally:
@@ -420,15 +418,6 @@ def save_selected(run_dir, model: KoopmanModel, state: dict, algorithm: str, cfg
             "seed": cfg.seed}
     selected.save(run_dir / f"{name}.pt", **info)
     (run_dir / f"{name}.json").write_text(json.dumps(info, indent=2))
-
-
-def log_validation(add_scalar, log, v: dict, step: int, best: float) -> None:
-    """A validation's scalars (charts/validation_*) and line."""
-    for key in ("avg_reward", "economic_cost", "violation_pct"):
-        add_scalar(f"charts/validation_{key}", v[key], step)
-    log(f"validation at {step}: reward {v['avg_reward']:+.4f}, economic cost {v['economic_cost']:.4f}, violations "
-        f"{v['violation_pct']:.1f} % on {v['num_envs']} held-out weeks" +
-        (" (best so far: validated.pt)" if v["improved"] else f" (best {best:+.4f})"))
 
 
 def progress_line(it: int, total: int, s: dict, best: float) -> str:

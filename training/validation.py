@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import pathlib
-from typing import Optional
+from typing import Callable, Optional
 
 import torch
 
@@ -76,9 +76,11 @@ class Validator:
         self.env.reset()
         return run_episode(self.env, model, self.mpc_config)
 
-    def keep_best(self, model: KoopmanModel, run_dir: pathlib.Path, algorithm: str, cfg, step: int) -> dict:
+    def keep_best(self, model: KoopmanModel, run_dir: pathlib.Path, algorithm: str, cfg, step: int,
+                  add_scalar: Optional[Callable] = None, log: Callable[[str], None] = print) -> dict:
         """Validate `model` (the parameters after `step` updates); if it is the best so far, save it as
-        validated.pt and validated.json. Returns the validation metrics, with `improved`."""
+        validated.pt and validated.json. Logs the scalars charts/validation_* with `add_scalar(tag, value,
+        step)` (if given) and a line with `log`. Returns the validation metrics, with `improved`."""
         from training.shac import save_selected
 
         stats = self(model)
@@ -89,4 +91,10 @@ class Validator:
             save_selected(run_dir, model, model.state_dict(), algorithm, cfg, step,
                           {"avg_reward": stats["avg_reward"], "violation_rate": stats["violation_pct"] / 100,
                            "economic_cost": stats["economic_cost"], "weeks": self.starts}, name="validated")
+        if add_scalar is not None:
+            for key in ("avg_reward", "economic_cost", "violation_pct"):
+                add_scalar(f"charts/validation_{key}", stats[key], step)
+        log(f"validation at {step}: reward {stats['avg_reward']:+.4f}, economic cost {stats['economic_cost']:.4f}, "
+            f"violations {stats['violation_pct']:.1f} % on {stats['num_envs']} held-out weeks" +
+            (" (best so far: validated.pt)" if stats["improved"] else f" (best {self.best:+.4f})"))
         return stats
