@@ -15,6 +15,8 @@ from warp_cstr import ConfigError
 from training import report
 from training.sweep import Paths, check_identity, expand, identity, load_sweep, resolve
 
+from conftest import quiet
+
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TINY_SHAC = ["num_envs=4", "horizon=4", "iterations=3", "checkpoint_every=2", "critic_iterations=2",
              "critic_minibatches=2", "env.episode_length=6", "mpc.compile=false"]
@@ -181,3 +183,22 @@ def test_a_failing_run_is_reported_with_its_log_and_does_not_stop_the_others(ini
     assert "1 run(s) failed: bad_seed0" in done.stderr
     assert (tmp_path / "results" / "fails" / "good_seed0" / "sweep_run.json").is_file()
     assert not (tmp_path / "results" / "fails" / "bad_seed0").exists()
+
+
+def test_initial_models_are_made_once_stored_and_restored_on_a_fresh_machine(tmp_path, tiny_si_model):
+    from training.sweep import ensure_init_models
+
+    target = tmp_path / "runs" / "sysid" / "default" / "model.pt"
+    body = {"name": "s",
+            "groups": [{"name": "a", "algorithm": "shac", "seeds": 2, "overrides": [f"init_model={target}"]}]}
+    (tmp_path / "s.yaml").write_text(json.dumps(body))
+    sweep = load_sweep(tmp_path / "s.yaml")
+    paths = Paths(tmp_path / "runs" / "sweeps", tmp_path / "results")
+    runs = [(r, resolve(r, sweep, paths.runs)) for r in expand(sweep)]
+    made = []
+    blobs = ensure_init_models(runs, sweep, paths, lambda p: made.append(p) or tiny_si_model.save(p), quiet)
+    assert made == [str(target)] and set(blobs) == {"a_seed0", "a_seed1"}
+    assert blobs["a_seed0"] == target.read_bytes()
+    target.unlink()  # a fresh machine: runs/ is gone, the results folder is committed
+    again = ensure_init_models(runs, sweep, paths, lambda p: pytest.fail("made again"), quiet)
+    assert again == blobs and target.read_bytes() == blobs["a_seed0"]

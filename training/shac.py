@@ -100,13 +100,18 @@ def load_initial_model(cfg: SHACConfig, log=print) -> KoopmanModel:
         if not cfg.make_sysid_if_missing:
             raise FileNotFoundError(f"no Koopman-SI model at {path}: make one with `python training/sysid.py` "
                                     "(about 1 min on 2 cores), or set init_model=PATH")
-        from training import sysid
-
         log(f"no Koopman-SI model at {path}: running system identification with its default config first "
             "(python training/sysid.py; about 1 min on 2 cores)")
-        sys_cfg = sysid.SysIdConfig(out_dir=str(path.parent.parent), name=path.parent.name)
-        sysid.run(sys_cfg, log=log)
+        make_sysid_model(path, log)
     return KoopmanModel.load(path)
+
+
+def make_sysid_model(path, log=print) -> None:
+    """The default ten-seed Koopman-SI model, written to `path` (= <out_dir>/<name>/model.pt)."""
+    from training import sysid
+
+    path = pathlib.Path(path)
+    sysid.run(sysid.SysIdConfig(out_dir=str(path.parent.parent), name=path.parent.name), log=log)
 
 
 def resolve_prices(spec: Optional[str], window: str = "train", log=print):

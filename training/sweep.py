@@ -195,10 +195,6 @@ def identity(cfg, sweep: Sweep, init_model: Optional[bytes]) -> dict:
             "init_model_sha256": hashlib.sha256(init_model).hexdigest() if init_model is not None else None}
 
 
-def file_sha256(path) -> str:
-    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
-
-
 def differences(a: dict, b: dict, prefix: str = "") -> list[str]:
     keys = sorted(set(a) | set(b))
     out = []
@@ -389,6 +385,7 @@ def ensure_init_models(runs: list[tuple[Run, Any]], sweep: Sweep, paths: Paths, 
     store = paths.results / sweep.name / "init_models"
     index_path = store / "index.json"
     index = json.loads(index_path.read_text()) if index_path.is_file() else {}
+    contents: dict[str, bytes] = {}
     for path in sorted({cfg.init_model for run, cfg in runs if run.algorithm != "sysid"}):
         target = pathlib.Path(path)
         if not target.is_file() and path in index and (store / f"{index[path]}.pt").is_file():
@@ -399,22 +396,14 @@ def ensure_init_models(runs: list[tuple[Run, Any]], sweep: Sweep, paths: Paths, 
             log(f"no initial model at {path}: running system identification with its default config first "
                 "(python training/sysid.py; about 1 min on 2 cores)")
             submit(path)
-        sha = file_sha256(target)
+        contents[path] = target.read_bytes()
+        sha = hashlib.sha256(contents[path]).hexdigest()
         if index.get(path) != sha:
             store.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(target, store / f"{sha}.pt")
+            (store / f"{sha}.pt").write_bytes(contents[path])
             index[path] = sha
             index_path.write_text(json.dumps(index, indent=2))
-    return {run.name: pathlib.Path(cfg.init_model).read_bytes() for run, cfg in runs if run.algorithm != "sysid"}
-
-
-def make_init_model(path: str) -> str:
-    """The default Koopman-SI model at `path` (what a training script does when its init_model is missing)."""
-    from training import sysid
-
-    path = pathlib.Path(path)
-    sysid.run(sysid.SysIdConfig(out_dir=str(path.parent.parent), name=path.parent.name), log=print)
-    return str(path)
+    return {run.name: contents[cfg.init_model] for run, cfg in runs if run.algorithm != "sysid"}
 
 
 def status_table(states: dict[str, dict], runs: list[Run]) -> str:
@@ -451,8 +440,10 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
         remote_opts = dict(num_cpus=sweep.threads, num_gpus=sweep.gpus, max_retries=1)
         task = ray.remote(**remote_opts)(execute)
 
-        def make(path):
-            ray.get(ray.remote(num_cpus=sweep.threads, max_retries=1)(make_init_model).remote(path))
+        def make(path):  # what a training script does when its init_model is missing, as a Ray task
+            from training.shac import make_sysid_model
+
+            ray.get(ray.remote(num_cpus=sweep.threads, max_retries=1)(make_sysid_model).remote(path))
 
         init_models = ensure_init_models(resolved, sweep, paths, make, log)
         states: dict[str, dict] = {}
