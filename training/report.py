@@ -47,13 +47,19 @@ def collect(root: pathlib.Path, window_start: str) -> dict[str, list[dict]]:
     return groups
 
 
-def _fmt(values, fmt, missing="-"):
+def _mean_std(values) -> dict | None:
     values = [v for v in values if v is not None]
     if not values:
-        return missing
-    if len(values) == 1:
-        return format(values[0], fmt)
-    return f"{format(statistics.mean(values), fmt)} +- {format(statistics.pstdev(values), fmt)}"
+        return None
+    return {"mean": statistics.mean(values), "std": statistics.pstdev(values), "n": len(values)}
+
+
+def _ms(stat, fmt: str, scale: float = 1.0) -> str:
+    if stat is None:
+        return "-"
+    if stat["n"] == 1:
+        return format(scale * stat["mean"], fmt)
+    return f"{format(scale * stat['mean'], fmt)} +- {format(scale * stat['std'], fmt)}"
 
 
 def table(groups: dict[str, list[dict]]) -> str:
@@ -63,10 +69,10 @@ def table(groups: dict[str, list[dict]]) -> str:
         runs = groups[kind]
         paper = PAPER.get(kind)
         paper_s = (f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] is not None else '-'}" if paper else "")
+        col = lambda key, fmt, scale=1.0: _ms(_mean_std([r[key] for r in runs]), fmt, scale)  # noqa: E731
         lines.append(
-            f"| {NAMES.get(kind, kind)} | {len(runs)} | {_fmt([r['economic_cost'] for r in runs], '.3f')} "
-            f"| {_fmt([r['violation_pct'] for r in runs], '.2f')} | {_fmt([r['avg_violation_size'] for r in runs], '.1e')} "
-            f"| {_fmt([1e3 * r['time_per_step_median_s'] for r in runs], '.2f')} | {paper_s} |")
+            f"| {NAMES.get(kind, kind)} | {len(runs)} | {col('economic_cost', '.3f')} | {col('violation_pct', '.2f')} "
+            f"| {col('avg_violation_size', '.1e')} | {col('time_per_step_median_s', '.2f', 1e3)} | {paper_s} |")
     return "\n".join(lines) + "\n"
 
 
@@ -75,13 +81,6 @@ def table(groups: dict[str, list[dict]]) -> str:
 TEST_KEYS = ("economic_cost", "violation_pct", "violation_pct_gt_1e-4", "violation_pct_gt_1e-3", "avg_violation_size")
 ROLLOUT_KEYS = ("avg_reward", "economic_cost", "violation_pct")
 VALIDATION_KEYS = ("iteration", "avg_reward", "economic_cost", "violation_rate")  # validated.json (SPEC 7)
-
-
-def _mean_std(values) -> dict | None:
-    values = [v for v in values if v is not None]
-    if not values:
-        return None
-    return {"mean": statistics.mean(values), "std": statistics.pstdev(values), "n": len(values)}
 
 
 def sweep_runs(root: pathlib.Path) -> list[dict]:
@@ -126,14 +125,6 @@ def sweep_summary(root: pathlib.Path) -> dict:
                           "rollout": {k: r["rollout"].get(k) for k in ROLLOUT_KEYS} if r["rollout"] else None}
                for r in runs}
     return {"root": str(root), "configs": configs, "runs": per_run}
-
-
-def _ms(stat, fmt: str, scale: float = 1.0) -> str:
-    if stat is None:
-        return "-"
-    if stat["n"] == 1:
-        return format(scale * stat["mean"], fmt)
-    return f"{format(scale * stat['mean'], fmt)} +- {format(scale * stat['std'], fmt)}"
 
 
 def sweep_table(summary: dict) -> str:
