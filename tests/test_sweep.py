@@ -62,6 +62,13 @@ def test_runs_are_named_by_configuration_and_seed(tmp_path, init_model):
     assert cfg.actor_lr == 2e-5 and cfg.seed == 0 and cfg.threads == 1 and cfg.name == runs[2].name
 
 
+def test_order_seed_starts_every_configurations_first_seed_first(tmp_path, init_model):
+    sweep = load_sweep(write_sweep(tmp_path / "tiny.yaml", init_model))
+    sweep.order = "seed"
+    assert [r.name for r in expand(sweep)] == ["shac_actor_lr-1e-5_seed0", "shac_actor_lr-2e-5_seed0", "ppo_seed0",
+                                               "shac_actor_lr-1e-5_seed1", "shac_actor_lr-2e-5_seed1"]
+
+
 @pytest.mark.parametrize("text, message", [
     ("groups: []", "at least one group"),
     ("grups: [{name: a, algorithm: shac}]", "unknown key"),
@@ -73,6 +80,7 @@ def test_runs_are_named_by_configuration_and_seed(tmp_path, init_model):
     ("groups: [{name: a, algorithm: shac}]\nevaluate: {windw: test}", "evaluate: unknown key"),
     ("groups: [{name: a, algorithm: shac, overrides: [no_such_key=1]}]", "run a_seed0: .*unknown key"),
     ("groups: [", "not valid YAML"),
+    ("order: random\ngroups: [{name: a, algorithm: shac}]", "order must be 'file' or 'seed'"),
 ])
 def test_bad_sweep_files_are_refused_with_the_reason(tmp_path, text, message):
     path = tmp_path / "bad.yaml"

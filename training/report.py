@@ -78,7 +78,9 @@ def table(groups: dict[str, list[dict]]) -> str:
 
 # --- a sweep's summary -------------------------------------------------------------------------------------------
 # metrics.json and rollout.json keys summarised per configuration (mean, std over seeds)
-TEST_KEYS = ("economic_cost", "violation_pct", "violation_pct_gt_1e-4", "violation_pct_gt_1e-3", "avg_violation_size")
+TEST_KEYS = ("economic_cost", "violation_pct", "violation_pct_gt_1e-4", "violation_pct_gt_1e-3", "avg_violation_size",
+             "time_per_step_median_s")
+PAPER_ALGORITHMS = {"sysid": "si", "ppo": "ppo", "shac": "shac"}  # a sweep's algorithm -> PAPER's row
 ROLLOUT_KEYS = ("avg_reward", "economic_cost", "violation_pct")
 VALIDATION_KEYS = ("iteration", "avg_reward", "economic_cost", "violation_rate")  # validated.json (SPEC 7)
 
@@ -120,7 +122,7 @@ def sweep_summary(root: pathlib.Path) -> dict:
                                                             if r["selected"]])}
     per_run = {r["run"]: {"config": r["config"], "seed": r["seed"], "finished": r["finished"],
                           "validated": {k: r["validated"].get(k) for k in VALIDATION_KEYS} if r["validated"] else None,
-                          "evaluations": {v: {k: m.get(k) for k in TEST_KEYS + ("time_per_step_median_s",)}
+                          "evaluations": {v: {k: m.get(k) for k in TEST_KEYS}
                                           for v, m in r["evaluations"].items()},
                           "rollout": {k: r["rollout"].get(k) for k in ROLLOUT_KEYS} if r["rollout"] else None}
                for r in runs}
@@ -129,15 +131,20 @@ def sweep_summary(root: pathlib.Path) -> dict:
 
 def sweep_table(summary: dict) -> str:
     lines = ["| configuration | evaluation | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
-             "| train-dist. reward | train-dist. viols. [%] |", "|---|---|---|---|---|---|---|---|---|---|"]
+             "| time per step [ms] | train-dist. reward | train-dist. viols. [%] | paper: cost / viols. / size |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for name, c in summary["configs"].items():
         ro = c["rollout"]
         for v, e in c["evaluations"].items() or {"-": None}.items():
             cells = ([str(e["n"]), _ms(e["economic_cost"], ".3f"), _ms(e["violation_pct"], ".2f"),
                       _ms(e["violation_pct_gt_1e-4"], ".2f"), _ms(e["violation_pct_gt_1e-3"], ".2f"),
-                      _ms(e["avg_violation_size"], ".1e")] if e else [str(len(c["seeds"]))] + ["-"] * 5)
+                      _ms(e["avg_violation_size"], ".1e"), _ms(e.get("time_per_step_median_s"), ".1f", 1e3)]
+                     if e else [str(len(c["seeds"]))] + ["-"] * 6)
+            # the paper's numbers beside its own setting: the test episode, its selection rule and penalty
+            paper = PAPER.get(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" else None
+            paper_s = f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] is not None else '-'}" if paper else ""
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
-                         f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} |")
+                         f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
     validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
     if validated:
         lines += ["", "| configuration | seeds | validated at iteration | validation reward (own reward) "
@@ -171,13 +178,15 @@ def sweep_curves(root: pathlib.Path, out_dir: pathlib.Path) -> list[pathlib.Path
     return written
 
 
-def report_sweep(root: pathlib.Path, out_dir: pathlib.Path | None = None) -> str:
+def report_sweep(root: pathlib.Path, out_dir: pathlib.Path | None = None, json_copy: pathlib.Path | None = None) -> str:
     out_dir = out_dir or root
     summary = sweep_summary(root)
     text = sweep_table(summary)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "table.md").write_text(text)
-    (out_dir / "summary.json").write_text(json.dumps(summary, indent=2))
+    for path in (out_dir / "summary.json", json_copy):
+        if path is not None:
+            path.write_text(json.dumps(summary, indent=2))
     figures = sweep_curves(root, out_dir)
     return text + f"wrote {out_dir}/table.md, summary.json and {len(figures)} learning-curve figure(s) in curves/"
 
@@ -189,9 +198,11 @@ def main(argv=None) -> None:
     p.add_argument("--runs", type=pathlib.Path, default=pathlib.Path("runs/eval"))
     p.add_argument("--window-start", default="2018-03-26T00", help="the first hour of the window to compare")
     p.add_argument("--out", type=pathlib.Path, default=None)
+    p.add_argument("--json", type=pathlib.Path, default=None,
+                   help="a sweep's summary (with every seed's metrics) also to this file, e.g. docs/results/table1.json")
     a = p.parse_args(argv)
     if a.root is not None and any(a.root.glob(f"*/{RUN_INFO}")):
-        print(report_sweep(a.root, a.out))
+        print(report_sweep(a.root, a.out, a.json) + (f"; the summary also to {a.json}" if a.json else ""))
         return
     if a.root is not None:
         a.runs = a.root

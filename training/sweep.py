@@ -78,6 +78,9 @@ class Sweep:
     evaluate: Evaluation = dataclasses.field(default_factory=Evaluation)
     threads: int = 1  # torch threads (and Ray CPUs) per run
     gpus: float = 0.0  # GPUs (or a fraction of one) per run; put the run there with env.device=cuda
+    # the order runs start in: "file" (group by group), or "seed" (every configuration's first seed, then every
+    # one's second, ...; a long sweep stopped part-way then has some seeds of every configuration)
+    order: str = "file"
 
 
 @dataclasses.dataclass
@@ -133,9 +136,12 @@ def load_sweep(path: str | pathlib.Path) -> Sweep:
         raise ConfigError(f"{path}: evaluate: unknown key(s) "
                           f"{sorted(set(evaluation) - {f.name for f in dataclasses.fields(Evaluation)})}")
     sweep = Sweep(name=str(data.get("name") or path.stem), groups=groups, evaluate=Evaluation(**evaluation),
-                  threads=int(data.get("threads", 1)), gpus=float(data.get("gpus", 0.0)))
+                  threads=int(data.get("threads", 1)), gpus=float(data.get("gpus", 0.0)),
+                  order=str(data.get("order", "file")))
     if sweep.threads < 1 or sweep.gpus < 0:
         raise ConfigError(f"{path}: threads must be >= 1 and gpus >= 0")
+    if sweep.order not in ("file", "seed"):
+        raise ConfigError(f"{path}: order must be 'file' or 'seed', got {sweep.order!r}")
     return sweep
 
 
@@ -144,20 +150,23 @@ def _value_name(value) -> str:
 
 
 def expand(sweep: Sweep) -> list[Run]:
-    """Every (configuration, seed) of the sweep as a run, in the file's order; names are unique."""
-    runs, seen = [], set()
+    """Every (configuration, seed) of the sweep as a run, in the sweep's order; names are unique."""
+    runs, seen, rank = [], set(), []
     for g in sweep.groups:
         keys = list(g.grid)
         for point in itertools.product(*(g.grid[k] for k in keys)):
             config = g.name + "".join(f"_{k.split('.')[-1]}-{_value_name(v)}" for k, v in zip(keys, point))
             grid_overrides = [f"{k}={json.dumps(v) if isinstance(v, (list, dict)) else v}" for k, v in zip(keys, point)]
             seeds = range(g.seeds) if isinstance(g.seeds, int) else g.seeds
-            for seed in seeds:
+            for k, seed in enumerate(seeds):
+                rank.append(k)
                 name = f"{config}_seed{seed}"
                 if name in seen:
                     raise ConfigError(f"sweep {sweep.name}: two runs are named {name} (rename a group)")
                 seen.add(name)
                 runs.append(Run(sweep.name, name, config, g.algorithm, int(seed), g.overrides + grid_overrides))
+    if sweep.order == "seed":  # (a stable sort: configurations keep the file's order within a seed)
+        runs = [run for _, run in sorted(zip(rank, runs), key=lambda pair: pair[0])]
     return runs
 
 

@@ -1,17 +1,25 @@
-# The paper's Table 1 (SPEC 7 and 8): ten seeds each of SHAC and PPO with the defaults of configs/shac.yaml and
+# The paper's Table 1 (SPEC 7 and 8): the Koopman-SI controller and ten seeds each of SHAC and PPO with the defaults of configs/shac.yaml and
 # configs/ppo.yaml, each fine-tuning the default Koopman-SI model (runs/sysid/default/model.pt, made first if
 # missing), evaluated on the 2018 test episode with the paper's slack penalty and with the exact one, and on the
 # training distribution.
 #
-#   python training/sweep.py configs/sweeps/table1.yaml       # about 10 h on 2 cores (two runs at a time)
-#   python training/report.py docs/results/table1
+# Runs start seed by seed (order: seed), so that a sweep stopped part-way has seeds of every controller; a SHAC run
+# takes about 30 min and a PPO run about 45 (with its evaluations, one thread each, two runs at a time).
+#
+#   python training/sweep.py configs/sweeps/table1.yaml       # about 6.5 h on 2 cores; resumes where it stopped
+#   python training/report.py docs/results/table1 --json docs/results/table1.json
 name: table1
 threads: 1
+order: seed
 evaluate:
   window: test
   exact: true
   rollout: true
 groups:
+  - name: si  # the Koopman-SI controller itself: the default SI run (ten seeds, the best by validation loss)
+    algorithm: sysid
+    seeds: [0]
+    overrides: [num_seeds=10]
   - name: shac
     algorithm: shac
     seeds: 10
