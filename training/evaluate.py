@@ -135,10 +135,7 @@ def metrics_from_rows(rows: list[dict]) -> dict:
     a = {k: np.array([float(r[k]) for r in rows]) for k in ("price", "F", "c", "T", "S")}
     cost = (a["price"] * a["F"] * C.DT_CTRL).sum()
     ss_cost = (a["price"] * C.F_ss * C.DT_CTRL).sum()
-    lb = np.array(C.X_LB + (C.S_LB,))
-    ub = np.array(C.X_UB + (C.S_UB,))
-    v = np.stack([a["c"], a["T"], a["S"]], 1)
-    distance = (np.maximum(lb - v, 0) + np.maximum(v - ub, 0)) / (ub - lb)
+    distance = C.bound_distance(np.stack([a["c"], a["T"], a["S"]], 1))
     violated = distance > 0
     metrics = {"economic_cost": float(cost / ss_cost), "violation_pct": float(100 * violated.any(1).mean()),
                "avg_violation_size": float(distance[violated].mean()) if violated.any() else None,

@@ -29,6 +29,8 @@ U_LB = (0.8, 0.0)  # (rho, F)
 U_UB = (1.2, 700.0)
 S_LB = 0.0
 S_UB = 6.0
+V_LB = X_LB + (S_LB,)  # the constrained variables (c, T, S)
+V_UB = X_UB + (S_UB,)
 
 # --- time grid --------------------------------------------------------------------------------------------
 DT_CTRL = 1.0  # h, one control step (zero-order hold)
@@ -58,6 +60,14 @@ def from_scaled(scaled, lb, ub):
     """Inverse of :func:`to_scaled`."""
     lb, ub = _like(scaled, lb), _like(scaled, ub)
     return lb + 0.5 * (scaled + 1.0) * (ub - lb)
+
+
+def bound_distance(value, lb=V_LB, ub=V_UB):
+    """Distance outside [lb, ub] over the range ub - lb along the last axis, zero inside (SPEC 8's violation size;
+    by default of (c, T, S))."""
+    lb, ub = _like(value, lb), _like(value, ub)
+    relu = torch.relu if isinstance(value, torch.Tensor) else (lambda a: np.maximum(a, 0.0))
+    return (relu(lb - value) + relu(value - ub)) / (ub - lb)
 
 
 def scale_x(x):

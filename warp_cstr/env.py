@@ -93,7 +93,7 @@ class CSTREnv:
         tensor = lambda v: torch.tensor(v, dtype=self.dtype, device=self.device)  # noqa: E731
         self._x_lb, self._x_ub = tensor(C.X_LB), tensor(C.X_UB)
         self._u_lb, self._u_ub = tensor(C.U_LB), tensor(C.U_UB)
-        self._v_lb, self._v_ub = tensor(C.X_LB + (C.S_LB,)), tensor(C.X_UB + (C.S_UB,))  # (c, T, S)
+        self._v_lb, self._v_ub = tensor(C.V_LB), tensor(C.V_UB)  # (c, T, S)
         self._x_ss = tensor(C.X_SS)
         self._generator = torch.Generator()
         if seed is None:
@@ -202,7 +202,7 @@ class CSTREnv:
     def violation(self, x: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
         """Distance outside the bounds of (c, T, S), each over its feasible range: [N, 3], zero inside."""
         v = torch.cat([x, S[:, None]], dim=1)
-        return (torch.relu(self._v_lb - v) + torch.relu(v - self._v_ub)) / (self._v_ub - self._v_lb)
+        return C.bound_distance(v, self._v_lb, self._v_ub)
 
     @staticmethod
     def _check_starts(starts, mode: str, num_envs: int, last: int) -> Optional[torch.Tensor]:
