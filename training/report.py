@@ -142,7 +142,8 @@ def sweep_table(summary: dict) -> str:
                      if e else [str(len(c["seeds"]))] + ["-"] * 6)
             # the paper's numbers beside its own setting: the test episode, its selection rule and penalty
             paper = PAPER.get(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" else None
-            paper_s = f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] is not None else '-'}" if paper else ""
+            paper_s = f"{paper[0]} / {paper[1]} / {format(paper[2], '.1e') if paper[2] is not None else '-'}" \
+                if paper else ""
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
     validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
