@@ -113,6 +113,22 @@ def test_report_groups_runs_by_controller(tmp_path):
     assert "| shac_w1 | 1 | 0.800 |" in text
 
 
+def test_reference_rows_head_a_sweeps_table(tmp_path):
+    from training.report import reference_rows
+
+    for name, label, penalty in (("n", "nmpc_exact", "exact"), ("s", "steady", "quadratic")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.json").write_text(json.dumps(
+            {"controller": label.split("_")[0], "label": label, "mpc_penalty": penalty, "economic_cost": 0.8866,
+             "violation_pct": 0.5, "violation_pct_gt_1e-4": 0.0, "violation_pct_gt_1e-3": 0.0,
+             "avg_violation_size": 1.6e-9, "time_per_step_median_s": 0.04, "window_start": "2018-03-26T00",
+             "hours": 4536}))
+    rows = reference_rows(tmp_path)
+    assert rows[0].startswith("| steady state | test | 1 | 0.887 | 0.50 | 0.00 | 0.00 | 1.6e-09 | 40.0 |")
+    assert rows[1].startswith("| NMPC (true model, exact penalty) | test_exact | 1 |") and len(rows) == 2
+    assert reference_rows(None) == []
+
+
 def test_violation_shares_above_thresholds_by_hand():
     """SPEC 8 beyond the paper: shares of hours violating by more than 1e-4, 1e-3 and 1e-2 of the range."""
     c_span, T_span = C.X_UB[0] - C.X_LB[0], C.X_UB[1] - C.X_LB[1]

@@ -2,6 +2,7 @@
 numbers (SPEC section 8).
 
     python training/report.py docs/results/SWEEP     # or runs/sweeps/SWEEP: a sweep's summary (training/sweep.py)
+                              [--references docs/results/reference] [--json docs/results/SWEEP.json]
     python training/report.py [--runs runs/eval] [--window-start 2018-03-26T00] [--out runs/eval/table1.md]
 
 A sweep's summary has one row per configuration and evaluation (the selected controller on the test window, with
@@ -32,6 +33,7 @@ NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "nmpc_exact": "N
          "shac_trained_exact": "Koopman-SHAC, trained and run with the exact penalty",
          "ppo_trained_exact": "Koopman-PPO, trained and run with the exact penalty",
          "shac_trained_exact_w100": "Koopman-SHAC, exact penalty, linear violation weight 100"}
+TEST_START, TEST_HOURS = "2018-03-26T00", 4536  # the test episode (SPEC 2)
 PAPER = {"si": (0.88, 19.88, 5.1e-2), "ppo": (0.90, 17.57, 1.3e-2), "shac": (0.90, 0.0, None)}
 
 
@@ -129,10 +131,33 @@ def sweep_summary(root: pathlib.Path) -> dict:
     return {"root": str(root), "configs": configs, "runs": per_run}
 
 
-def sweep_table(summary: dict) -> str:
+def reference_rows(root: pathlib.Path | None) -> list[str]:
+    """Table rows for single evaluations outside the sweep (evaluate.py's metrics.json under `root`, e.g. the
+    steady state and the true-model NMPC), in ORDER."""
+    if root is None:
+        return []
+    found = {}
+    for path in sorted(root.rglob("metrics.json")):
+        m = json.loads(path.read_text())
+        if "controller" in m:
+            found[m.get("label", m["controller"])] = m
+    rows = []
+    for label in [k for k in ORDER if k in found] + sorted(set(found) - set(ORDER)):
+        m = found[label]
+        one = lambda key: {"mean": m[key], "std": 0.0, "n": 1} if m.get(key) is not None else None  # noqa: E731
+        window = "test" if m.get("window_start") == TEST_START and m.get("hours") == TEST_HOURS else m.get("window_start")
+        window += "_exact" if m.get("mpc_penalty") == "exact" else ""
+        rows.append(f"| {NAMES.get(label, label)} | {window} | 1 | {_ms(one('economic_cost'), '.3f')} "
+                    f"| {_ms(one('violation_pct'), '.2f')} | {_ms(one('violation_pct_gt_1e-4'), '.2f')} "
+                    f"| {_ms(one('violation_pct_gt_1e-3'), '.2f')} | {_ms(one('avg_violation_size'), '.1e')} "
+                    f"| {_ms(one('time_per_step_median_s'), '.1f', 1e3)} | - | - |  |")
+    return rows
+
+
+def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
     lines = ["| configuration | evaluation | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
              "| time per step [ms] | train-dist. reward | train-dist. viols. [%] | paper: cost / viols. / size |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"]
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"] + reference_rows(references)
     for name, c in summary["configs"].items():
         ro = c["rollout"]
         for v, e in c["evaluations"].items() or {"-": None}.items():
@@ -179,10 +204,11 @@ def sweep_curves(root: pathlib.Path, out_dir: pathlib.Path) -> list[pathlib.Path
     return written
 
 
-def report_sweep(root: pathlib.Path, out_dir: pathlib.Path | None = None, json_copy: pathlib.Path | None = None) -> str:
+def report_sweep(root: pathlib.Path, out_dir: pathlib.Path | None = None, json_copy: pathlib.Path | None = None,
+                 references: pathlib.Path | None = None) -> str:
     out_dir = out_dir or root
     summary = sweep_summary(root)
-    text = sweep_table(summary)
+    text = sweep_table(summary, references)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "table.md").write_text(text)
     for path in (out_dir / "summary.json", json_copy):
@@ -197,13 +223,18 @@ def main(argv=None) -> None:
     p.add_argument("root", nargs="?", type=pathlib.Path, default=None,
                    help="a sweep's results or runs folder (else: --runs)")
     p.add_argument("--runs", type=pathlib.Path, default=pathlib.Path("runs/eval"))
-    p.add_argument("--window-start", default="2018-03-26T00", help="the first hour of the window to compare")
+    p.add_argument("--window-start", default=TEST_START, help="the first hour of the window to compare")
     p.add_argument("--out", type=pathlib.Path, default=None)
     p.add_argument("--json", type=pathlib.Path, default=None,
                    help="a sweep's summary (with every seed's metrics) also to this file, e.g. docs/results/table1.json")
+    p.add_argument("--references", type=pathlib.Path, default=None,
+                   help="a folder of single evaluations (evaluate.py's metrics.json) whose rows head a sweep's table, "
+                        "e.g. docs/results/reference (the steady state and the true-model NMPC)")
     a = p.parse_args(argv)
+    if a.references is not None and not a.references.is_dir():
+        raise SystemExit(f"report: --references {a.references} is not a folder")
     if a.root is not None and any(a.root.glob(f"*/{RUN_INFO}")):
-        print(report_sweep(a.root, a.out, a.json) + (f"; the summary also to {a.json}" if a.json else ""))
+        print(report_sweep(a.root, a.out, a.json, a.references) + (f"; the summary also to {a.json}" if a.json else ""))
         return
     if a.root is not None:
         a.runs = a.root
