@@ -144,3 +144,22 @@ def test_violation_shares_above_thresholds_by_hand():
     assert (m["violation_pct_gt_1e-4"], m["violation_pct_gt_1e-3"], m["violation_pct_gt_1e-2"]) == (30.0, 20.0, 10.0)
     assert m["violation_pct_gt_1e-3_by_variable"] == {"c": 10.0, "T": 10.0, "S": 10.0}
     assert m["violation_pct_gt_1e-4_by_variable"] == {"c": 20.0, "T": 10.0, "S": 10.0}
+
+
+def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_path):
+    from training.plot_trajectories import main as plot_main
+
+    for name, flow in (("a", C.F_ss), ("b", 2 * C.F_ss)):
+        rows = [{"hour": h, "utc_timestamp": f"2018-03-26T{h:02d}", "price": 40.0 + h, "rho": 1.0, "F": flow,
+                 "c": C.X_SS[0], "T": C.X_SS[1], "S": 0.1 * h} for h in range(24)]
+        write_outputs(tmp_path / name, {**metrics_from_rows(rows), "label": name}, rows)
+    out = tmp_path / "fig" / "both.png"
+    plot_main([str(tmp_path / "a"), str(tmp_path / "b"), "--start", "6", "--hours", "12", "--out", str(out)])
+    blob = json.loads(out.with_suffix(".json").read_text())
+    assert out.is_file() and blob["hour"] == list(range(6, 18))
+    assert [s["F"][0] for s in blob["series"].values()] == [C.F_ss, 2 * C.F_ss]
+    assert list(blob["series"])[0].startswith("a: 1.000, 0.0 %")  # named by its metrics.json
+    with pytest.raises(SystemExit, match="no trajectory.csv"):
+        plot_main([str(tmp_path / "fig"), "--out", str(out)])
+    with pytest.raises(SystemExit, match="no hours in"):
+        plot_main([str(tmp_path / "a"), "--start", "30", "--out", str(out)])

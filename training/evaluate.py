@@ -163,32 +163,10 @@ PLOT_HOURS = 336  # the figure shows the first two weeks (the whole half-year is
 
 
 def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
-    rows = rows[:PLOT_HOURS]
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from training.plot_trajectories import plot_trajectories
 
-    h = np.array([r["hour"] for r in rows])
-    get = lambda k: np.array([r[k] for r in rows])  # noqa: E731
-    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
-    ax = axes[0]
-    ax.plot(h, get("price"), color="C3", lw=0.8)
-    ax.set_ylabel("price [EUR/MWh]")
-    ax2 = ax.twinx()
-    ax2.step(h, get("F"), where="post", color="C0", lw=0.8)
-    ax2.set_ylabel("coolant flow F")
-    for ax, key, lo, hi in ((axes[1], "c", C.X_LB[0], C.X_UB[0]), (axes[2], "T", C.X_LB[1], C.X_UB[1]),
-                            (axes[3], "S", C.S_LB, C.S_UB)):
-        ax.plot(h, get(key), lw=0.8)
-        ax.axhline(lo, color="k", ls="--", lw=0.6)
-        ax.axhline(hi, color="k", ls="--", lw=0.6)
-        ax.set_ylabel(key)
-    axes[-1].set_xlabel(f"hour of the window (the first {len(rows)} h)")
-    fig.suptitle(f"{metrics['label']}: economic cost {metrics['economic_cost']:.3f}, "
-                 f"violations {metrics['violation_pct']:.1f} %")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    plot_trajectories(path, [(metrics["label"], rows)], f"{metrics['label']}: economic cost "
+                      f"{metrics['economic_cost']:.3f}, violations {metrics['violation_pct']:.1f} %", 0, PLOT_HOURS)
 
 
 def main(argv=None) -> None:
