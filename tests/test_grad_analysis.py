@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from training.grad_analysis import pairwise_cosine, run
+from training.grad_analysis import main, pairwise_cosine, run, tail_statistics
 
 
 def test_pairwise_cosine_on_constructed_vectors():
@@ -19,6 +19,19 @@ def test_pairwise_cosine_on_constructed_vectors():
         pairwise_cosine(torch.tensor([[1.0, 0.0], [0.0, 0.0]]))
     with pytest.raises(ValueError, match="at least two"):
         pairwise_cosine(torch.ones(1, 3))
+
+
+def test_tail_statistics_on_constructed_gradients():
+    """90 gradients along e0 (norm 1) and 10 ten times larger along e1: the tail carries 10 * 100 / (90 + 1000) of
+    the squared norm, agrees perfectly without it and not at all with the rest."""
+    G = torch.zeros(100, 3, dtype=torch.float64)
+    G[:90, 0] = 1.0
+    G[90:, 1] = 10.0
+    t = tail_statistics(G)
+    assert t["tail_share_of_squared_norm"] == pytest.approx(1000 / 1090)
+    assert t["mean_pairwise_cosine_without_tail"] == pytest.approx(1.0)
+    assert t["mean_cosine_tail_to_rest"] == pytest.approx(0.0)
+    assert t["grad_norm_median"] == 1.0 and t["grad_norm_max_over_median"] == 10.0
 
 
 def test_tiny_analysis_gives_similarities_in_range(tiny_si_model, tmp_path):
@@ -37,6 +50,13 @@ def test_tiny_analysis_gives_similarities_in_range(tiny_si_model, tmp_path):
     import numpy as np
     G = np.load(tmp_path / "out" / "gradients.npz")
     assert G["shac"].shape == G["ppo"].shape == (3, sum(p.numel() for p in tiny_si_model.parameters()))
+    # --resummarise recomputes the statistics from gradients.npz, the same as the run's
+    main(["--resummarise", str(tmp_path / "out")])
+    again = json.loads((tmp_path / "out" / "grad_analysis.json").read_text())
+    assert again["results"]["shac"]["mean_pairwise_cosine"] == pytest.approx(results["shac"]["mean_pairwise_cosine"])
+    assert "tail_share_of_squared_norm" in again["results"]["ppo"]
+    with pytest.raises(SystemExit, match="needs grad_analysis.json"):
+        main(["--resummarise", str(tmp_path)])
 
 
 def test_cli_passes_overrides_freezes_the_critic_and_keeps_n_h(tiny_si_model, tmp_path, monkeypatch):
@@ -48,8 +68,7 @@ def test_cli_passes_overrides_freezes_the_critic_and_keeps_n_h(tiny_si_model, tm
 
     def fake_run(model_path, n, fit, overrides, algorithms, out, log=print, freeze_critic=False):
         seen.update(overrides=overrides, freeze=freeze_critic)
-        return {a: {"mean_pairwise_cosine": 0.5, "std_pairwise_cosine": 0.1, "grad_norm_mean": 1.0, "seconds": 0.0}
-                for a in algorithms}
+        return {a: {**grad_analysis.summarise(torch.eye(3, dtype=torch.float64)), "seconds": 0.0} for a in algorithms}
 
     monkeypatch.setattr(grad_analysis, "run", fake_run)
     grad_analysis.main(["--model", str(path), "--num-envs", "4", "--horizon", "8", "--freeze-critic",

@@ -6,6 +6,7 @@ report how well their directions agree (average pairwise cosine similarity; the 
                                      [--model runs/sysid/default/model.pt] [--out runs/grad_analysis]
                                      [--set KEY=VALUE ...] [--shac-set ...] [--ppo-set ...] [--freeze-critic]
                                      [--horizon H]
+    python training/grad_analysis.py --resummarise DIR [DIR ...]     # the statistics again, from gradients.npz
 
 Each gradient is with respect to the Koopman model's parameters (encoder, A, B, C) and uses as many transitions
 for both algorithms (num_envs x horizon = rollout_steps = 2048 by default):
@@ -18,7 +19,9 @@ every recorded gradient (none with --freeze-critic, so that every gradient sees 
 config overrides to both algorithms (e.g. env.alpha=2.5e-5), --shac-set and --ppo-set to one; --horizon H runs
 SHAC with windows of H hours and 2048 / H environments (the same transitions per gradient). Writes
 grad_analysis.json, the gradients (gradients.npz, one [n, P] array per algorithm) and a histogram of the pairwise
-similarities (grad_analysis.png).
+similarities (grad_analysis.png). Besides the mean pairwise cosine, grad_analysis.json holds how heavy-tailed the
+gradients are (tail_statistics: the largest tenth by norm, its share of the summed squared norms and its agreement
+with the rest).
 """
 from __future__ import annotations
 
@@ -136,12 +139,51 @@ def ppo_gradients(model: KoopmanModel, n: int, fit_iterations: int, overrides: l
     return torch.stack(grads)
 
 
+TAIL = 0.1  # the share of gradients, the largest by norm, that tail_statistics sets apart
+
+
+def tail_statistics(G: torch.Tensor) -> dict:
+    """How much the largest gradients (the top TAIL by norm) weigh and whether they point like the others: long
+    windows back through the plant and the MPC give heavy-tailed SHAC gradients (docs/results.md)."""
+    norms = torch.linalg.vector_norm(G, dim=1)
+    large = norms > torch.quantile(norms, 1 - TAIL)
+    unit = G / norms[:, None]
+    return {"grad_norm_median": float(norms.median()), "grad_norm_max_over_median": float(norms.max() / norms.median()),
+            "tail_share_of_squared_norm": float((norms[large] ** 2).sum() / (norms ** 2).sum()),
+            "mean_pairwise_cosine_without_tail": float(pairwise_cosine(G[~large]).mean()),
+            "mean_cosine_tail_to_rest": float((unit[large] @ unit[~large].T).mean())}
+
+
 def summarise(G: torch.Tensor) -> dict:
     cos = pairwise_cosine(G)
     return {"mean_pairwise_cosine": float(cos.mean()), "std_pairwise_cosine": float(cos.std()),
             "num_gradients": G.shape[0], "grad_norm_mean": float(torch.linalg.vector_norm(G, dim=1).mean()),
             "cosine_of_mean_direction": float(torch.nn.functional.cosine_similarity(G, G.mean(0, keepdim=True)).mean()),
-            "pairwise": cos.tolist()}
+            **tail_statistics(G), "pairwise": cos.tolist()}
+
+
+def print_table(results: dict, log=print) -> None:
+    log(f"{'algorithm':<10} {'mean pairwise cosine':>21} {'std':>6} {'paper':>6} {'|grad| median':>14} "
+        f"{'max/median':>11} {'top 10 % of |g|^2':>18} {'cosine w/o top 10 %':>20}")
+    for algo, r in results.items():
+        log(f"{algo:<10} {r['mean_pairwise_cosine']:>21.3f} {r['std_pairwise_cosine']:>6.3f} {PAPER[algo]:>6.2f} "
+            f"{r['grad_norm_median']:>14.3e} {r['grad_norm_max_over_median']:>11.1f} "
+            f"{r['tail_share_of_squared_norm']:>18.2f} {r['mean_pairwise_cosine_without_tail']:>20.3f}")
+
+
+def resummarise(folder: pathlib.Path) -> dict:
+    """Recompute a finished analysis' statistics from its gradients.npz (e.g. after new statistics were added) and
+    write them into its grad_analysis.json."""
+    path = folder / "grad_analysis.json"
+    if not path.is_file() or not (folder / "gradients.npz").is_file():
+        raise FileNotFoundError(f"{folder}: needs grad_analysis.json and gradients.npz (written by grad_analysis.py)")
+    blob = json.loads(path.read_text())
+    with np.load(folder / "gradients.npz") as z:
+        for algo in z.files:
+            fresh = {k: v for k, v in summarise(torch.from_numpy(z[algo])).items() if k != "pairwise"}
+            blob["results"][algo] = {**blob["results"].get(algo, {}), **fresh}
+    path.write_text(json.dumps(blob, indent=2))
+    return blob["results"]
 
 
 def plot(path: pathlib.Path, results: dict) -> None:
@@ -198,7 +240,18 @@ def main(argv=None) -> None:
     p.add_argument("--freeze-critic", action="store_true", help="no critic fit between the recorded gradients")
     p.add_argument("--horizon", type=int, default=None,
                    help="SHAC's window h, with num_envs * 32 / h environments (the same transitions per gradient)")
+    p.add_argument("--resummarise", nargs="+", type=pathlib.Path, default=None, metavar="DIR",
+                   help="recompute the statistics of finished analyses from their gradients.npz; runs nothing")
     a = p.parse_args(argv)
+    if a.resummarise:
+        for folder in a.resummarise:
+            try:
+                results = resummarise(folder)
+            except FileNotFoundError as e:
+                raise SystemExit(f"grad_analysis: {e}")
+            print(folder)
+            print_table(results)
+        return
     if a.num_gradients < 2 or a.fit_iterations < 0 or a.num_envs < 1:
         raise SystemExit("grad_analysis: need --num-gradients >= 2, --fit-iterations >= 0, --num-envs >= 1")
     if a.horizon is not None and (a.horizon < 1 or (a.num_envs * 32) % a.horizon):
@@ -215,11 +268,8 @@ def main(argv=None) -> None:
                       freeze_critic=a.freeze_critic)
     except (ConfigError, ValueError) as e:
         raise SystemExit(f"grad_analysis: {e}")
-    print(f"{'algorithm':<10} {'mean pairwise cosine':>21} {'std':>6} {'paper':>6} {'|grad| mean':>12} {'time [s]':>9}")
-    for algo, r in results.items():
-        print(f"{algo:<10} {r['mean_pairwise_cosine']:>21.3f} {r['std_pairwise_cosine']:>6.3f} {PAPER[algo]:>6.2f} "
-              f"{r['grad_norm_mean']:>12.3e} {r['seconds']:>9.1f}")
-    print(f"wrote {a.out}/grad_analysis.json and grad_analysis.png")
+    print_table(results)
+    print(f"in {sum(r['seconds'] for r in results.values()):.0f} s; wrote {a.out}/grad_analysis.json and grad_analysis.png")
 
 
 if __name__ == "__main__":
