@@ -2,10 +2,13 @@
 # of SHAC each, everything else at the defaults, evaluated like Table 1:
 #   new_reward_old_data: the revised reward (relu_sq, alpha 2.5e-5, w 1) from the first version's SI model
 #                        (uniform controls, no restarts; committed by the sysid_schemes sweep);
-#   old_reward_new_data: the first SPEC's reward (1e3 sum v^2, alpha 1e-4) from the new default SI model.
+#   old_reward_new_data: the first SPEC's reward (1e3 sum v^2, alpha 1e-4) from the new default SI model;
+#   h8:                  windows of 8 hours, 4,000 iterations (the default's environment steps): the gradient
+#                        analysis finds SHAC's gradients agree far more with short windows (0.77 at h 8 against
+#                        0.49 at h 32, docs/results.md); does the controller gain from it?
 # (Both revised: table1.yaml. Both first: docs/results.md, "first SPEC".)
 #
-#   python training/sweep.py configs/sweeps/ablations.yaml       # about 1 h 20 min on 2 cores
+#   python training/sweep.py configs/sweeps/ablations.yaml       # about 2 h 30 min on 2 cores
 name: ablations
 threads: 1
 evaluate:
@@ -21,3 +24,7 @@ groups:
     algorithm: shac
     seeds: 3
     overrides: [env.penalty=squared, env.alpha=1.0e-4, env.constraint_weight=1000.0]
+  - name: shac_h8
+    algorithm: shac
+    seeds: 3
+    overrides: [horizon=8, iterations=4000]
