@@ -10,6 +10,7 @@
 #
 #   python training/sweep.py configs/sweeps/ablations.yaml       # about 2 h 30 min on 2 cores
 name: ablations
+order: seed
 threads: 1
 evaluate:
   window: test
