@@ -158,7 +158,8 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
     lines = ["| configuration | evaluation | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
              "| time per step [ms] | train-dist. reward | train-dist. viols. [%] | paper: cost / viols. / size |",
              "|---|---|---|---|---|---|---|---|---|---|---|---|"] + reference_rows(references)
-    for name, c in summary["configs"].items():
+    rank = lambda item: (list(PAPER_ALGORITHMS).index(item[1]["algorithm"]), item[0])  # noqa: E731  (SI, PPO, SHAC)
+    for name, c in sorted(summary["configs"].items(), key=rank):
         ro = c["rollout"]
         for v, e in c["evaluations"].items() or {"-": None}.items():
             cells = ([str(e["n"]), _ms(e["economic_cost"], ".3f"), _ms(e["violation_pct"], ".2f"),
@@ -167,7 +168,7 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
                      if e else [str(len(c["seeds"]))] + ["-"] * 6)
             # the paper's numbers beside its own setting: the test episode, its selection rule and penalty
             paper = PAPER.get(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" else None
-            paper_s = f"{paper[0]} / {paper[1]} / {format(paper[2], '.1e') if paper[2] is not None else '-'}" \
+            paper_s = f"{paper[0]:.2f} / {paper[1]:.2f} / {format(paper[2], '.1e') if paper[2] is not None else '-'}" \
                 if paper else ""
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
