@@ -140,6 +140,8 @@ def test_a_tiny_sweep_runs_everything_and_summarises_it(tiny_sweep):
     evaluations, selection = table.split("\n\n")
     assert evaluations.count("\n") == 1 + 3 * 4  # header + 3 configurations x 2 selections x 2 penalties
     assert selection.count("\n") == 2 + 3 and "| validated at iteration |" in selection
+    per_run = (base / "results" / "tiny" / "runs.md").read_text()
+    assert per_run.count("\n") == 2 + 5 and "| shac_actor_lr-2e-5_seed1 | " in per_run
     # the report reads the run directories too (same layout), and says the same
     assert report.sweep_summary(base / "runs" / "tiny")["configs"].keys() == configs.keys()
 

@@ -8,7 +8,8 @@ numbers (SPEC section 8).
 A sweep's summary has one row per configuration and evaluation (the selected controller on the test window, with
 its own and with the exact slack penalty) with the number of seeds, the training-distribution rollout beside it,
 and a learning-curve figure over seeds per configuration; it writes table.md, summary.json (with every seed's
-metrics) and curves/<configuration>.png into the sweep's folder. Without a sweep, every metrics.json under --runs
+metrics), runs.md (a row per run: its selected iterations and every evaluation) and
+curves/<configuration>.png into the sweep's folder. Without a sweep, every metrics.json under --runs
 that training/evaluate.py wrote is grouped by its label; only runs on the same window are compared.
 """
 from __future__ import annotations
@@ -123,6 +124,7 @@ def sweep_summary(root: pathlib.Path) -> dict:
                            "selected_iteration": _mean_std([r["selected"]["iteration"] for r in members
                                                             if r["selected"]])}
     per_run = {r["run"]: {"config": r["config"], "seed": r["seed"], "finished": r["finished"],
+                          "selected_iteration": r["selected"]["iteration"] if r["selected"] else None,
                           "validated": {k: r["validated"].get(k) for k in VALIDATION_KEYS} if r["validated"] else None,
                           "evaluations": {v: {k: m.get(k) for k in TEST_KEYS}
                                           for v, m in r["evaluations"].items()},
@@ -184,6 +186,23 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
     return "\n".join(lines) + "\n"
 
 
+def per_run_table(summary: dict) -> str:
+    """One row per run: where its controllers were selected and, per evaluation, cost / violations / > 1e-3."""
+    variants = sorted({v for r in summary["runs"].values() for v in r["evaluations"]})
+    lines = ["| run | selected at | validated at | " + " | ".join(f"{v}: cost / viols. / > 1e-3 [%]" for v in variants)
+             + " |", "|---|---|---|" + "---|" * len(variants)]
+    for name, r in sorted(summary["runs"].items(), key=lambda item: (item[1]["config"], item[1]["seed"])):
+        cells = []
+        for v in variants:
+            m = r["evaluations"].get(v)
+            cells.append(f"{m['economic_cost']:.4f} / {m['violation_pct']:.2f} / {m['violation_pct_gt_1e-3']:.2f}"
+                         if m else "-")
+        validated = r["validated"]["iteration"] if r["validated"] else "-"
+        lines.append(f"| {name} | {r['selected_iteration'] if r['selected_iteration'] is not None else '-'} "
+                     f"| {validated} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
 def sweep_curves(root: pathlib.Path, out_dir: pathlib.Path) -> list[pathlib.Path]:
     """One learning-curve figure (mean +- std over seeds) per configuration with curves."""
     import numpy as np
@@ -212,11 +231,12 @@ def report_sweep(root: pathlib.Path, out_dir: pathlib.Path | None = None, json_c
     text = sweep_table(summary, references)
     out_dir.mkdir(parents=True, exist_ok=True)
     (out_dir / "table.md").write_text(text)
+    (out_dir / "runs.md").write_text(per_run_table(summary))
     for path in (out_dir / "summary.json", json_copy):
         if path is not None:
             path.write_text(json.dumps(summary, indent=2))
     figures = sweep_curves(root, out_dir)
-    return text + f"wrote {out_dir}/table.md, summary.json and {len(figures)} learning-curve figure(s) in curves/"
+    return text + f"wrote {out_dir}/table.md, runs.md (per run), summary.json and {len(figures)} learning-curve figure(s) in curves/"
 
 
 def main(argv=None) -> None:
