@@ -159,6 +159,8 @@ def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_p
     assert out.is_file() and blob["hour"] == list(range(6, 18))
     assert [s["F"][0] for s in blob["series"].values()] == [C.F_ss, 2 * C.F_ss]
     assert list(blob["series"])[0].startswith("a: 1.000, 0.0 %")  # named by its metrics.json
+    whole = blob["whole_trajectory"][list(blob["series"])[0]]  # over all 24 hours, not only the 12 shown
+    assert whole["hours"] == 24 and whole["S_final"] == pytest.approx(2.3) and whole["S_mean"] == pytest.approx(1.15)
     with pytest.raises(SystemExit, match="no trajectory.csv"):
         plot_main([str(tmp_path / "fig"), "--out", str(out)])
     with pytest.raises(SystemExit, match="no hours in"):

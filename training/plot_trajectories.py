@@ -5,7 +5,8 @@ with their bounds, over a chosen stretch of hours (evaluate.py's trajectory.csv 
                                          --out docs/figures/NAME.png
 
 Each EVAL_DIR holds a trajectory.csv (and a metrics.json, whose label, economic cost and violation share name the
-curve unless --labels is given). Writes the figure and, beside it, a .json with the plotted numbers.
+curve unless --labels is given). Writes the figure and, beside it, a .json with the plotted numbers, and prints
+per controller the storage it keeps and how often the coolant flow sits at a bound over its whole trajectory.
 """
 from __future__ import annotations
 
@@ -35,6 +36,17 @@ def read_trajectory(folder: pathlib.Path) -> tuple[list[dict], dict]:
     return rows, json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
 
 
+def trajectory_stats(rows: list[dict]) -> dict:
+    """How a controller runs the plant over a whole trajectory: the storage it keeps and how often the coolant flow
+    sits at a bound."""
+    S = np.array([r["S"] for r in rows])
+    F = np.array([r["F"] for r in rows])
+    span = C.U_UB[1] - C.U_LB[1]
+    return {"hours": len(rows), "S_mean": float(S.mean()), "S_p95": float(np.percentile(S, 95)),
+            "S_final": float(S[-1]), "F_at_lower_pct": float(100 * np.mean(F <= C.U_LB[1] + 1e-3 * span)),
+            "F_at_upper_pct": float(100 * np.mean(F >= C.U_UB[1] - 1e-3 * span))}
+
+
 def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], title: str = "", start: int = 0,
                       hours: int = 336) -> dict:
     """One figure: the first series' price, every series' F, c, T and S over hours [start, start + hours)."""
@@ -45,6 +57,7 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
     fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
     price_ax, flow_ax = axes[0], axes[0].twinx()
     blob = {"start": start, "hours": hours, "series": {}}
+    whole = [rows for _, rows in series]
     for i, (label, rows) in enumerate(series):
         rows = rows[start:start + hours]
         if not rows:
@@ -58,6 +71,7 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
         for ax, key in zip(axes[1:], BOUNDS):
             ax.plot(h, get(key), color=f"C{i}", lw=0.8)
         blob["series"][label] = {k: get(k).tolist() for k in ("F", "c", "T", "S")}
+        blob.setdefault("whole_trajectory", {})[label] = trajectory_stats(whole[i])
     price_ax.set_ylabel("price [EUR/MWh]")
     flow_ax.set_ylabel("coolant flow F")
     flow_ax.legend(loc="upper right", fontsize=7)
@@ -99,6 +113,11 @@ def main(argv=None) -> None:
     except (FileNotFoundError, ValueError) as e:
         sys.exit(f"plot_trajectories: {e}")
     a.out.with_suffix(".json").write_text(json.dumps(blob))
+    print(f"{'whole trajectory':<40} {'hours':>6} {'mean S':>7} {'p95 S':>6} {'final S':>8} {'F at 0 [%]':>11} "
+          f"{'F at max [%]':>13}")
+    for label, st in blob["whole_trajectory"].items():
+        print(f"{label[:40]:<40} {st['hours']:>6} {st['S_mean']:>7.2f} {st['S_p95']:>6.2f} {st['S_final']:>8.2f} "
+              f"{st['F_at_lower_pct']:>11.1f} {st['F_at_upper_pct']:>13.1f}")
     print(f"wrote {a.out} and {a.out.with_suffix('.json')}")
 
 
