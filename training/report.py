@@ -147,7 +147,8 @@ def reference_rows(root: pathlib.Path | None) -> list[str]:
     for label in [k for k in ORDER if k in found] + sorted(set(found) - set(ORDER)):
         m = found[label]
         one = lambda key: {"mean": m[key], "std": 0.0, "n": 1} if m.get(key) is not None else None  # noqa: E731
-        window = "test" if m.get("window_start") == TEST_START and m.get("hours") == TEST_HOURS else m.get("window_start")
+        window = ("test" if m.get("window_start") == TEST_START and m.get("hours") == TEST_HOURS
+                  else str(m.get("window_start", "-")))
         window += "_exact" if m.get("mpc_penalty") == "exact" else ""
         rows.append(f"| {NAMES.get(label, label)} | {window} | 1 | {_ms(one('economic_cost'), '.3f')} "
                     f"| {_ms(one('violation_pct'), '.2f')} | {_ms(one('violation_pct_gt_1e-4'), '.2f')} "
@@ -195,7 +196,8 @@ def per_run_table(summary: dict) -> str:
         cells = []
         for v in variants:
             m = r["evaluations"].get(v)
-            cells.append(f"{m['economic_cost']:.4f} / {m['violation_pct']:.2f} / {m['violation_pct_gt_1e-3']:.2f}"
+            cells.append(" / ".join("-" if m.get(k) is None else format(m[k], f) for k, f in
+                                    (("economic_cost", ".4f"), ("violation_pct", ".2f"), ("violation_pct_gt_1e-3", ".2f")))
                          if m else "-")
         validated = r["validated"]["iteration"] if r["validated"] else "-"
         lines.append(f"| {name} | {r['selected_iteration'] if r['selected_iteration'] is not None else '-'} "
