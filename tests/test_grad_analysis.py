@@ -32,6 +32,8 @@ def test_tail_statistics_on_constructed_gradients():
     assert t["mean_pairwise_cosine_without_tail"] == pytest.approx(1.0)
     assert t["mean_cosine_tail_to_rest"] == pytest.approx(0.0)
     assert t["grad_norm_median"] == 1.0 and t["grad_norm_max_over_median"] == 10.0
+    tied = tail_statistics(torch.eye(2, dtype=torch.float64))  # equal norms: still one in the tail; one left
+    assert tied["tail_share_of_squared_norm"] == 0.5 and tied["mean_pairwise_cosine_without_tail"] is None
 
 
 def test_tiny_analysis_gives_similarities_in_range(tiny_si_model, tmp_path):

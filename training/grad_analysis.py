@@ -146,12 +146,14 @@ def tail_statistics(G: torch.Tensor) -> dict:
     """How much the largest gradients (the top TAIL by norm) weigh and whether they point like the others: long
     windows back through the plant and the MPC give heavy-tailed SHAC gradients (docs/results.md)."""
     norms = torch.linalg.vector_norm(G, dim=1)
-    large = norms > torch.quantile(norms, 1 - TAIL)
+    large = torch.zeros(len(G), dtype=torch.bool)
+    large[torch.topk(norms, max(1, round(TAIL * len(G)))).indices] = True  # (ties: still exactly that many)
     unit = G / norms[:, None]
+    rest = int((~large).sum())
     return {"grad_norm_median": float(norms.median()), "grad_norm_max_over_median": float(norms.max() / norms.median()),
             "tail_share_of_squared_norm": float((norms[large] ** 2).sum() / (norms ** 2).sum()),
-            "mean_pairwise_cosine_without_tail": float(pairwise_cosine(G[~large]).mean()),
-            "mean_cosine_tail_to_rest": float((unit[large] @ unit[~large].T).mean())}
+            "mean_pairwise_cosine_without_tail": float(pairwise_cosine(G[~large]).mean()) if rest >= 2 else None,
+            "mean_cosine_tail_to_rest": float((unit[large] @ unit[~large].T).mean()) if rest >= 1 else None}
 
 
 def summarise(G: torch.Tensor) -> dict:
@@ -168,7 +170,8 @@ def print_table(results: dict, log=print) -> None:
     for algo, r in results.items():
         log(f"{algo:<10} {r['mean_pairwise_cosine']:>21.3f} {r['std_pairwise_cosine']:>6.3f} {PAPER[algo]:>6.2f} "
             f"{r['grad_norm_median']:>14.3e} {r['grad_norm_max_over_median']:>11.1f} "
-            f"{r['tail_share_of_squared_norm']:>18.2f} {r['mean_pairwise_cosine_without_tail']:>20.3f}")
+            f"{r['tail_share_of_squared_norm']:>18.2f} "
+            f"{'-' if r['mean_pairwise_cosine_without_tail'] is None else format(r['mean_pairwise_cosine_without_tail'], '.3f'):>20}")
 
 
 def resummarise(folder: pathlib.Path) -> dict:
