@@ -50,19 +50,19 @@ def trajectory_stats(rows: list[dict]) -> dict:
 def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], title: str = "", start: int = 0,
                       hours: int = 336) -> dict:
     """One figure: the first series' price, every series' F, c, T and S over hours [start, start + hours)."""
+    for label, full in series:
+        if not full[start:start + hours]:
+            raise ValueError(f"{label}: no hours in [{start}, {start + hours})")
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
     fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
     price_ax, flow_ax = axes[0], axes[0].twinx()
-    blob = {"start": start, "hours": hours, "series": {}}
-    whole = [rows for _, rows in series]
-    for i, (label, rows) in enumerate(series):
-        rows = rows[start:start + hours]
-        if not rows:
-            raise ValueError(f"{label}: no hours in [{start}, {start + hours})")
-        get = lambda k: np.array([r[k] for r in rows])
+    blob = {"start": start, "hours": hours, "series": {}, "whole_trajectory": {}}
+    for i, (label, full) in enumerate(series):
+        rows = full[start:start + hours]
+        get = lambda k: np.array([r[k] for r in rows])  # noqa: E731
         h = get("hour")
         if i == 0:
             price_ax.plot(h, get("price"), color="0.6", lw=0.8)
@@ -71,7 +71,7 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
         for ax, key in zip(axes[1:], BOUNDS):
             ax.plot(h, get(key), color=f"C{i}", lw=0.8)
         blob["series"][label] = {k: get(k).tolist() for k in ("F", "c", "T", "S")}
-        blob.setdefault("whole_trajectory", {})[label] = trajectory_stats(whole[i])
+        blob["whole_trajectory"][label] = trajectory_stats(full)
     price_ax.set_ylabel("price [EUR/MWh]")
     flow_ax.set_ylabel("coolant flow F")
     flow_ax.legend(loc="upper right", fontsize=7)

@@ -133,6 +133,13 @@ def sweep_summary(root: pathlib.Path) -> dict:
     return {"root": str(root), "configs": configs, "runs": per_run}
 
 
+def _evaluation_cells(stat) -> list[str]:
+    """The table's cells of one evaluation, from stat(key): mean/std/n over seeds (or None) of a TEST_KEYS entry."""
+    return [_ms(stat("economic_cost"), ".3f"), _ms(stat("violation_pct"), ".2f"),
+            _ms(stat("violation_pct_gt_1e-4"), ".2f"), _ms(stat("violation_pct_gt_1e-3"), ".2f"),
+            _ms(stat("avg_violation_size"), ".1e"), _ms(stat("time_per_step_median_s"), ".1f", 1e3)]
+
+
 def reference_rows(root: pathlib.Path | None) -> list[str]:
     """Table rows for single evaluations outside the sweep (evaluate.py's metrics.json under `root`, e.g. the
     steady state and the true-model NMPC), in ORDER."""
@@ -150,10 +157,7 @@ def reference_rows(root: pathlib.Path | None) -> list[str]:
         window = ("test" if m.get("window_start") == TEST_START and m.get("hours") == TEST_HOURS
                   else str(m.get("window_start", "-")))
         window += "_exact" if m.get("mpc_penalty") == "exact" else ""
-        rows.append(f"| {NAMES.get(label, label)} | {window} | 1 | {_ms(one('economic_cost'), '.3f')} "
-                    f"| {_ms(one('violation_pct'), '.2f')} | {_ms(one('violation_pct_gt_1e-4'), '.2f')} "
-                    f"| {_ms(one('violation_pct_gt_1e-3'), '.2f')} | {_ms(one('avg_violation_size'), '.1e')} "
-                    f"| {_ms(one('time_per_step_median_s'), '.1f', 1e3)} | - | - |  |")
+        rows.append(f"| {NAMES.get(label, label)} | {window} | 1 | " + " | ".join(_evaluation_cells(one)) + " | - | - |  |")
     return rows
 
 
@@ -165,10 +169,7 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
     for name, c in sorted(summary["configs"].items(), key=rank):
         ro = c["rollout"]
         for v, e in c["evaluations"].items() or {"-": None}.items():
-            cells = ([str(e["n"]), _ms(e["economic_cost"], ".3f"), _ms(e["violation_pct"], ".2f"),
-                      _ms(e["violation_pct_gt_1e-4"], ".2f"), _ms(e["violation_pct_gt_1e-3"], ".2f"),
-                      _ms(e["avg_violation_size"], ".1e"), _ms(e.get("time_per_step_median_s"), ".1f", 1e3)]
-                     if e else [str(len(c["seeds"]))] + ["-"] * 6)
+            cells = [str(e["n"])] + _evaluation_cells(e.get) if e else [str(len(c["seeds"]))] + ["-"] * 6
             # the paper's numbers beside its own setting: the test episode, its selection rule and penalty
             paper = PAPER.get(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" else None
             paper_s = f"{paper[0]:.2f} / {paper[1]:.2f} / {format(paper[2], '.1e') if paper[2] is not None else '-'}" \
