@@ -1,11 +1,13 @@
 """Forward and forward+backward time of the Koopman-eNMPC QP layer per backend, side by side in one run.
 
-    python benchmarks/bench_mpc.py [--batches 1 64 512] [--backends ipm ipm-eager qpth cvxpylayers] [--device cpu]
+    python benchmarks/bench_mpc.py [--batches 1 64 512] [--backends ipm ipm-eager warp qpth cvxpylayers] [--device cpu]
+    python benchmarks/bench_mpc.py --threads 1 --batches 1 64 --backends ipm warp   # the deployed controller's step
     python benchmarks/bench_mpc.py --device cuda --batches 1 64 512 4096 --backends ipm ipm-graphs ipm-eager
 
 Instances: a Koopman model (runs/sysid/default/model.pt if present, else a seeded untrained one), states within
 1.3 times the bounds, storage uniform in [0, 6], prices uniform in [20, 60]. The loss of the backward pass is the
-sum of the first moves; gradients flow to the observation and the model. Prints a table with ratios against qpth
+sum of the first moves; gradients flow to the observation and the model. Times are medians over repetitions
+(the policy's whole call: encoder, condensing, solve, fallback check). Prints a table with ratios against qpth
 and cvxpylayers, the share of converged instances and the IPM's iterations, and writes JSON
 (default runs/bench/bench_mpc_<device>.json).
 """
@@ -13,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import statistics
 import pathlib
 import time
 import warnings
@@ -37,26 +40,33 @@ VARIANTS = {"ipm-eager": MPCConfig(backend="ipm", compile=False),
 
 
 def timed(fn, device, reps):
+    """Median seconds per call over reps calls (after one warm-up call), and the last output."""
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     fn()
     sync()
-    start = time.perf_counter()
+    times = []
     for _ in range(reps):
+        start = time.perf_counter()
         out = fn()
-    sync()
-    return (time.perf_counter() - start) / reps, out
+        sync()
+        times.append(time.perf_counter() - start)
+    return statistics.median(times), out
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--batches", type=int, nargs="+", default=[1, 64, 512])
-    p.add_argument("--backends", nargs="+", default=["ipm", "ipm-eager", "qpth", "cvxpylayers"],
-                   help="ipm-eager: the default IPM without torch.compile; ipm-graphs: with mpc.cuda_graphs (CUDA)")
+    p.add_argument("--backends", nargs="+", default=["ipm", "ipm-eager", "warp", "qpth", "cvxpylayers"],
+                   help="ipm-eager: the default IPM without torch.compile; ipm-graphs: with mpc.cuda_graphs (CUDA); "
+                        "warp: the same IPM as one Warp kernel")
+    p.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's own choice)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--model", default="runs/sysid/default/model.pt")
     p.add_argument("--json", default=None)
     a = p.parse_args()
     warnings.filterwarnings("ignore")
+    if a.threads:
+        torch.set_num_threads(a.threads)
     device = torch.device(a.device)
     path = pathlib.Path(a.model)
     model = (KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)).to(device)
@@ -69,7 +79,7 @@ def main() -> None:
         for backend in a.backends:
             cfg = VARIANTS[backend] if backend in VARIANTS else MPCConfig(backend=backend)
             pol = KoopmanMPC(model, cfg)
-            reps = 5 if backend.startswith("ipm") else 1
+            reps = max(5, 256 // n) if backend.startswith("ipm") or backend == "warp" else 1
             with torch.no_grad():
                 t_fwd, (u, info) = timed(lambda: pol(obs), device, reps)
 
@@ -101,7 +111,7 @@ def main() -> None:
             rows.append(r)
     out = pathlib.Path(a.json or f"runs/bench/bench_mpc_{device.type}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"device": str(device), "rows": rows}, indent=2))
+    out.write_text(json.dumps({"device": str(device), "threads": torch.get_num_threads(), "rows": rows}, indent=2))
     print(f"wrote {out}")
 
 

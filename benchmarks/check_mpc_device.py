@@ -1,6 +1,9 @@
 """The MPC layer on another device against the CPU: first moves and gradients of the same instances.
 
     python benchmarks/check_mpc_device.py --device cuda [--batch 256]
+
+The reference is the eager torch IPM on the CPU; the rows are the torch IPM (eager, compiled, compiled with CUDA
+graphs) and the Warp IPM on the device.
 """
 from __future__ import annotations
 
@@ -16,9 +19,9 @@ from training.mpc.policy import KoopmanMPC
 from bench_mpc import instances
 
 
-def first_moves_and_grads(model, obs, compile_, graphs=False):
+def first_moves_and_grads(model, obs, compile_, graphs=False, backend="ipm"):
     obs = obs.clone().requires_grad_()
-    u, info = KoopmanMPC(model, MPCConfig(compile=compile_, cuda_graphs=graphs))(obs)
+    u, info = KoopmanMPC(model, MPCConfig(backend=backend, compile=compile_, cuda_graphs=graphs))(obs)
     (g,) = torch.autograd.grad(u.sum(), obs)
     return u.detach().cpu(), g.cpu(), info
 
@@ -34,10 +37,12 @@ def main() -> None:
     obs = instances(a.batch, torch.device("cpu"))
     u_ref, g_ref, _ = first_moves_and_grads(model, obs, False)
     dev = torch.device(a.device)
-    for compile_, graphs in ((False, False), (True, False), (True, True)):
-        u, g, info = first_moves_and_grads(model.to(dev), obs.to(dev), compile_, graphs and dev.type == "cuda")
+    for backend, compile_, graphs in (("ipm", False, False), ("ipm", True, False), ("ipm", True, True),
+                                      ("warp", False, False)):
+        u, g, info = first_moves_and_grads(model.to(dev), obs.to(dev), compile_, graphs and dev.type == "cuda",
+                                           backend)
         model.to("cpu")
-        print(f"{a.device} compile={compile_} cuda_graphs={graphs}: "
+        print(f"{a.device} backend={backend} compile={compile_} cuda_graphs={graphs}: "
               f"converged {float(info['converged'].float().mean()):.3f}, "
               f"max |u - u_cpu| {float((u - u_ref).abs().max()):.2e}, "
               f"max |grad - grad_cpu| {float((g - g_ref).abs().max()):.2e} (grad scale {float(g_ref.abs().max()):.2e})")

@@ -288,7 +288,8 @@ def test_outputs_are_freed_with_their_graph(model):
     assert ref() is None  # freed by reference counting alone, without waiting for the cycle collector
 
 
-def test_instances_where_the_ipm_stalls_get_valid_answers_and_finite_gradients():
+@pytest.mark.parametrize("backend", ["ipm", "warp"])
+def test_instances_where_the_ipm_stalls_get_valid_answers_and_finite_gradients(backend):
     """Eight exact-penalty QPs from SHAC rollouts on which the IPM stalled at round-off (degenerate bounds). On
     them qpth returned moves up to 0.46 outside [-1, 1], and the compiled IPM's iterate of one overflowed to NaN,
     which made the gradient of the shared A, B, C NaN for the whole batch."""
@@ -300,7 +301,7 @@ def test_instances_where_the_ipm_stalls_get_valid_answers_and_finite_gradients()
     with torch.no_grad():
         for name in ("A", "B", "C"):
             getattr(model, name).copy_(data[name])
-    cfg = MPCConfig(penalty="exact")
+    cfg = MPCConfig(penalty="exact", backend=backend)
     z0, S0, prices = data["z0"], data["S0"], data["prices"]
     with torch.no_grad():
         ref = solve_clarabel(condense(model.A, model.B, model.C, z0, S0, prices, cfg))
@@ -316,6 +317,82 @@ def test_instances_where_the_ipm_stalls_get_valid_answers_and_finite_gradients()
     u, info = pol.solve(z0.clone().requires_grad_(), S0, prices)
     assert info["not_converged"] > 0  # (the reason for this test; if the IPM learns to converge here, drop it)
     assert (u.abs() <= 1 + 1e-9).all()
-    assert (u - torch.as_tensor(ref.x[:, :2])).abs().max() < 1e-4
+    # These QPs are degenerate: the Warp IPM's round-off lets it converge on one of them (instance 6) at a point
+    # whose objective is within 1.2e-10 relative of Clarabel's but whose first move differs by 1e-2 (a flat
+    # direction). So: the first move as Clarabel's, or the whole plan as good as Clarabel's.
+    with torch.no_grad():
+        plan = v.detach()  # the IPM's own answer, before the fallback
+        qp = condense(model.A, model.B, model.C, z0, S0, prices, cfg)
+        y = plan @ qp.Phi[0].T + qp.y0
+        viol = torch.clamp(torch.maximum(y - qp.upper, qp.lower - y), min=0)
+        objective = (qp.c * plan).sum(1) + 0.5 * cfg.u_reg * (plan * plan).sum(1) + cfg.M * (viol + viol ** 2).sum(1)
+    ref_obj = torch.as_tensor(ref.objective)
+    same_move = (u - torch.as_tensor(ref.x[:, :2])).abs().amax(1) < 1e-4
+    as_good = (objective - ref_obj) <= 1e-9 * (1 + ref_obj.abs())
+    assert (same_move | (as_good & converged)).all()
+    assert same_move.float().mean() >= 7 / 8
     u.sum().backward()
     assert all(torch.isfinite(p.grad).all() for p in (model.A, model.B, model.C))
+
+
+# The Warp IPM (backend "warp", training/mpc/ipm_warp.py): the torch IPM's iteration in one kernel.
+
+@pytest.mark.parametrize("penalty", ["quadratic", "exact"])
+def test_warp_ipm_matches_the_torch_ipm(model, problem, penalty):
+    from training.mpc import ipm_warp
+
+    x, S0, prices, qp, _ = problem
+    with torch.no_grad():
+        qp = build(model, x, S0, prices, penalty=penalty)
+    ours, theirs = ipm_warp.solve(qp), ipm_solve(qp)
+    assert ours.converged.all() and theirs.converged.all()
+    assert (ours.v - theirs.v).abs().max() < 1e-8
+    assert (ours.s - theirs.s).abs().max() < 1e-8
+    # the same iterates up to round-off, so (nearly) always the same stopping iteration
+    assert (ours.iterations == theirs.iterations).float().mean() > 0.95
+
+
+def test_warp_ipm_threads_and_per_instance_models_give_the_same_answer(model, problem):
+    from training.mpc import ipm_warp
+
+    *_, qp, _ = problem
+    one = ipm_warp.solve(qp, threads=1)
+    split = ipm_warp.solve(qp, threads=3)  # three launches on slices of the batch, side by side
+    assert torch.equal(one.v, split.v) and torch.equal(one.iterations, split.iterations)
+    own = ipm_warp.solve(type(qp)(qp.Phi.expand(qp.batch, -1, -1), qp.y0, qp.c, qp.lower, qp.upper, qp.config))
+    assert torch.equal(one.v, own.v)
+
+
+def test_warp_backend_gradients_match_the_torch_ipm(model):
+    x, S0, prices = instances(24, seed=3)
+    grads = {}
+    for backend in ("ipm", "warp"):
+        xg, pg = x.clone().requires_grad_(), prices.clone().requires_grad_()
+        u, info = KoopmanMPC(model, MPCConfig(backend=backend)).forward(torch.cat([xg, S0[:, None], pg], 1))
+        assert info["converged"].all()
+        grads[backend] = torch.autograd.grad(u.sum(), (xg, pg))
+    for a, b in zip(grads["ipm"], grads["warp"]):
+        assert (a - b).abs().max() <= 1e-4 * a.abs().max()
+
+
+def test_warp_ipm_rejects_what_it_was_not_built_for(problem):
+    from training.mpc import ipm_warp
+
+    *_, qp, _ = problem
+    with pytest.raises(TypeError, match="float64"):
+        ipm_warp.solve(type(qp)(qp.Phi.float(), qp.y0.float(), qp.c.float(), qp.lower, qp.upper, qp.config))
+    with pytest.raises(ValueError, match="backend must be"):
+        MPCConfig(backend="wrap")
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_warp_ipm_on_cuda_matches_the_cpu(model, problem):
+    from training.mpc import ipm_warp
+
+    *_, qp, _ = problem
+    cpu = ipm_warp.solve(qp)
+    dev = lambda t: t.cuda()  # noqa: E731
+    gpu = ipm_warp.solve(type(qp)(dev(qp.Phi), dev(qp.y0), dev(qp.c), dev(qp.lower), dev(qp.upper), qp.config))
+    assert gpu.converged.all()
+    assert (gpu.v.cpu() - cpu.v).abs().max() < 1e-8

@@ -293,6 +293,14 @@ def _capture(fn, args):
 _GRAPHS: dict = {}
 
 
+def _solver(config):
+    """The forward solver: this module's torch IPM, or the same iteration as one Warp kernel (backend "warp")."""
+    if config.backend == "warp":
+        from . import ipm_warp
+        return ipm_warp.solve
+    return solve
+
+
 # Floor of the row slacks t in the backward. An active row's t ends near 1e-15, where a_lam = (G a) / t turns the
 # round-off of G a (~1e-16 |a|) into O(1) errors of the gradient; 1e-11 still weights such a row by lam / t >= 1e11,
 # far above the problem's curvature (2 M |Phi|^2 ~ 1e5). Measured against central differences of the Clarabel
@@ -306,7 +314,7 @@ class IPMFunction(torch.autograd.Function):
     @staticmethod
     def forward(ctx, Phi, y0, c, lower, upper, config):
         qp = CondensedQP(Phi, y0, c, lower, upper, config)
-        res = solve(qp)
+        res = _solver(config)(qp)
         # Outputs go through save_for_backward only: an output kept as a ctx attribute makes a reference cycle
         # (output -> grad_fn -> ctx -> output) that is never freed (it leaked ~10 MB/s in SHAC).
         ctx.qp = CondensedQP(Phi.detach(), y0.detach(), c.detach(), lower, upper, config)

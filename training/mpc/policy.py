@@ -46,7 +46,7 @@ class KoopmanMPC(nn.Module):
             v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg)
         else:
             qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg)
-            solve = backends.solve_ipm if cfg.backend == "ipm" else backends.solve_qpth
+            solve = backends.solve_qpth if cfg.backend == "qpth" else backends.solve_ipm  # "ipm" or "warp"
             v, converged, iterations = solve(qp)
             v = self._fallback(v, converged, qp, z0, S0, prices)
         n_bad = int((~converged).sum())
