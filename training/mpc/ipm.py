@@ -138,10 +138,9 @@ def _iterate(qp: CondensedQP, rows: _Structure, v, s, t, lam, first_iteration: i
     cfg = qp.config
     B, device = qp.batch, qp.y0.device
     step = _compiled_step() if cfg.compile else _step
-    graphs = device.type == "cuda" and cfg.cuda_graphs
-    if graphs:  # launch-bound there: replay the step as one CUDA graph (and keep the batch whole)
-        step = _graphed(step)
     scales = (1.0 + rows.h.flatten(1).abs().amax(1), qp.c.abs().amax(1))
+    if device.type == "cuda" and cfg.cuda_graphs:  # launch-bound there: replay GRAPH_STEPS steps as one graph
+        return _iterate_graphed(qp, rows, scales, v, s, t, lam, first_iteration, step)
     iterations = torch.full((B,), first_iteration, dtype=torch.long, device=device)
     for it in range(first_iteration, cfg.max_iter + 1):
         v_new, s_new, t_new, lam_new, converged, rel_gap = step(
@@ -151,7 +150,7 @@ def _iterate(qp: CondensedQP, rows: _Structure, v, s, t, lam, first_iteration: i
             if it == cfg.max_iter or n_active == 0:
                 break  # the point checked is the one before this step
         iterations += (~converged).long()
-        if it >= MIN_ITERATIONS and not graphs and B >= 8 and n_active <= B // 2:
+        if it >= MIN_ITERATIONS and B >= 8 and n_active <= B // 2:
             # the running instances go on from their new point as a smaller batch
             idx = (~converged).nonzero().squeeze(1)
             sub_qp = CondensedQP(qp.Phi if qp.Phi.shape[0] == 1 else qp.Phi[idx], qp.y0[idx], qp.c[idx],
@@ -166,6 +165,41 @@ def _iterate(qp: CondensedQP, rows: _Structure, v, s, t, lam, first_iteration: i
 
 
 MIN_ITERATIONS = 10  # measured: no instance converged in fewer than 11
+GRAPH_STEPS = 8  # steps per CUDA-graph replay: 2-3 replays (and host checks) per solve of 11-21 iterations
+
+
+def _iterate_graphed(qp: CondensedQP, rows: _Structure, scales, v, s, t, lam, first_iteration: int, step):
+    """The iterations on a GPU: GRAPH_STEPS Mehrotra steps at a time, captured once and replayed as one CUDA
+    graph, with one host check (has every instance converged?) per replay instead of one per step. The batch stays
+    whole; a converged instance does not move, so the steps after its convergence change nothing. An instance
+    still running at max_iter has taken one step past its last check and is reported as not converged."""
+    cfg = qp.config
+    iterations = torch.full((qp.batch,), first_iteration, dtype=torch.long, device=qp.y0.device)
+    it = first_iteration
+    while True:
+        n = min(GRAPH_STEPS, cfg.max_iter - it)
+        v, s, t, lam, converged, rel_gap, taken = _graphed(_chunk(step, n))(
+            rows.Phi, rows.h, rows.sign, qp.c, *scales, v, s, t, lam, cfg.u_reg, cfg.M, rows.exact, cfg.tol,
+            cfg.tol_feas)
+        iterations += taken
+        it += n
+        if it >= cfg.max_iter or bool(converged.all()):
+            return IPMResult(v, s, t, lam, converged, iterations, rel_gap)
+
+
+@functools.lru_cache(maxsize=None)
+def _chunk(step, n: int):
+    """n steps in a row as one function (cached, so that its CUDA graph is captured once per signature); returns
+    the last step's convergence test and the number of steps each instance took."""
+
+    def steps(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, *params):
+        taken = torch.zeros(v.shape[0], dtype=torch.long, device=v.device)
+        for _ in range(n):
+            v, s, t, lam, converged, rel_gap = step(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, *params)
+            taken += (~converged).long()
+        return v, s, t, lam, converged, rel_gap, taken
+
+    return steps
 
 
 def _step(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, u_reg: float, M: float, exact: bool, tol: float,
