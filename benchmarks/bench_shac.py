@@ -2,6 +2,7 @@
 fit), split by phase, for several N.
 
     python benchmarks/bench_shac.py [--num-envs 16 64 256] [--device cpu] [--iterations 3] [KEY=VALUE ...]
+    python benchmarks/bench_shac.py --num-envs 64 --backends ipm warp      # the QP backends side by side
 
 The actor starts from runs/sysid/default/model.pt if present, else from a seeded untrained Koopman model. One
 warm-up iteration (kernel and QP-step compilation) precedes the timed ones. Prints a table and writes JSON
@@ -13,6 +14,8 @@ import argparse
 import json
 import pathlib
 import statistics
+
+import torch
 
 from warp_cstr.config import load_config
 
@@ -29,29 +32,32 @@ def main() -> None:
     p.add_argument("--iterations", type=int, default=3, help="timed iterations per N (after one warm-up)")
     p.add_argument("--model", default="runs/sysid/default/model.pt")
     p.add_argument("--json", default=None)
+    p.add_argument("--backends", nargs="+", default=[None],
+                   help="QP backends side by side (mpc.backend; default: the config's), e.g. ipm warp")
     p.add_argument("overrides", nargs="*", help="SHAC config overrides, e.g. horizon=16")
     a = p.parse_args()
     path = pathlib.Path(a.model)
     rows = []
-    print(f"{'N':>6} {'iteration [s]':>14} " + " ".join(f"{k + ' [s]':>16}" for k in PHASES)
+    print(f"{'N':>6} {'backend':>8} {'iteration [s]':>14} " + " ".join(f"{k + ' [s]':>16}" for k in PHASES)
           + f" {'env steps/s':>12} {'solver fallbacks':>17}")
-    for n in a.num_envs:
-        cfg = load_config(SHACConfig, None, [*a.overrides, f"num_envs={n}", f"env.device={a.device}"])
+    for n, backend in ((n, b) for n in a.num_envs for b in a.backends):
+        chosen = [f"mpc.backend={backend}"] if backend else []
+        cfg = load_config(SHACConfig, None, [*a.overrides, *chosen, f"num_envs={n}", f"env.device={a.device}"])
         model = KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)
         trainer = SHAC(cfg, model, log=lambda *_: None)
         trainer.iterate()  # warm-up
         stats = [trainer.iterate() for _ in range(a.iterations)]
-        row = {"num_envs": n, "device": a.device, "horizon": cfg.horizon,
+        row = {"num_envs": n, "device": a.device, "backend": cfg.mpc.backend, "horizon": cfg.horizon,
                "iteration_s": statistics.median(s["iteration_s"] for s in stats),
                **{k: statistics.median(s[f"time_{k}"] for s in stats) for k in PHASES},
                "sps": statistics.median(s["sps"] for s in stats),
                "solver_fallbacks": sum(s["solver_fallbacks"] for s in stats)}
         rows.append(row)
-        print(f"{n:>6} {row['iteration_s']:>14.3f} " + " ".join(f"{row[k]:>16.3f}" for k in PHASES)
+        print(f"{n:>6} {row['backend']:>8} {row['iteration_s']:>14.3f} " + " ".join(f"{row[k]:>16.3f}" for k in PHASES)
               + f" {row['sps']:>12.0f} {row['solver_fallbacks']:>17}", flush=True)
     out = pathlib.Path(a.json or f"runs/bench/bench_shac_{a.device}.json")
     out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"device": a.device, "rows": rows}, indent=2))
+    out.write_text(json.dumps({"device": a.device, "threads": torch.get_num_threads(), "rows": rows}, indent=2))
     print(f"wrote {out}")
 
 

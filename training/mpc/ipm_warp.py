@@ -32,8 +32,8 @@ NY = wp.constant(105)
 NW = wp.constant(N_V + 105)
 
 # slots of the row scratch array [B, N_ROW_SLOTS, 3, n_w]
-H, T, LAM, RP, W, RC, DT, DLAM, DT_A, DLAM_A, T_INV = (wp.constant(i) for i in range(11))
-N_ROW_SLOTS = 11
+H, T, LAM, RP, W, DT, DLAM, DT_A, DLAM_A, T_INV = (wp.constant(i) for i in range(10))
+N_ROW_SLOTS = 10
 # slots of the move scratch [B, N_V_SLOTS, 18] and of the output scratch [B, N_Y_SLOTS, 105]
 V, RV, DV, DV_A, RHS, GV = (wp.constant(i) for i in range(6))
 N_V_SLOTS = 6
@@ -124,44 +124,71 @@ def cholesky_solve(K: wp.array3d(dtype=wp.float64), b: int, vs: wp.array3d(dtype
 
 
 @wp.func
-def direction(rows: wp.array4d(dtype=wp.float64), vs: wp.array3d(dtype=wp.float64), ys: wp.array3d(dtype=wp.float64),
-              K: wp.array3d(dtype=wp.float64), phi: wp.array3d(dtype=wp.float64), width: wp.array2d(dtype=wp.int32), b: int, pb: int,
-              n_r: int, dv: int, ds: int, dt: int, dlam: int):
-    """The Newton direction for the complementarity residual rows[b, RC] (ipm._step's direction())."""
-    # G^T (W r_p - r_c / t), staged in the DT slot
-    for r in range(n_r):
-        for j in range(NW):
-            rows[b, dt, r, j] = rows[b, W, r, j] * rows[b, RP, r, j] - rows[b, RC, r, j] * rows[b, T_INV, r, j]
-    g_transpose(rows, b, dt, n_r, phi, width, pb, vs, RHS, ys, TMP)
-    # right-hand sides R_v = -r_v - gr_v, R_s = -r_s - gr_s; rhs = R_v + Phi^T (beta R_s / h_s)
-    for k in range(NY):
-        ys[b, TMP, k] = -ys[b, RS, k] - ys[b, TMP, k]  # R_s
-    for j in range(NV):
-        vs[b, RHS, j] = -vs[b, RV, j] - vs[b, RHS, j]
-    for k in range(NY):
-        d = ys[b, BETA, k] * ys[b, TMP, k] * ys[b, HS_INV, k]
-        for j in range(width[pb, k]):
-            vs[b, RHS, j] = vs[b, RHS, j] + phi[pb, k, j] * d
-    cholesky_solve(K, b, vs, RHS, dv)
-    phi_times(phi, width, pb, vs, b, dv, ys, PY)
-    for k in range(NY):
-        ys[b, ds, k] = (ys[b, TMP, k] + ys[b, BETA, k] * ys[b, PY, k]) * ys[b, HS_INV, k]
-    for r in range(n_r):
-        for j in range(NW):
-            d_t = -(activity(b, r, j, vs, dv, ys, PY, ds) + rows[b, RP, r, j])
-            rows[b, dt, r, j] = d_t
-            rows[b, dlam, r, j] = -(rows[b, RC, r, j] + rows[b, LAM, r, j] * d_t) * rows[b, T_INV, r, j]
+def complementarity(rows: wp.array4d(dtype=wp.float64), b: int, r: int, j: int, corrector: bool,
+                    sigma_mu: wp.float64) -> wp.float64:
+    """r_c of row (r, j): t lam (predictor), or t lam + dt_aff dlam_aff - sigma mu (Mehrotra's corrector)."""
+    rc = rows[b, T, r, j] * rows[b, LAM, r, j]
+    if corrector:
+        rc += rows[b, DT_A, r, j] * rows[b, DLAM_A, r, j] - sigma_mu
+    return rc
 
 
 @wp.func
-def max_step(rows: wp.array4d(dtype=wp.float64), b: int, n_r: int, x: int, dx: int) -> wp.float64:
-    """Largest alpha in (0, 1] with x + alpha dx >= 0."""
+def staged(rows: wp.array4d(dtype=wp.float64), b: int, r: int, j: int, corrector: bool,
+           sigma_mu: wp.float64) -> wp.float64:
+    """W r_p - r_c / t of row (r, j): the rows' part of the Newton right-hand side."""
+    return (rows[b, W, r, j] * rows[b, RP, r, j]
+            - complementarity(rows, b, r, j, corrector, sigma_mu) * rows[b, T_INV, r, j])
+
+
+@wp.func
+def direction(rows: wp.array4d(dtype=wp.float64), vs: wp.array3d(dtype=wp.float64), ys: wp.array3d(dtype=wp.float64),
+              K: wp.array3d(dtype=wp.float64), phi: wp.array3d(dtype=wp.float64), width: wp.array2d(dtype=wp.int32),
+              b: int, pb: int, n_r: int, corrector: bool, sigma_mu: wp.float64, dv: int, ds: int, dt: int,
+              dlam: int) -> wp.float64:
+    """The Newton direction of ipm._step's direction() into the slots dv, ds, dt, dlam, and the largest step in
+    (0, 1] that keeps t and lam positive, or -1 where the direction is not finite. One pass over the rows builds
+    the right-hand side (G^T of the staged rows and the slack elimination in one Phi^T product), one after the
+    back substitution gives dt, dlam and the step length."""
+    zero = wp.float64(0.0)
+    for j in range(NV):
+        vs[b, RHS, j] = -vs[b, RV, j] - (staged(rows, b, 0, j, corrector, sigma_mu)
+                                          - staged(rows, b, 1, j, corrector, sigma_mu))
+    for k in range(NY):
+        s_u = staged(rows, b, 0, NV + k, corrector, sigma_mu)
+        s_l = staged(rows, b, 1, NV + k, corrector, sigma_mu)
+        g_s = -(s_u + s_l)
+        if n_r == 3:
+            g_s -= staged(rows, b, 2, NV + k, corrector, sigma_mu)
+        r_s = -ys[b, RS, k] - g_s
+        ys[b, TMP, k] = r_s
+        coef = ys[b, BETA, k] * r_s * ys[b, HS_INV, k] - (s_u - s_l)
+        for j in range(width[pb, k]):
+            vs[b, RHS, j] = vs[b, RHS, j] + phi[pb, k, j] * coef
+    cholesky_solve(K, b, vs, RHS, dv)
+    finite = bool(True)
+    for j in range(NV):
+        finite = finite and wp.isfinite(vs[b, dv, j])
+    phi_times(phi, width, pb, vs, b, dv, ys, PY)
+    for k in range(NY):
+        d_s = (ys[b, TMP, k] + ys[b, BETA, k] * ys[b, PY, k]) * ys[b, HS_INV, k]
+        ys[b, ds, k] = d_s
+        finite = finite and wp.isfinite(d_s)
     alpha = wp.float64(1.0)
     for r in range(n_r):
         for j in range(NW):
-            d = rows[b, dx, r, j]
-            if d < wp.float64(0.0):
-                alpha = wp.min(alpha, -rows[b, x, r, j] / d)
+            d_t = -(activity(b, r, j, vs, dv, ys, PY, ds) + rows[b, RP, r, j])
+            d_l = -(complementarity(rows, b, r, j, corrector, sigma_mu) + rows[b, LAM, r, j] * d_t) * rows[
+                b, T_INV, r, j]
+            rows[b, dt, r, j] = d_t
+            rows[b, dlam, r, j] = d_l
+            finite = finite and wp.isfinite(d_t) and wp.isfinite(d_l)
+            if d_t < zero:
+                alpha = wp.min(alpha, -rows[b, T, r, j] / d_t)
+            if d_l < zero:
+                alpha = wp.min(alpha, -rows[b, LAM, r, j] / d_l)
+    if not finite:
+        return wp.float64(-1.0)
     return alpha
 
 
@@ -225,10 +252,15 @@ def ipm_kernel(phi: wp.array3d(dtype=wp.float64), width: wp.array2d(dtype=wp.int
         gap = zero
         for r in range(n_r):
             for j in range(NW):
-                rp = activity(b, r, j, vs, V, ys, PY, S) + rows[b, T, r, j] - rows[b, H, r, j]
+                t = rows[b, T, r, j]
+                lam = rows[b, LAM, r, j]
+                rp = activity(b, r, j, vs, V, ys, PY, S) + t - rows[b, H, r, j]
                 rows[b, RP, r, j] = rp
                 pres = wp.max(pres, wp.abs(rp))
-                gap += rows[b, T, r, j] * rows[b, LAM, r, j]
+                gap += t * lam
+                t_inv = one / t  # and the row weights W = lam / t of this point's Newton matrix
+                rows[b, T_INV, r, j] = t_inv
+                rows[b, W, r, j] = lam * t_inv
         g_transpose(rows, b, LAM, n_r, phi, width, pb, vs, GV, ys, RS)
         obj = zero
         gv_max = zero
@@ -260,11 +292,6 @@ def ipm_kernel(phi: wp.array3d(dtype=wp.float64), width: wp.array2d(dtype=wp.int
             break
 
         # the reduced Newton matrix: u_reg I + diag(W_u + W_l)_moves + Phi^T diag(omega) Phi
-        for r in range(n_r):
-            for j in range(NW):
-                t_inv = wp.float64(1.0) / rows[b, T, r, j]
-                rows[b, T_INV, r, j] = t_inv
-                rows[b, W, r, j] = rows[b, LAM, r, j] * t_inv
         for k in range(NY):
             wu = rows[b, W, 0, NV + k]
             wl = rows[b, W, 1, NV + k]
@@ -288,35 +315,21 @@ def ipm_kernel(phi: wp.array3d(dtype=wp.float64), width: wp.array2d(dtype=wp.int
         ok = info == 0
         alpha = zero
         if ok:
-            # predictor (affine scaling)
-            for r in range(n_r):
-                for j in range(NW):
-                    rows[b, RC, r, j] = rows[b, T, r, j] * rows[b, LAM, r, j]
-            direction(rows, vs, ys, K, phi, width, b, pb, n_r, DV_A, DS_A, DT_A, DLAM_A)
-            a_aff = wp.min(max_step(rows, b, n_r, T, DT_A), max_step(rows, b, n_r, LAM, DLAM_A))
-            mu_aff = zero
-            for r in range(n_r):
-                for j in range(NW):
-                    mu_aff += ((rows[b, T, r, j] + a_aff * rows[b, DT_A, r, j])
-                               * (rows[b, LAM, r, j] + a_aff * rows[b, DLAM_A, r, j]))
-            mu_aff = mu_aff / m
-            sigma = wp.clamp(mu_aff / mu, zero, one)
-            sigma = sigma * sigma * sigma
-            # Mehrotra's centring and second-order correction
-            for r in range(n_r):
-                for j in range(NW):
-                    rows[b, RC, r, j] = (rows[b, T, r, j] * rows[b, LAM, r, j]
-                                         + rows[b, DT_A, r, j] * rows[b, DLAM_A, r, j] - sigma * mu)
-            direction(rows, vs, ys, K, phi, width, b, pb, n_r, DV, DS, DT, DLAM)
-            alpha = wp.float64(0.99) * wp.min(max_step(rows, b, n_r, T, DT), max_step(rows, b, n_r, LAM, DLAM))
-            # a step that overflowed (a stalled instance's weights lam / t can) leaves the instance where it is
-            for j in range(NV):
-                ok = ok and wp.isfinite(vs[b, DV, j])
-            for k in range(NY):
-                ok = ok and wp.isfinite(ys[b, DS, k])
-            for r in range(n_r):
-                for j in range(NW):
-                    ok = ok and wp.isfinite(rows[b, DT, r, j]) and wp.isfinite(rows[b, DLAM, r, j])
+            # predictor (affine scaling), then Mehrotra's centring and second-order correction
+            a_aff = direction(rows, vs, ys, K, phi, width, b, pb, n_r, False, zero, DV_A, DS_A, DT_A, DLAM_A)
+            ok = a_aff >= zero
+            if ok:
+                mu_aff = zero
+                for r in range(n_r):
+                    for j in range(NW):
+                        mu_aff += ((rows[b, T, r, j] + a_aff * rows[b, DT_A, r, j])
+                                   * (rows[b, LAM, r, j] + a_aff * rows[b, DLAM_A, r, j]))
+                sigma = wp.clamp(mu_aff / m / mu, zero, one)
+                sigma = sigma * sigma * sigma
+                alpha = direction(rows, vs, ys, K, phi, width, b, pb, n_r, True, sigma * mu, DV, DS, DT, DLAM)
+                # a step that overflowed (a stalled instance's weights lam / t can) leaves the instance where it is
+                ok = alpha >= zero
+                alpha = wp.float64(0.99) * alpha
         if ok:
             for j in range(NV):
                 vs[b, V, j] = vs[b, V, j] + alpha * vs[b, DV, j]
@@ -348,7 +361,7 @@ def _scratch(B: int, n_r: int, device: str):
 
 def row_widths(Phi: torch.Tensor) -> torch.Tensor:
     """[B or 1, 105] int32: 1 + the last nonzero column of each row of Phi (an output depends only on the moves
-    before it, so about half of Phi is zero; the kernel skips those columns exactly)."""
+    before it, so about half of Phi is zero; the kernel skips those entries exactly)."""
     nonzero = (Phi != 0).flip(-1)
     return torch.where(nonzero.any(-1), N_V - nonzero.int().argmax(-1), 0).to(torch.int32)
 
