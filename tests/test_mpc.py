@@ -396,3 +396,18 @@ def test_warp_ipm_on_cuda_matches_the_cpu(model, problem):
     gpu = ipm_warp.solve(type(qp)(dev(qp.Phi), dev(qp.y0), dev(qp.c), dev(qp.lower), dev(qp.upper), qp.config))
     assert gpu.converged.all()
     assert (gpu.v.cpu() - cpu.v).abs().max() < 1e-8
+
+
+def test_model_terms_are_reused_only_while_the_model_is_unchanged():
+    from training.koopman import KoopmanModel
+    from training.mpc.problem import model_terms
+
+    m = KoopmanModel(seed=0)
+    with torch.no_grad():
+        first = model_terms(m.A, m.B, m.C)
+        assert model_terms(m.A, m.B, m.C)[1] is first[1]  # reused
+        m.A.mul_(0.9)  # an in-place update, as an optimiser's step
+        changed = model_terms(m.A, m.B, m.C)
+    assert changed[1] is not first[1] and not torch.equal(changed[1], first[1])
+    with_grad = model_terms(m.A, m.B, m.C)  # with autograd on: computed afresh, in the graph
+    assert with_grad[1].requires_grad and torch.equal(with_grad[1].detach(), changed[1])

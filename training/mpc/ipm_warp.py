@@ -355,8 +355,10 @@ def _scratch(B: int, n_r: int, device: str):
             return torch.empty(*shape, B, dtype=dtype, device=device).permute(len(shape), *range(len(shape)))
         return torch.empty(B, *shape, dtype=dtype, device=device)
 
-    return (empty(N_ROW_SLOTS, n_r, N_V + 105), empty(N_V_SLOTS, N_V), empty(N_Y_SLOTS, 105), empty(N_V, N_V),
-            empty(dtype=torch.int32), empty(dtype=torch.int32), empty())
+    arrays = (empty(N_ROW_SLOTS, n_r, N_V + 105), empty(N_V_SLOTS, N_V), empty(N_Y_SLOTS, 105), empty(N_V, N_V),
+              empty(dtype=torch.int32), empty(dtype=torch.int32), empty())
+    warp_init()
+    return arrays, [wp.from_torch(x, return_ctype=True) for x in arrays]  # the whole batch's, made once
 
 
 def row_widths(Phi: torch.Tensor) -> torch.Tensor:
@@ -387,7 +389,7 @@ def solve(qp: CondensedQP, threads: int | None = None) -> IPMResult:
     B, device = qp.batch, qp.y0.device
     wp_device = wp.device_from_torch(device)
     n_r = 3 if cfg.penalty == "exact" else 2
-    scratch = _scratch(B, n_r, str(device))
+    scratch, scratch_whole = _scratch(B, n_r, str(device))
     with torch.no_grad():
         phi, width, y0, c = (x.detach().contiguous() for x in (qp.Phi, row_widths(qp.Phi), qp.y0, qp.c))
         shared = phi.shape[0] == 1
@@ -400,7 +402,8 @@ def solve(qp: CondensedQP, threads: int | None = None) -> IPMResult:
             wp.launch(ipm_kernel, dim=hi - lo, device=wp_device,
                       inputs=[*(wp.from_torch(x, return_ctype=True) for x in (*per, y0[part], c[part])), lower,
                               upper, *params],
-                      outputs=[wp.from_torch(x[part], return_ctype=True) for x in scratch])
+                      outputs=scratch_whole if hi - lo == B else [wp.from_torch(x[part], return_ctype=True)
+                                                                  for x in scratch])
 
         n_chunks = min(threads or torch.get_num_threads(), B // MIN_CHUNK) if device.type == "cpu" else 1
         if n_chunks > 1:

@@ -115,6 +115,31 @@ def quarter_counts() -> list[int]:
     return counts
 
 
+def model_terms(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """What the QP takes from the model alone: CP = C A^k (k = 0..35) [36, 2, 8] and Phi [1, 105, 18]. Without
+    autograd (evaluation, deployment) the last model's terms are reused while A, B and C are unchanged (same
+    tensors, same versions): the same numbers, without a dozen small products per controller step."""
+    key = tuple((x, x._version) for x in (A, B, C_out))
+    cached = _MODEL_TERMS.get("last")
+    if not torch.is_grad_enabled() and cached is not None and all(
+            x is y and v == w for (x, v), (y, w) in zip(key, cached[0])):
+        return cached[1]
+    dtype, device = A.dtype, A.device
+    P = matrix_powers(A, N_POINTS)  # A^0 .. A^35
+    CP = C_out @ P  # [36, 2, 8]
+    # forced response: y_k = sum_{i<k} C A^(k-1-i) B v_hour(i), gathered from the Markov parameters C A^m B
+    markov = CP[:-1] @ B  # [35, 2, 2]
+    Phi_y = torch.einsum("kjm,mab->kajb", markov_map(dtype, device), markov).reshape(-1, N_V)  # [70, 18]
+    H = storage_matrix(dtype, device)
+    Phi = torch.cat([Phi_y, H], 0).unsqueeze(0)  # [1, 105, 18]
+    if not torch.is_grad_enabled():
+        _MODEL_TERMS["last"] = (key, (CP, Phi))
+    return CP, Phi
+
+
+_MODEL_TERMS: dict = {}
+
+
 def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Tensor, S0: torch.Tensor,
              prices: torch.Tensor, config: MPCConfig) -> CondensedQP:
     """Build the condensed QP (differentiable in A, B, C, z0, S0 and the prices).
@@ -122,15 +147,9 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     A [8, 8], B [8, 2], C_out [2, 8] (shared by the batch), z0 [B, 8], S0 [B], prices [B, 9] (EUR/MWh).
     """
     dtype, device = z0.dtype, z0.device
-    P = matrix_powers(A, N_POINTS)  # A^0 .. A^35
-    CP = C_out @ P  # [36, 2, 8]
+    CP, Phi = model_terms(A, B, C_out)
     # free response y_k = C A^k z0, k = 1..35, ordered (k, output)
     Y0 = (z0 @ CP[1:].reshape(-1, A.shape[0]).T)  # [B, 70]
-    # forced response: y_k = sum_{i<k} C A^(k-1-i) B v_hour(i), gathered from the Markov parameters C A^m B
-    markov = CP[:-1] @ B  # [35, 2, 2]
-    Phi_y = torch.einsum("kjm,mab->kajb", markov_map(dtype, device), markov).reshape(-1, N_V)  # [70, 18]
-    H = storage_matrix(dtype, device)
-    Phi = torch.cat([Phi_y, H], 0).unsqueeze(0)  # [1, 105, 18]
     y0 = torch.cat([Y0, S0[:, None].expand(-1, N_TRANSITIONS)], 1)
     counts = torch.tensor(quarter_counts(), dtype=dtype, device=device)
     # only the coolant move u~1 costs: sum_k (u_k[1] + 1) p_k = sum_j counts_j p_j v_j[1] + const
