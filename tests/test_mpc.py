@@ -361,6 +361,8 @@ def test_warp_ipm_threads_and_per_instance_models_give_the_same_answer(model, pr
     assert torch.equal(one.v, split.v) and torch.equal(one.iterations, split.iterations)
     own = ipm_warp.solve(type(qp)(qp.Phi.expand(qp.batch, -1, -1), qp.y0, qp.c, qp.lower, qp.upper, qp.config))
     assert torch.equal(one.v, own.v)
+    minor = ipm_warp.solve(qp, threads=2, instance_minor=True)  # the GPU's scratch layout, here on the CPU
+    assert torch.equal(one.v, minor.v) and torch.equal(one.lam, minor.lam)
 
 
 def test_warp_backend_gradients_match_the_torch_ipm(model):

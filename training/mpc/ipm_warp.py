@@ -346,12 +346,12 @@ def ipm_kernel(phi: wp.array3d(dtype=wp.float64), width: wp.array2d(dtype=wp.int
 
 
 @functools.lru_cache(maxsize=4)
-def _scratch(B: int, n_r: int, device: str):
+def _scratch(B: int, n_r: int, device: str, instance_minor: bool):
     """Scratch arrays per (batch, row kinds, device), reused across calls (the solve returns copies). Indexed
     [b, ...] everywhere; on a GPU they are stored instance-minor (b the fastest index), so that neighbouring threads
     touch neighbouring words (coalesced), on the CPU instance-major (one instance's rows contiguous)."""
     def empty(*shape, dtype=torch.float64):
-        if device.startswith("cuda"):
+        if instance_minor:
             return torch.empty(*shape, B, dtype=dtype, device=device).permute(len(shape), *range(len(shape)))
         return torch.empty(B, *shape, dtype=dtype, device=device)
 
@@ -376,10 +376,10 @@ def _pool(n: int) -> concurrent.futures.ThreadPoolExecutor:
     return concurrent.futures.ThreadPoolExecutor(n, thread_name_prefix="ipm_warp")
 
 
-def solve(qp: CondensedQP, threads: int | None = None) -> IPMResult:
+def solve(qp: CondensedQP, threads: int | None = None, instance_minor: bool | None = None) -> IPMResult:
     """ipm.solve's answer from one kernel launch. On the CPU, one launch per thread (default: torch's thread count),
     each on a slice of the batch: Warp runs a CPU launch on one core and releases the GIL meanwhile. Float64 only
-    (the tolerances are set for it)."""
+    (the tolerances are set for it). instance_minor: the scratch layout (default: on a GPU only)."""
     cfg = qp.config
     if qp.y0.dtype != torch.float64:
         raise TypeError(f"the Warp IPM needs float64 inputs, got {qp.y0.dtype}")
@@ -389,7 +389,9 @@ def solve(qp: CondensedQP, threads: int | None = None) -> IPMResult:
     B, device = qp.batch, qp.y0.device
     wp_device = wp.device_from_torch(device)
     n_r = 3 if cfg.penalty == "exact" else 2
-    scratch, scratch_whole = _scratch(B, n_r, str(device))
+    if instance_minor is None:
+        instance_minor = device.type == "cuda"
+    scratch, scratch_whole = _scratch(B, n_r, str(device), instance_minor)
     with torch.no_grad():
         phi, width, y0, c = (x.detach().contiguous() for x in (qp.Phi, row_widths(qp.Phi), qp.y0, qp.c))
         shared = phi.shape[0] == 1
