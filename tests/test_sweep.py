@@ -108,6 +108,24 @@ def test_a_changed_configuration_under_the_same_name_is_refused(tmp_path, init_m
         check_identity(run, identity(cfg, sweep, blob + b"x"), paths)
 
 
+def test_a_field_added_after_a_run_counts_as_unchanged_only_at_its_default(tmp_path, init_model):
+    sweep = load_sweep(write_sweep(tmp_path / "tiny.yaml", init_model))
+    run = expand(sweep)[0]
+    paths = Paths(tmp_path / "runs", tmp_path / "results")
+    cfg = resolve(run, sweep, paths.runs)
+    blob = pathlib.Path(init_model).read_bytes()
+    old = identity(cfg, sweep, blob)
+    del old["config"]["mpc"]["u_reg"], old["config"]["gamma"]  # as if these fields were added after the run
+    stored = paths.results / "tiny" / run.name / "sweep_run.json"
+    stored.parent.mkdir(parents=True)
+    stored.write_text(json.dumps({**old, "finished": "2026-12-15T00:00:00"}))
+    assert check_identity(run, identity(cfg, sweep, blob), paths) == "finished"  # both at their defaults
+    changed = resolve(type(run)(**{**run.__dict__, "overrides": run.overrides + ["mpc.u_reg=1e-5"]}), sweep,
+                      paths.runs)
+    with pytest.raises(ConfigError, match=r"mpc.u_reg: None -> 1e-05"):
+        check_identity(run, identity(changed, sweep, blob), paths)
+
+
 # --- sweeps under a local Ray -------------------------------------------------------------------------------------
 
 @pytest.fixture(scope="module")

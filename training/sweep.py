@@ -204,16 +204,25 @@ def identity(cfg, sweep: Sweep, init_model: Optional[bytes]) -> dict:
             "init_model_sha256": hashlib.sha256(init_model).hexdigest() if init_model is not None else None}
 
 
-def differences(a: dict, b: dict, prefix: str = "") -> list[str]:
+def differences(a: dict, b: dict, prefix: str = "", defaults: Optional[dict] = None) -> list[str]:
+    """The keys where a (stored) and b (wanted) differ, as 'key: old -> new'. A key that a lacks and b holds at
+    its value in `defaults` is no difference: a field added to a config after the run was made, at the default
+    under which the run was in fact made (so adding a field does not invalidate every finished run)."""
     keys = sorted(set(a) | set(b))
     out = []
     for k in keys:
         va, vb = a.get(k), b.get(k)
+        default = (defaults or {}).get(k, _NO_DEFAULT)
         if isinstance(va, dict) and isinstance(vb, dict):
-            out += differences(va, vb, f"{prefix}{k}.")
+            out += differences(va, vb, f"{prefix}{k}.", default if isinstance(default, dict) else None)
+        elif k not in a and k in b and not isinstance(vb, dict) and default == vb:
+            continue
         elif va != vb:
             out.append(f"{prefix}{k}: {va!r} -> {vb!r}")
     return out
+
+
+_NO_DEFAULT = object()
 
 
 class _Tee(io.TextIOBase):
@@ -376,7 +385,8 @@ def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
         if not where.is_file():
             continue
         have = json.loads(where.read_text())
-        diff = differences({k: have.get(k) for k in want}, want)
+        defaults = {"config": to_dict(config_class(run.algorithm)())}
+        diff = differences({k: have[k] for k in want if k in have}, want, defaults=defaults)
         if diff:
             raise ConfigError(f"run {run.name} of sweep {run.sweep} was made with another configuration "
                               f"({where}): {'; '.join(diff[:5])}{' ...' if len(diff) > 5 else ''}. Give the "
