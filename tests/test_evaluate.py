@@ -165,3 +165,22 @@ def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_p
         plot_main([str(tmp_path / "fig"), "--out", str(out)])
     with pytest.raises(SystemExit, match="no hours in"):
         plot_main([str(tmp_path / "a"), "--start", "30", "--out", str(out)])
+
+
+def test_mpc_settings_reach_the_controller_and_bad_ones_are_refused(prices, tiny_si_model, tmp_path):
+    path = str(tmp_path / "si.pt")
+    tiny_si_model.save(path)
+    own, _ = evaluate("si", prices, path)
+    warp, _ = evaluate("si", prices, path, mpc_overrides={"backend": "warp"})
+    backed_off, _ = evaluate("si", prices, path, mpc_overrides={"backoff_c": 0.2})
+    assert abs(warp["economic_cost"] - own["economic_cost"]) < 1e-9  # the same IPM as one Warp kernel
+    assert warp["mpc_overrides"] == {"backend": "warp"} and "mpc_overrides" not in own
+    assert backed_off["economic_cost"] != own["economic_cost"]
+    with pytest.raises(ValueError, match="unknown MPC setting.*backof_c"):
+        evaluate("si", prices, path, mpc_overrides={"backof_c": 0.2})
+    with pytest.raises(ValueError, match="backoff_c must be in"):
+        evaluate("si", prices, path, mpc_overrides={"backoff_c": 1.5})
+    with pytest.raises(ValueError, match="not to nmpc"):
+        evaluate("nmpc", prices, mpc_overrides={"backoff_c": 0.1})
+    with pytest.raises(SystemExit, match="KEY=VALUE"):
+        main(["--controller", "si", "--checkpoint", path, "--mpc", "backoff_c", "--out", str(tmp_path / "x")])

@@ -413,3 +413,21 @@ def test_model_terms_are_reused_only_while_the_model_is_unchanged():
     assert changed[1] is not first[1] and not torch.equal(changed[1], first[1])
     with_grad = model_terms(m.A, m.B, m.C)  # with autograd on: computed afresh, in the graph
     assert with_grad[1].requires_grad and torch.equal(with_grad[1].detach(), changed[1])
+
+
+def test_backoff_tightens_the_predicted_c_and_T_bounds_in_every_formulation(model):
+    x, S0, prices = instances(6, seed=5)
+    cfg = MPCConfig(backoff_c=0.2, backoff_T=0.1)
+    with torch.no_grad():
+        qp = build(model, x, S0, prices, cfg)
+        res = ipm_solve(qp)
+        v_cvx = solve_cvxpylayers(model.A, model.B, model.C, model.encode(x), S0, prices, cfg)[0]
+        v_plain = ipm_solve(build(model, x, S0, prices)).v
+    assert res.converged.all()
+    y = res.v @ qp.Phi[0].T + qp.y0
+    bound = torch.tensor([0.8, 0.9], dtype=y.dtype).repeat(35)
+    assert (y[:, :70].abs() <= bound + res.s[:, :70] + 1e-6).all()  # (the IPM's primal tolerance)
+    assert (v_cvx[:, :2] - res.v[:, :2]).abs().max() < 1e-4  # the uncondensed formulation backs off the same way
+    assert (v_plain - res.v).abs().max() > 1e-3  # and the margin changes the plan
+    with pytest.raises(ValueError, match="backoff_c must be in"):
+        MPCConfig(backoff_c=1.0)

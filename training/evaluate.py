@@ -1,11 +1,14 @@
 """Replay a controller on a price window with the Warp plant and report the paper's metrics (SPEC section 8).
 
     python training/evaluate.py --controller {steady,si,shac,ppo,nmpc} [--checkpoint PATH] [--prices PATH]
-                                [--window test] [--penalty quadratic|exact] [--label NAME] [--out DIR]
+                                [--window test] [--penalty quadratic|exact] [--mpc KEY=VALUE ...]
+                                [--label NAME] [--out DIR]
 
 Test episode: steady-state start, empty storage, the whole window as one episode, no exploration noise.
---penalty replaces the slack penalty of the controller's MPC (M s^2 or M (s + s^2)); --label names the row in
-training/report.py (default: the controller, with "_exact" where its MPC uses the exact penalty).
+--penalty replaces the slack penalty of the controller's MPC (M s^2 or M (s + s^2)); --mpc sets other fields of a
+Koopman controller's MPCConfig (e.g. backoff_c=0.05: the predicted c kept 5 % of its half-range inside the bounds;
+backend=warp: the one-kernel IPM, the fastest at batch 1); --label names the row in training/report.py (default:
+the controller, with "_exact" where its MPC uses the exact penalty).
 Writes to --out (default runs/eval/<label>_<window>/):
   metrics.json    economic_cost (total electricity cost over that of steady-state production), violation_pct
                   (share of control steps whose end state violates a bound of c, T or S), avg_violation_size
@@ -34,6 +37,7 @@ import time
 
 import numpy as np
 import torch
+import yaml
 
 from warp_cstr import CSTREnv, EnvConfig, constants as C
 from warp_cstr.prices import PriceDataError, PriceSeries
@@ -48,9 +52,14 @@ DEFAULT_CHECKPOINTS = {"si": "runs/sysid/default/model.pt"}
 COLUMNS = ("hour", "utc_timestamp", "price", "rho", "F", "c", "T", "S")
 
 
-def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, penalty: str | None = None):
+def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, penalty: str | None = None,
+                    mpc_overrides: dict | None = None):
     """(controller: obs [1, 12] -> scaled action [1, 2], the slack penalty its MPC uses or None). penalty
-    overrides the MPC's slack penalty (None: the controller's own; quadratic for the NMPC)."""
+    overrides the MPC's slack penalty (None: the controller's own; quadratic for the NMPC); mpc_overrides other
+    fields of a Koopman controller's MPCConfig (e.g. {"backoff_c": 0.05, "backend": "warp"})."""
+    if mpc_overrides and kind in ("steady", "nmpc"):
+        raise ValueError(f"MPC settings ({', '.join(mpc_overrides)}) apply to the Koopman controllers (si, shac, "
+                         f"ppo), not to {kind}")
     if kind == "steady":
         if penalty is not None:
             raise ValueError("a penalty applies to the MPC controllers (si, shac, ppo, nmpc), not to steady")
@@ -73,6 +82,12 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
     mpc = mpc or MPCConfig()
     if penalty is not None:
         mpc = dataclasses.replace(mpc, penalty=penalty)
+    if mpc_overrides:
+        unknown = sorted(set(mpc_overrides) - {f.name for f in dataclasses.fields(MPCConfig)})
+        if unknown:
+            raise ValueError(f"unknown MPC setting(s) {', '.join(unknown)}; known: "
+                             f"{', '.join(f.name for f in dataclasses.fields(MPCConfig))}")
+        mpc = dataclasses.replace(mpc, **mpc_overrides)  # MPCConfig checks the values
     return KoopmanController(KoopmanMPC(model.to(dtype=dtype), mpc)), mpc.penalty
 
 
@@ -91,12 +106,13 @@ class KoopmanController:
 
 
 def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None,
-             penalty: str | None = None, label: str | None = None, progress: bool = False):
+             penalty: str | None = None, label: str | None = None, progress: bool = False,
+             mpc_overrides: dict | None = None):
     """Run the controller over the whole window; returns (metrics, trajectory rows). label names the row
     in training/report.py (default: the controller, with "_exact" where its MPC uses the exact penalty);
-    `progress` shows the hours done on stderr."""
+    `progress` shows the hours done on stderr; mpc_overrides: see make_controller."""
     env = CSTREnv(1, prices, env_config or EnvConfig(), mode="test")
-    controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty)
+    controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)
     obs = env.observation()
     rows, seconds = [], []
     cost = ss_cost = 0.0
@@ -124,6 +140,8 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
                     "time_per_step_p95_s": float(np.percentile(seconds, 95))})
     if hasattr(controller, "statistics"):
         metrics.update(controller.statistics())
+    if mpc_overrides:
+        metrics["mpc_overrides"] = dict(mpc_overrides)
     return metrics, rows
 
 
@@ -169,6 +187,17 @@ def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
                       f"{metrics['economic_cost']:.3f}, violations {metrics['violation_pct']:.1f} %", 0, PLOT_HOURS)
 
 
+def parse_settings(items: list[str]) -> dict:
+    """["key=value", ...] -> {key: value}, the values read as YAML scalars (numbers, booleans, strings)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--mpc takes KEY=VALUE, got {item!r}")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
 def main(argv=None) -> None:
     from training.shac import resolve_prices
 
@@ -182,13 +211,15 @@ def main(argv=None) -> None:
                         "the controller's own (stored with a shac/ppo checkpoint; quadratic for si and nmpc)")
     p.add_argument("--label", default=None, help="row name in training/report.py (default: the controller, "
                                                  "with _exact where its MPC uses the exact penalty)")
+    p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="other MPC settings of a Koopman controller, e.g. backoff_c=0.05 backend=warp")
     p.add_argument("--out", type=pathlib.Path, default=None)
     a = p.parse_args(argv)
     try:
         prices = resolve_prices(a.prices, a.window)
         metrics, rows = evaluate(a.controller, prices, a.checkpoint, penalty=a.penalty, label=a.label,
-                                 progress=True)
-    except (FileNotFoundError, ValueError, PriceDataError) as e:
+                                 progress=True, mpc_overrides=parse_settings(a.mpc))
+    except (FileNotFoundError, ValueError, TypeError, PriceDataError) as e:
         sys.exit(f"evaluate: {e}")
     out = a.out or pathlib.Path("runs/eval") / f"{metrics['label']}_{a.window.replace('..', '_')}"
     write_outputs(out, metrics, rows)

@@ -47,6 +47,8 @@ class MPCConfig:
     compile: bool = True  # IPM: fuse each iteration with torch.compile (~2x faster on the CPU; ~30 s on first use)
     cuda_graphs: bool = False  # IPM on a GPU: replay each iteration as a CUDA graph (experimental, not yet measured)
     fallback: str = "qpth"  # what solves an instance the IPM did not converge on: "qpth", "cvxpylayers", "none"
+    backoff_c: float = 0.0  # the predicted scaled c is kept within +-(1 - backoff_c) (a margin for model error)
+    backoff_T: float = 0.0  # likewise the predicted scaled T
 
     def __post_init__(self):
         if self.penalty not in ("quadratic", "exact"):
@@ -57,6 +59,10 @@ class MPCConfig:
             raise ValueError(f"fallback must be 'cvxpylayers', 'qpth' or 'none', got {self.fallback!r}")
         if self.M <= 0 or self.u_reg <= 0:
             raise ValueError("M and u_reg must be positive")
+        for name in ("backoff_c", "backoff_T"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise ValueError(f"{name} must be in [0, 1) (a share of the scaled half-range), got "
+                                 f"{getattr(self, name)!r}")
 
 
 @dataclasses.dataclass
@@ -154,15 +160,17 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     counts = torch.tensor(quarter_counts(), dtype=dtype, device=device)
     # only the coolant move u~1 costs: sum_k (u_k[1] + 1) p_k = sum_j counts_j p_j v_j[1] + const
     c = torch.stack([torch.zeros_like(prices), prices * counts], -1).reshape(-1, N_V)
-    lower, upper = bounds(dtype, device)
+    lower, upper = bounds(dtype, device, config.backoff_c, config.backoff_T)
     return CondensedQP(Phi, y0, c, lower, upper, config)
 
 
-def bounds(dtype, device) -> tuple[torch.Tensor, torch.Tensor]:
+def bounds(dtype, device, backoff_c: float = 0.0, backoff_T: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The soft bounds of the 105 outputs: scaled (c, T) at k = 1..35 within +-(1 - backoff), then the storage."""
     n_y = N_TRANSITIONS * 2
-    lower = torch.cat([torch.full((n_y,), -1.0), torch.full((N_TRANSITIONS,), C.S_LB)]).to(dtype=dtype, device=device)
+    margin = torch.tensor([backoff_c, backoff_T]).repeat(N_TRANSITIONS)  # (k, output) order: c, T, c, T, ...
+    lower = torch.cat([margin - 1.0, torch.full((N_TRANSITIONS,), C.S_LB)]).to(dtype=dtype, device=device)
     lower[-1] = TERMINAL_STORAGE
-    upper = torch.cat([torch.full((n_y,), 1.0), torch.full((N_TRANSITIONS,), C.S_UB)]).to(dtype=dtype, device=device)
+    upper = torch.cat([1.0 - margin, torch.full((N_TRANSITIONS,), C.S_UB)]).to(dtype=dtype, device=device)
     return lower, upper
 
 
