@@ -45,7 +45,7 @@ from warp_cstr.prices import PriceDataError, PriceSeries
 from training.mpc.policy import KoopmanMPC
 from training.mpc.problem import MPCConfig
 from training.progress import Progress
-from training.rollout import load_controller
+from training.rollout import VIOLATION_THRESHOLDS, load_controller
 
 CONTROLLERS = ("steady", "si", "shac", "ppo", "nmpc")
 DEFAULT_CHECKPOINTS = {"si": "runs/sysid/default/model.pt"}
@@ -143,9 +143,6 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
     if mpc_overrides:
         metrics["mpc_overrides"] = dict(mpc_overrides)
     return metrics, rows
-
-
-VIOLATION_THRESHOLDS = {"1e-4": 1e-4, "1e-3": 1e-3, "1e-2": 1e-2}  # relative to the variable's feasible range
 
 
 def metrics_from_rows(rows: list[dict]) -> dict:

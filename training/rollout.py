@@ -35,6 +35,9 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
     return {**run_episode(env, model, mpc_config, hours, progress), "seed": seed}
 
 
+VIOLATION_THRESHOLDS = {"1e-4": 1e-4, "1e-3": 1e-3, "1e-2": 1e-2}  # relative to the variable's feasible range
+
+
 @torch.no_grad()
 def run_episode(env: CSTREnv, model: KoopmanModel, mpc_config: Optional[MPCConfig] = None,
                 hours: Optional[int] = None, progress: Optional[str] = None) -> dict:
@@ -48,6 +51,7 @@ def run_episode(env: CSTREnv, model: KoopmanModel, mpc_config: Optional[MPCConfi
     policy = KoopmanMPC(model, mpc_config)
     obs = env.observation()
     reward = cost = ss_cost = violations = size_sum = size_count = 0.0
+    above = dict.fromkeys(VIOLATION_THRESHOLDS, 0.0)  # steps violating by more than that share of the range
     bar = Progress(hours, progress or "", "h", enabled=progress is not None)
     for _ in range(hours):
         u, _ = policy(obs)
@@ -59,11 +63,15 @@ def run_episode(env: CSTREnv, model: KoopmanModel, mpc_config: Optional[MPCConfi
         violations += float(violated.any(1).sum())
         size_sum += float(info["violation"][violated].sum())
         size_count += float(violated.sum())
+        worst = info["violation"].amax(1)
+        for key, threshold in VIOLATION_THRESHOLDS.items():
+            above[key] += float((worst > threshold).sum())
         bar.update()
     bar.close()
     steps = hours * num_envs
     return {"avg_reward": reward / steps, "economic_cost": cost / ss_cost, "violation_pct": 100 * violations / steps,
             "avg_violation_size": size_sum / size_count if size_count else None,
+            **{f"violation_pct_gt_{k}": 100 * v / steps for k, v in above.items()},
             "num_envs": num_envs, "hours": hours, **{f"solver_{k}": v for k, v in policy.stats.items()}}
 
 
