@@ -250,6 +250,7 @@ def execute(run: Run, sweep: Sweep, runs_root: str, init_model: Optional[bytes] 
     model, which travels with the task, so that a cluster's machines need no copy of it."""
     import torch
 
+    _import_run_code(run.algorithm)
     runs_root = pathlib.Path(runs_root)
     cfg = resolve(run, sweep, runs_root)
     run_dir = runs_root / run.sweep / run.name
@@ -286,6 +287,20 @@ def execute(run: Run, sweep: Sweep, runs_root: str, init_model: Optional[bytes] 
             print(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} run {run.name} finished")
     report(phase="done")
     return collect_artifacts(run_dir)
+
+
+RUN_MODULES = ("training.evaluate", "training.rollout", "training.validation", "training.report")
+
+
+def _import_run_code(algorithm: str) -> None:
+    """Import every module a run uses at its start, so that the run uses one version of the code throughout. (A
+    lazy import hours later, after an edit of the working tree, mixed versions: a new evaluate.py imported a name
+    from the old rollout.py still in memory, and two finished PPO runs failed at their evaluation.) The Ray
+    task runs in a fresh process per run (max_calls=1), so every run starts from the files as they are then."""
+    import importlib
+
+    for name in (f"training.{algorithm}", *RUN_MODULES):
+        importlib.import_module(name)
 
 
 def _train(run: Run, cfg, run_dir: pathlib.Path) -> pathlib.Path:
@@ -456,7 +471,8 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
         kw = dict(address=address) if address else dict(num_cpus=os.cpu_count(), include_dashboard=False)
         ray.init(**kw, log_to_driver=False)
     try:
-        remote_opts = dict(num_cpus=sweep.threads, num_gpus=sweep.gpus, max_retries=1)
+        # one fresh worker process per run (max_calls=1): a run imports the code as it is when the run starts
+        remote_opts = dict(num_cpus=sweep.threads, num_gpus=sweep.gpus, max_retries=1, max_calls=1)
         task = ray.remote(**remote_opts)(execute)
 
         def make(path):  # what a training script does when its init_model is missing, as a Ray task
