@@ -431,3 +431,15 @@ def test_backoff_tightens_the_predicted_c_and_T_bounds_in_every_formulation(mode
     assert (v_plain - res.v).abs().max() > 1e-3  # and the margin changes the plan
     with pytest.raises(ValueError, match="backoff_c must be in"):
         MPCConfig(backoff_c=1.0)
+
+
+def test_auto_backend_takes_warp_for_small_cpu_batches_and_the_torch_ipm_for_large(model):
+    from training.mpc.problem import AUTO_WARP_MAX_BATCH
+
+    x, S0, prices = instances(AUTO_WARP_MAX_BATCH + 8, seed=7)
+    obs = torch.cat([x, S0[:, None], prices], 1)
+    with torch.no_grad():
+        first = {b: KoopmanMPC(model, MPCConfig(backend=b))(obs[:4])[0] for b in ("auto", "warp", "ipm")}
+        whole = {b: KoopmanMPC(model, MPCConfig(backend=b))(obs)[0] for b in ("auto", "warp", "ipm")}
+    assert torch.equal(first["auto"], first["warp"]) and torch.equal(whole["auto"], whole["ipm"])
+    assert not torch.equal(whole["warp"], whole["ipm"])  # (the two differ in round-off, so the check can tell)

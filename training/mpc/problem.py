@@ -35,12 +35,17 @@ def hour_of(k: int) -> int:
     return min(k // C.N_QUARTERS, N_MOVES - 1)
 
 
+BACKENDS = ("ipm", "warp", "auto", "qpth", "cvxpylayers")
+AUTO_WARP_MAX_BATCH = 128  # backend "auto": the Warp IPM up to this CPU batch (measured faster to ~100, slower at 512)
+
+
 @dataclasses.dataclass
 class MPCConfig:
     M: float = 1e4  # slack penalty
     penalty: str = "quadratic"  # "quadratic": M s^2 (the paper's); "exact": M (s + s^2), s >= 0
     u_reg: float = 1e-6  # (u_reg / 2) |v|^2 makes the objective strictly convex (docs/mpc.md: its measured effect)
-    backend: str = "ipm"  # "ipm" (default, fast), "warp" (the same IPM as one Warp kernel), "qpth", "cvxpylayers"
+    backend: str = "ipm"  # "ipm" (default), "warp" (the same IPM as one Warp kernel), "auto" (warp for small CPU
+    # batches, else ipm: the faster of the two, docs/mpc.md), "qpth", "cvxpylayers"
     tol: float = 1e-10  # IPM: relative duality gap at which an instance has converged ...
     tol_feas: float = 1e-9  # ... with relative primal and dual residuals below this (1e-10 is round-off level)
     max_iter: int = 40  # IPM iterations (every instance measured converged within 21; a stalled one stops here)
@@ -53,8 +58,8 @@ class MPCConfig:
     def __post_init__(self):
         if self.penalty not in ("quadratic", "exact"):
             raise ValueError(f"penalty must be 'quadratic' or 'exact', got {self.penalty!r}")
-        if self.backend not in ("ipm", "warp", "qpth", "cvxpylayers"):
-            raise ValueError(f"backend must be 'ipm', 'warp', 'qpth' or 'cvxpylayers', got {self.backend!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {self.backend!r}")
         if self.fallback not in ("cvxpylayers", "qpth", "none"):
             raise ValueError(f"fallback must be 'cvxpylayers', 'qpth' or 'none', got {self.fallback!r}")
         if self.M <= 0 or self.u_reg <= 0:
