@@ -443,3 +443,21 @@ def test_auto_backend_takes_warp_for_small_cpu_batches_and_the_torch_ipm_for_lar
         whole = {b: KoopmanMPC(model, MPCConfig(backend=b))(obs)[0] for b in ("auto", "warp", "ipm")}
     assert torch.equal(first["auto"], first["warp"]) and torch.equal(whole["auto"], whole["ipm"])
     assert not torch.equal(whole["warp"], whole["ipm"])  # (the two differ in round-off, so the check can tell)
+
+
+def test_storage_weight_prices_storage_slacks_alike_in_every_formulation(model):
+    x, S0, prices = instances(6, seed=9)
+    S0 = torch.full_like(S0, 0.05)  # nearly empty: the plans must dip below empty or produce more
+    for penalty in ("quadratic", "exact"):
+        cfg = MPCConfig(storage_weight=10.0, penalty=penalty)
+        with torch.no_grad():
+            qp = build(model, x, S0, prices, cfg)
+            res = ipm_solve(qp)
+            v_cvx = solve_cvxpylayers(model.A, model.B, model.C, model.encode(x), S0, prices, cfg)[0]
+            plain = ipm_solve(build(model, x, S0, prices, penalty=penalty))
+        assert res.converged.all()
+        assert (v_cvx[:, :2] - res.v[:, :2]).abs().max() < 1e-4
+        # the storage slacks (in hours: the scaled rows' slacks / 10) shrink against the plain weighting
+        assert (res.s[:, 70:] / 10).sum() < plain.s[:, 70:].sum()
+    with pytest.raises(ValueError, match="storage_weight must be positive"):
+        MPCConfig(storage_weight=0.0)

@@ -2,7 +2,7 @@
 
     python training/backoff.py docs/results/table1/shac_seed* [--values 0 0.01 0.02 0.05 0.1] [--weeks 26]
         [--controller validated|selected] [--penalty exact|quadratic] [--variable c|T|both]
-        [--json docs/results/backoff/validation.json]
+        [--mpc KEY=VALUE ...] [--json docs/results/backoff/validation.json]
 
 What is left of the SHAC controllers' violations on the test episode are isolated hours of c outside its bounds
 by more than 1e-3 of the range: the Koopman model's prediction error. A back-off keeps the predicted c a share
@@ -30,6 +30,7 @@ from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr.config import from_dict
 from warp_cstr.prices import PriceDataError
 
+from training.evaluate import parse_settings
 from training.mpc import MPCConfig
 from training.rollout import load_controller, run_episode
 from training.validation import held_out_starts
@@ -38,7 +39,7 @@ BOUND_FIELDS = {"c": ("backoff_c",), "T": ("backoff_T",), "both": ("backoff_c", 
 
 
 def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: str, penalty: str | None,
-           variable: str, log=print) -> list[dict]:
+           variable: str, log=print, settings: dict | None = None) -> list[dict]:
     """The run's controller on `weeks` training-price weeks with each back-off: one metrics dict per value."""
     from training.shac import resolve_prices
 
@@ -53,6 +54,11 @@ def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: s
     mpc = mpc if mpc is not None else from_dict(MPCConfig, run_cfg.get("mpc", {}))
     if penalty is not None:
         mpc = dataclasses.replace(mpc, penalty=penalty)
+    if settings:
+        unknown = sorted(set(settings) - {f.name for f in dataclasses.fields(MPCConfig)})
+        if unknown:
+            raise ValueError(f"unknown MPC setting(s) {', '.join(unknown)}")
+        mpc = dataclasses.replace(mpc, **settings)
     starts = held_out_starts(prices.n_hours, env_cfg.episode_length, weeks)
     out = []
     for value in values:
@@ -61,7 +67,7 @@ def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: s
         env.reset()
         with torch.no_grad():
             stats = run_episode(env, model, cfg)
-        stats.update({"run": run_dir.name, "backoff": value})
+        stats.update({"run": run_dir.name, "backoff": value, "settings": dict(settings or {})})
         log(f"  {run_dir.name} backoff {value:g}: cost {stats['economic_cost']:.4f}, violations "
             f"{stats['violation_pct']:.2f} % (> 1e-3: {stats['violation_pct_gt_1e-3']:.2f} %)")
         out.append(stats)
@@ -99,6 +105,8 @@ def main(argv=None) -> None:
     p.add_argument("--controller", choices=("validated", "selected"), default="validated")
     p.add_argument("--penalty", choices=("quadratic", "exact"), default="exact")
     p.add_argument("--variable", choices=sorted(BOUND_FIELDS), default="c", help="which predicted bounds back off")
+    p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="further MPC settings for every value, e.g. storage_weight=10")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--json", type=pathlib.Path, default=None)
     a = p.parse_args(argv)
@@ -108,7 +116,8 @@ def main(argv=None) -> None:
     rows = []
     try:
         for run_dir in a.runs:
-            rows += replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable)
+            rows += replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable,
+                           settings=parse_settings(a.mpc))
     except (FileNotFoundError, ValueError, PriceDataError) as e:
         sys.exit(f"backoff: {e}")
     chosen = choose(rows)
@@ -117,7 +126,8 @@ def main(argv=None) -> None:
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps({"variable": a.variable, "controller": a.controller, "penalty": a.penalty,
-                                      "weeks": a.weeks, "chosen": chosen, "rows": rows}, indent=2))
+                                      "weeks": a.weeks, "settings": parse_settings(a.mpc), "chosen": chosen,
+                                      "rows": rows}, indent=2))
         print(f"wrote {a.json}")
 
 

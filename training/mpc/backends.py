@@ -49,7 +49,8 @@ def subset(qp: CondensedQP, index) -> CondensedQP:
 
 
 @functools.lru_cache(maxsize=8)
-def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[float, float] = (0.0, 0.0)):
+def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[float, float] = (0.0, 0.0),
+                 storage_weight: float = 1.0):
     import cvxpy as cp
     from cvxpylayers.torch import CvxpyLayer
 
@@ -71,9 +72,10 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[f
     for k in range(N_TRANSITIONS):
         cons += [y[k] <= bound + s_x[k], y[k] >= -bound - s_x[k], S[k + 1] <= C.S_UB + s_S[k]]
         cons += [S[k + 1] >= (TERMINAL_STORAGE if k == N_TRANSITIONS - 1 else C.S_LB) - s_S[k]]
-    cost += M * (cp.sum_squares(s_x) + cp.sum_squares(s_S)) + 0.5 * u_reg * cp.sum_squares(v)
+    w = storage_weight
+    cost += M * (cp.sum_squares(s_x) + w ** 2 * cp.sum_squares(s_S)) + 0.5 * u_reg * cp.sum_squares(v)
     if penalty == "exact":
-        cost += M * (cp.sum(s_x) + cp.sum(s_S))
+        cost += M * (cp.sum(s_x) + w * cp.sum(s_S))
         cons += [s_x >= 0, s_S >= 0]
     prob = cp.Problem(cp.Minimize(cost), cons)
     assert prob.is_dpp()
@@ -86,7 +88,8 @@ CVXPYLAYERS_ARGS = {"solve_method": "Clarabel", "tol_gap_abs": 1e-12, "tol_gap_r
 
 
 def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None):
-    layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0], (config.backoff_c, config.backoff_T))
+    layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0], (config.backoff_c, config.backoff_T),
+                         config.storage_weight)
     Bsz = z0.shape[0]
     expand = lambda t: t.expand(Bsz, *t.shape)  # noqa: E731
     params = (expand(A), expand(B), expand(C_out), z0, S0[:, None], prices)

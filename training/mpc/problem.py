@@ -54,6 +54,7 @@ class MPCConfig:
     fallback: str = "qpth"  # what solves an instance the IPM did not converge on: "qpth", "cvxpylayers", "none"
     backoff_c: float = 0.0  # the predicted scaled c is kept within +-(1 - backoff_c) (a margin for model error)
     backoff_T: float = 0.0  # likewise the predicted scaled T
+    storage_weight: float = 1.0  # the storage slacks' penalty per hour relative to the (scaled) c and T slacks'
 
     def __post_init__(self):
         if self.penalty not in ("quadratic", "exact"):
@@ -62,8 +63,8 @@ class MPCConfig:
             raise ValueError(f"backend must be one of {', '.join(map(repr, BACKENDS))}, got {self.backend!r}")
         if self.fallback not in ("cvxpylayers", "qpth", "none"):
             raise ValueError(f"fallback must be 'cvxpylayers', 'qpth' or 'none', got {self.fallback!r}")
-        if self.M <= 0 or self.u_reg <= 0:
-            raise ValueError("M and u_reg must be positive")
+        if self.M <= 0 or self.u_reg <= 0 or self.storage_weight <= 0:
+            raise ValueError("M, u_reg and storage_weight must be positive")
         for name in ("backoff_c", "backoff_T"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be in [0, 1) (a share of the scaled half-range), got "
@@ -166,6 +167,12 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     # only the coolant move u~1 costs: sum_k (u_k[1] + 1) p_k = sum_j counts_j p_j v_j[1] + const
     c = torch.stack([torch.zeros_like(prices), prices * counts], -1).reshape(-1, N_V)
     lower, upper = bounds(dtype, device, config.backoff_c, config.backoff_T)
+    if config.storage_weight != 1.0:
+        # the storage rows in units of 1 / storage_weight: their slacks cost storage_weight^2 (and, with the exact
+        # penalty, storage_weight) times as much per hour of storage
+        w = torch.ones(Phi.shape[1], dtype=dtype, device=device)
+        w[2 * N_TRANSITIONS:] = config.storage_weight
+        Phi, y0, lower, upper = Phi * w[:, None], y0 * w, lower * w, upper * w
     return CondensedQP(Phi, y0, c, lower, upper, config)
 
 
