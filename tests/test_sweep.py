@@ -91,15 +91,23 @@ def test_bad_sweep_files_are_refused_with_the_reason(tmp_path, text, message):
             resolve(run, sweep, tmp_path)
 
 
-def test_a_changed_configuration_under_the_same_name_is_refused(tmp_path, init_model):
+def finished_run(tmp_path, init_model, edit=lambda recorded: None):
+    """The tiny sweep's first run recorded as finished (its identity passed through `edit` first)."""
     sweep = load_sweep(write_sweep(tmp_path / "tiny.yaml", init_model))
     run = expand(sweep)[0]
     paths = Paths(tmp_path / "runs", tmp_path / "results")
     cfg = resolve(run, sweep, paths.runs)
     blob = pathlib.Path(init_model).read_bytes()
+    recorded = identity(cfg, sweep, blob)
+    edit(recorded)
     stored = paths.results / "tiny" / run.name / "sweep_run.json"
     stored.parent.mkdir(parents=True)
-    stored.write_text(json.dumps({**identity(cfg, sweep, blob), "finished": "2026-12-15T00:00:00"}))
+    stored.write_text(json.dumps({**recorded, "finished": "2026-12-15T00:00:00"}))
+    return sweep, run, paths, cfg, blob
+
+
+def test_a_changed_configuration_under_the_same_name_is_refused(tmp_path, init_model):
+    sweep, run, paths, cfg, blob = finished_run(tmp_path, init_model)
     assert check_identity(run, identity(cfg, sweep, blob), paths) == "finished"
     changed = resolve(type(run)(**{**run.__dict__, "overrides": run.overrides + ["gamma=0.9"]}), sweep, paths.runs)
     with pytest.raises(ConfigError, match=r"another configuration .*gamma: 0.99 -> 0.9"):
@@ -109,16 +117,10 @@ def test_a_changed_configuration_under_the_same_name_is_refused(tmp_path, init_m
 
 
 def test_a_field_added_after_a_run_counts_as_unchanged_only_at_its_default(tmp_path, init_model):
-    sweep = load_sweep(write_sweep(tmp_path / "tiny.yaml", init_model))
-    run = expand(sweep)[0]
-    paths = Paths(tmp_path / "runs", tmp_path / "results")
-    cfg = resolve(run, sweep, paths.runs)
-    blob = pathlib.Path(init_model).read_bytes()
-    old = identity(cfg, sweep, blob)
-    del old["config"]["mpc"]["u_reg"], old["config"]["gamma"]  # as if these fields were added after the run
-    stored = paths.results / "tiny" / run.name / "sweep_run.json"
-    stored.parent.mkdir(parents=True)
-    stored.write_text(json.dumps({**old, "finished": "2026-12-15T00:00:00"}))
+    def added_later(recorded):  # as if these fields were added after the run
+        del recorded["config"]["mpc"]["u_reg"], recorded["config"]["gamma"]
+
+    sweep, run, paths, cfg, blob = finished_run(tmp_path, init_model, added_later)
     assert check_identity(run, identity(cfg, sweep, blob), paths) == "finished"  # both at their defaults
     changed = resolve(type(run)(**{**run.__dict__, "overrides": run.overrides + ["mpc.u_reg=1e-5"]}), sweep,
                       paths.runs)
