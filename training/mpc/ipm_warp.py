@@ -7,9 +7,11 @@ arithmetic is the torch step's, term by term (same start, same centring, same st
 two agree to round-off; the backward pass is the torch one (:class:`training.mpc.ipm.IPMFunction`), fed with this
 solution.
 
-Per-instance working memory lives in global scratch arrays, laid out instance-major ([B, ...]), which suits the CPU
-(one instance's rows are contiguous). Row arrays are [B, kind, R, n_w] with R = 2 row kinds (upper, lower) or 3
-(with the exact penalty's -s <= 0) and n_w = 18 moves + 105 outputs; see ipm.py for the formulation.
+Per-instance working memory lives in global scratch arrays indexed [b, slot, ...]: the row arrays [b, slot, R, n_w]
+with R = 2 row kinds (upper, lower) or 3 (with the exact penalty's -s <= 0) and n_w = 18 moves + 105 outputs, the
+move and output arrays [b, slot, 18] and [b, slot, 105]; see ipm.py for the formulation. On the CPU they are stored
+instance-major (one instance's rows contiguous), on a GPU instance-minor (neighbouring threads read neighbouring
+words); the kernel sees the same indices either way.
 """
 from __future__ import annotations
 
@@ -23,13 +25,14 @@ import warp as wp
 from warp_cstr.plant import init as warp_init
 
 from .ipm import IPMResult
-from .problem import N_V, CondensedQP
+from .problem import N_TRANSITIONS, N_V, CondensedQP
 
 wp.set_module_options({"enable_backward": False})  # differentiated implicitly (ipm.IPMFunction), not by a tape
 
+N_Y = 3 * N_TRANSITIONS  # outputs: (c, T) and S at k = 1..35
 NV = wp.constant(N_V)
-NY = wp.constant(105)
-NW = wp.constant(N_V + 105)
+NY = wp.constant(N_Y)
+NW = wp.constant(N_V + N_Y)
 
 # slots of the row scratch array [B, N_ROW_SLOTS, 3, n_w]
 H, T, LAM, RP, W, DT, DLAM, DT_A, DLAM_A, T_INV = (wp.constant(i) for i in range(10))
@@ -355,7 +358,7 @@ def _scratch(B: int, n_r: int, device: str, instance_minor: bool):
             return torch.empty(*shape, B, dtype=dtype, device=device).permute(len(shape), *range(len(shape)))
         return torch.empty(B, *shape, dtype=dtype, device=device)
 
-    arrays = (empty(N_ROW_SLOTS, n_r, N_V + 105), empty(N_V_SLOTS, N_V), empty(N_Y_SLOTS, 105), empty(N_V, N_V),
+    arrays = (empty(N_ROW_SLOTS, n_r, N_V + N_Y), empty(N_V_SLOTS, N_V), empty(N_Y_SLOTS, N_Y), empty(N_V, N_V),
               empty(dtype=torch.int32), empty(dtype=torch.int32), empty())
     warp_init()
     return arrays, [wp.from_torch(x, return_ctype=True) for x in arrays]  # the whole batch's, made once
@@ -383,8 +386,8 @@ def solve(qp: CondensedQP, threads: int | None = None, instance_minor: bool | No
     cfg = qp.config
     if qp.y0.dtype != torch.float64:
         raise TypeError(f"the Warp IPM needs float64 inputs, got {qp.y0.dtype}")
-    if qp.Phi.shape[1:] != (105, N_V):
-        raise ValueError(f"the Warp IPM is built for Phi [B, 105, {N_V}], got {list(qp.Phi.shape)}")
+    if qp.Phi.shape[1:] != (N_Y, N_V):
+        raise ValueError(f"the Warp IPM is built for Phi [B, {N_Y}, {N_V}], got {list(qp.Phi.shape)}")
     warp_init()
     B, device = qp.batch, qp.y0.device
     wp_device = wp.device_from_torch(device)
