@@ -108,7 +108,8 @@ def test_report_groups_runs_by_controller(tmp_path):
              **({"label": "shac_w1"} if name == "e" else {})}))  # a labelled run gets its own row
     report_main(["--runs", str(tmp_path)])
     text = (tmp_path / "table1.md").read_text()
-    assert "| Koopman-SHAC | 2 | 0.910 +- 0.010 | 2.00 +- 1.00 | - |" in text
+    assert "| Koopman-SHAC | 2 | 0.910 +- 0.010 | 2.00 +- 1.00 | - | - | - |" in text  # no threshold shares
+    assert "| 0.90 / 0.00 / - |" in text  # the paper's SHAC row, formatted as in a sweep's table
     assert "steady state | 1 | 1.000" in text and "Koopman-SI" not in text  # another window
     assert "| shac_w1 | 1 | 0.800 |" in text
 

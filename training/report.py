@@ -66,17 +66,24 @@ def _ms(stat, fmt: str, scale: float = 1.0) -> str:
 
 
 def table(groups: dict[str, list[dict]]) -> str:
-    lines = ["| controller | runs | economic cost | constr. viols. [%] | avg. size | time per step [ms] "
-             "| paper: cost / viols. / size |", "|---|---|---|---|---|---|---|"]
+    """Table 1 from plain evaluations (evaluate.py's metrics.json), one row per label, with the sweep table's
+    columns (files written before the threshold shares show '-' there)."""
+    lines = ["| controller | runs | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
+             "| time per step [ms] | paper: cost / viols. / size |", "|---|---|---|---|---|---|---|---|---|"]
     for kind in [k for k in ORDER if k in groups] + sorted(set(groups) - set(ORDER)):
         runs = groups[kind]
-        paper = PAPER.get(kind)
-        paper_s = (f"{paper[0]} / {paper[1]} / {paper[2] if paper[2] is not None else '-'}" if paper else "")
-        col = lambda key, fmt, scale=1.0: _ms(_mean_std([r[key] for r in runs]), fmt, scale)  # noqa: E731
-        lines.append(
-            f"| {NAMES.get(kind, kind)} | {len(runs)} | {col('economic_cost', '.3f')} | {col('violation_pct', '.2f')} "
-            f"| {col('avg_violation_size', '.1e')} | {col('time_per_step_median_s', '.2f', 1e3)} | {paper_s} |")
+        stat = lambda key: _mean_std([r.get(key) for r in runs])  # noqa: E731
+        lines.append(f"| {NAMES.get(kind, kind)} | {len(runs)} | " + " | ".join(_evaluation_cells(stat))
+                     + f" | {_paper_cell(kind)} |")
     return "\n".join(lines) + "\n"
+
+
+def _paper_cell(kind: str | None) -> str:
+    """The paper's Table 1 numbers of a controller (cost / violations [%] / average size), or nothing."""
+    paper = PAPER.get(kind)
+    if not paper:
+        return ""
+    return f"{paper[0]:.2f} / {paper[1]:.2f} / {format(paper[2], '.1e') if paper[2] is not None else '-'}"
 
 
 # --- a sweep's summary -------------------------------------------------------------------------------------------
@@ -171,9 +178,7 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
         for v, e in c["evaluations"].items() or {"-": None}.items():
             cells = [str(e["n"])] + _evaluation_cells(e.get) if e else [str(len(c["seeds"]))] + ["-"] * 6
             # the paper's numbers beside its own setting: the test episode, its selection rule and penalty
-            paper = PAPER.get(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" else None
-            paper_s = f"{paper[0]:.2f} / {paper[1]:.2f} / {format(paper[2], '.1e') if paper[2] is not None else '-'}" \
-                if paper else ""
+            paper_s = _paper_cell(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" else ""
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
     validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
