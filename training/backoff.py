@@ -30,7 +30,7 @@ from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr.config import from_dict
 from warp_cstr.prices import PriceDataError
 
-from training.evaluate import parse_settings
+from training.evaluate import parse_settings, with_settings
 from training.mpc import MPCConfig
 from training.rollout import load_controller, run_episode
 from training.validation import held_out_starts
@@ -54,11 +54,7 @@ def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: s
     mpc = mpc if mpc is not None else from_dict(MPCConfig, run_cfg.get("mpc", {}))
     if penalty is not None:
         mpc = dataclasses.replace(mpc, penalty=penalty)
-    if settings:
-        unknown = sorted(set(settings) - {f.name for f in dataclasses.fields(MPCConfig)})
-        if unknown:
-            raise ValueError(f"unknown MPC setting(s) {', '.join(unknown)}")
-        mpc = dataclasses.replace(mpc, **settings)
+    mpc = with_settings(mpc, settings)
     starts = held_out_starts(prices.n_hours, env_cfg.episode_length, weeks)
     out = []
     for value in values:
@@ -115,9 +111,9 @@ def main(argv=None) -> None:
         sys.exit(f"backoff: --values must lie in [0, 1), got {a.values}")
     rows = []
     try:
+        settings = parse_settings(a.mpc)
         for run_dir in a.runs:
-            rows += replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable,
-                           settings=parse_settings(a.mpc))
+            rows += replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable, settings=settings)
     except (FileNotFoundError, ValueError, PriceDataError) as e:
         sys.exit(f"backoff: {e}")
     chosen = choose(rows)
@@ -126,7 +122,7 @@ def main(argv=None) -> None:
     if a.json:
         a.json.parent.mkdir(parents=True, exist_ok=True)
         a.json.write_text(json.dumps({"variable": a.variable, "controller": a.controller, "penalty": a.penalty,
-                                      "weeks": a.weeks, "settings": parse_settings(a.mpc), "chosen": chosen,
+                                      "weeks": a.weeks, "settings": settings, "chosen": chosen,
                                       "rows": rows}, indent=2))
         print(f"wrote {a.json}")
 

@@ -82,13 +82,20 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
     mpc = mpc or MPCConfig()
     if penalty is not None:
         mpc = dataclasses.replace(mpc, penalty=penalty)
-    if mpc_overrides:
-        unknown = sorted(set(mpc_overrides) - {f.name for f in dataclasses.fields(MPCConfig)})
-        if unknown:
-            raise ValueError(f"unknown MPC setting(s) {', '.join(unknown)}; known: "
-                             f"{', '.join(f.name for f in dataclasses.fields(MPCConfig))}")
-        mpc = dataclasses.replace(mpc, **mpc_overrides)  # MPCConfig checks the values
+    mpc = with_settings(mpc, mpc_overrides)
     return KoopmanController(KoopmanMPC(model.to(dtype=dtype), mpc)), mpc.penalty
+
+
+def with_settings(mpc: MPCConfig, settings: dict | None) -> MPCConfig:
+    """`mpc` with the fields in `settings` replaced; an unknown field is refused by name, and MPCConfig checks the
+    values."""
+    if not settings:
+        return mpc
+    known = [f.name for f in dataclasses.fields(MPCConfig)]
+    unknown = sorted(set(settings) - set(known))
+    if unknown:
+        raise ValueError(f"unknown MPC setting(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    return dataclasses.replace(mpc, **settings)
 
 
 class KoopmanController:

@@ -396,11 +396,11 @@ def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
     """'finished' if the run's results are there, None if not; raises if a run of that name was made with
     another configuration (in the results folder or the run directory)."""
     status = None
+    defaults = {"config": to_dict(config_class(run.algorithm)())}  # of fields a run's record may lack
     for where in (paths.results / run.sweep / run.name / RUN_INFO, paths.runs / run.sweep / run.name / RUN_INFO):
         if not where.is_file():
             continue
         have = json.loads(where.read_text())
-        defaults = {"config": to_dict(config_class(run.algorithm)())}
         diff = differences({k: have[k] for k in want if k in have}, want, defaults=defaults)
         if diff:
             raise ConfigError(f"run {run.name} of sweep {run.sweep} was made with another configuration "

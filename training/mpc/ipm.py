@@ -26,7 +26,7 @@ import warnings
 import torch
 import torch.nn.functional as F
 
-from .problem import N_V, CondensedQP
+from .problem import AUTO_WARP_MAX_BATCH, N_V, CondensedQP
 
 
 @dataclasses.dataclass
@@ -327,9 +327,11 @@ def _capture(fn, args):
 _GRAPHS: dict = {}
 
 
-def _solver(config):
-    """The forward solver: this module's torch IPM, or the same iteration as one Warp kernel (backend "warp")."""
-    if config.backend == "warp":
+def _solver(qp: CondensedQP):
+    """The forward solver: this module's torch IPM, or the same iteration as one Warp kernel (backend "warp", and
+    "auto" for CPU batches up to AUTO_WARP_MAX_BATCH, where it is the faster one: docs/mpc.md)."""
+    backend = qp.config.backend
+    if backend == "warp" or (backend == "auto" and qp.y0.device.type == "cpu" and qp.batch <= AUTO_WARP_MAX_BATCH):
         from . import ipm_warp
         return ipm_warp.solve
     return solve
@@ -348,7 +350,7 @@ class IPMFunction(torch.autograd.Function):
     @staticmethod
     def forward(ctx, Phi, y0, c, lower, upper, config):
         qp = CondensedQP(Phi, y0, c, lower, upper, config)
-        res = _solver(config)(qp)
+        res = _solver(qp)(qp)
         # Outputs go through save_for_backward only: an output kept as a ctx attribute makes a reference cycle
         # (output -> grad_fn -> ctx -> output) that is never freed (it leaked ~10 MB/s in SHAC).
         ctx.qp = CondensedQP(Phi.detach(), y0.detach(), c.detach(), lower, upper, config)

@@ -360,7 +360,6 @@ def _scratch(B: int, n_r: int, device: str, instance_minor: bool):
 
     arrays = (empty(N_ROW_SLOTS, n_r, N_V + N_Y), empty(N_V_SLOTS, N_V), empty(N_Y_SLOTS, N_Y), empty(N_V, N_V),
               empty(dtype=torch.int32), empty(dtype=torch.int32), empty())
-    warp_init()
     return arrays, [wp.from_torch(x, return_ctype=True) for x in arrays]  # the whole batch's, made once
 
 

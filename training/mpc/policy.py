@@ -2,7 +2,6 @@
 in the Koopman model's parameters (encoder, A, B, C)."""
 from __future__ import annotations
 
-import dataclasses
 import logging
 
 import torch
@@ -12,7 +11,7 @@ from warp_cstr import constants as C
 
 from ..koopman import KoopmanModel
 from . import backends
-from .problem import AUTO_WARP_MAX_BATCH, N_U, MPCConfig, condense
+from .problem import N_U, MPCConfig, condense
 
 log = logging.getLogger(__name__)
 
@@ -43,14 +42,11 @@ class KoopmanMPC(nn.Module):
     def solve(self, z0: torch.Tensor, S0: torch.Tensor, prices: torch.Tensor) -> tuple[torch.Tensor, dict]:
         """The first move from the initial latent state z0 [B, nz], storage S0 [B] and hourly prices [B, 9]."""
         m, cfg = self.model, self.config
-        if cfg.backend == "auto":
-            small_cpu_batch = z0.device.type == "cpu" and z0.shape[0] <= AUTO_WARP_MAX_BATCH
-            cfg = dataclasses.replace(cfg, backend="warp" if small_cpu_batch else "ipm")
         if cfg.backend == "cvxpylayers":
             v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg)
         else:
             qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg)
-            solve = backends.solve_qpth if cfg.backend == "qpth" else backends.solve_ipm  # "ipm" or "warp"
+            solve = backends.solve_qpth if cfg.backend == "qpth" else backends.solve_ipm  # "ipm", "warp", "auto"
             v, converged, iterations = solve(qp)
             v = self._fallback(v, converged, qp, z0, S0, prices)
         n_bad = int((~converged).sum())
