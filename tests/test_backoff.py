@@ -4,7 +4,7 @@ import json
 import pytest
 import yaml
 
-from training.backoff import choose, main, replay
+from training.backoff import choose, main, replay, replay_windows
 
 
 def test_the_rule_takes_the_smallest_clean_back_off_else_the_fewest_violations():
@@ -33,3 +33,19 @@ def test_a_back_off_moves_the_predicted_c_away_from_its_bounds(tiny_si_model, tm
         main([str(run), "--controller", "selected"])
     with pytest.raises(SystemExit, match=r"\[0, 1\)"):
         main([str(run), "--values", "1.2"])
+
+
+def test_training_windows_replay_as_test_style_episodes_and_the_test_window_is_refused(tiny_si_model, tmp_path):
+    run = tmp_path / "shac_seed0"
+    run.mkdir()
+    tiny_si_model.save(run / "validated.pt")
+    (run / "config.yaml").write_text(yaml.safe_dump({"prices": None}))
+    window = "2017-03-27T00..2017-03-28T23"  # two days of (synthetic) training-window prices
+    rows = replay_windows(run, [0.0, 0.2], [window], controller="validated", penalty="exact", variable="S",
+                          log=lambda *_: None)
+    assert [(r["backoff"], r["window"], r["hours"]) for r in rows] == [(0.0, window, 48), (0.2, window, 48)]
+    assert rows[0]["mpc_overrides"] == {"backoff_S": 0.0} and rows[1]["mpc_overrides"] == {"backoff_S": 0.2}
+    with pytest.raises(ValueError, match="not inside the training window"):
+        replay_windows(run, [0.0], ["2018-03-26T00..2018-03-27T23"], "validated", "exact", "S", log=lambda *_: None)
+    with pytest.raises(SystemExit, match="training prices only"):
+        main([str(run), "--windows", "2018-04-01T00..2018-04-02T23"])

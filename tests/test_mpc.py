@@ -433,6 +433,30 @@ def test_backoff_tightens_the_predicted_c_and_T_bounds_in_every_formulation(mode
         MPCConfig(backoff_c=1.0)
 
 
+def test_storage_backoff_narrows_the_planned_storage_in_every_formulation(model):
+    from training.mpc.problem import N_TRANSITIONS, TERMINAL_STORAGE, bounds
+
+    lower, upper = bounds(torch.float64, "cpu", backoff_S=0.1)  # 0.3 h of the 6 h store on each side
+    assert torch.allclose(lower[-N_TRANSITIONS:-1], torch.tensor(0.3, dtype=torch.float64))
+    assert lower[-1] == TERMINAL_STORAGE and torch.allclose(upper[-N_TRANSITIONS:], torch.tensor(5.7, dtype=torch.float64))
+    assert torch.equal(bounds(torch.float64, "cpu", backoff_S=0.5)[0][-1], torch.tensor(1.5, dtype=torch.float64))
+    x, S0, prices = instances(6, seed=11)
+    S0 = torch.full_like(S0, 0.05)  # nearly empty: the margin binds at once
+    cfg = MPCConfig(backoff_S=0.1, penalty="exact")
+    with torch.no_grad():
+        qp = build(model, x, S0, prices, cfg)
+        res = ipm_solve(qp)
+        v_cvx = solve_cvxpylayers(model.A, model.B, model.C, model.encode(x), S0, prices, cfg)[0]
+        v_plain = ipm_solve(build(model, x, S0, prices, MPCConfig(penalty="exact"))).v
+    assert res.converged.all()
+    S_plan = (res.v @ qp.Phi[0].T + qp.y0)[:, 2 * N_TRANSITIONS:]
+    assert (S_plan[:, :-1] >= 0.3 - res.s[:, 2 * N_TRANSITIONS:-1] - 1e-6).all()
+    assert (v_cvx[:, :2] - res.v[:, :2]).abs().max() < 1e-4  # the uncondensed formulation narrows it the same way
+    assert (v_plain - res.v).abs().max() > 1e-3  # and the margin changes the plan
+    with pytest.raises(ValueError, match="backoff_S must be in"):
+        MPCConfig(backoff_S=1.0)
+
+
 def test_auto_backend_takes_warp_for_small_cpu_batches_and_the_torch_ipm_for_large(model):
     from training.mpc.problem import AUTO_WARP_MAX_BATCH
 

@@ -49,7 +49,7 @@ def subset(qp: CondensedQP, index) -> CondensedQP:
 
 
 @functools.lru_cache(maxsize=8)
-def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[float, float] = (0.0, 0.0),
+def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[float, float, float] = (0.0, 0.0, 0.0),
                  storage_weight: float = 1.0):
     import cvxpy as cp
     from cvxpylayers.torch import CvxpyLayer
@@ -68,10 +68,12 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[f
         cons += [z[k + 1] == A @ z[k] + Bm @ v[j], S[k + 1] == S[k] + STORAGE_RATE * v[j, 0]]
         cost += p[j] * (v[j, 1] + 1)
     y = [Cm @ z[k] for k in range(1, N_POINTS)]
-    bound = 1.0 - np.asarray(backoff)  # (c, T)
+    bound = 1.0 - np.asarray(backoff[:2])  # (c, T)
+    margin_S = backoff[2] * (C.S_UB - C.S_LB) / 2
     for k in range(N_TRANSITIONS):
-        cons += [y[k] <= bound + s_x[k], y[k] >= -bound - s_x[k], S[k + 1] <= C.S_UB + s_S[k]]
-        cons += [S[k + 1] >= (TERMINAL_STORAGE if k == N_TRANSITIONS - 1 else C.S_LB) - s_S[k]]
+        cons += [y[k] <= bound + s_x[k], y[k] >= -bound - s_x[k], S[k + 1] <= C.S_UB - margin_S + s_S[k]]
+        S_low = max(TERMINAL_STORAGE, C.S_LB + margin_S) if k == N_TRANSITIONS - 1 else C.S_LB + margin_S
+        cons += [S[k + 1] >= S_low - s_S[k]]
     w = storage_weight
     cost += M * (cp.sum_squares(s_x) + w ** 2 * cp.sum_squares(s_S)) + 0.5 * u_reg * cp.sum_squares(v)
     if penalty == "exact":
@@ -88,7 +90,8 @@ CVXPYLAYERS_ARGS = {"solve_method": "Clarabel", "tol_gap_abs": 1e-12, "tol_gap_r
 
 
 def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None):
-    layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0], (config.backoff_c, config.backoff_T),
+    layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0],
+                         (config.backoff_c, config.backoff_T, config.backoff_S),
                          config.storage_weight)
     Bsz = z0.shape[0]
     expand = lambda t: t.expand(Bsz, *t.shape)  # noqa: E731

@@ -54,6 +54,7 @@ class MPCConfig:
     fallback: str = "qpth"  # what solves an instance the IPM did not converge on: "qpth", "cvxpylayers", "none"
     backoff_c: float = 0.0  # the predicted scaled c is kept within +-(1 - backoff_c) (a margin for model error)
     backoff_T: float = 0.0  # likewise the predicted scaled T
+    backoff_S: float = 0.0  # the planned storage kept this share of its half-range (3 h) inside [S_LB, S_UB]
     storage_weight: float = 1.0  # the storage slacks' penalty per hour relative to the (scaled) c and T slacks'
 
     def __post_init__(self):
@@ -65,7 +66,7 @@ class MPCConfig:
             raise ValueError(f"fallback must be 'cvxpylayers', 'qpth' or 'none', got {self.fallback!r}")
         if self.M <= 0 or self.u_reg <= 0 or self.storage_weight <= 0:
             raise ValueError("M, u_reg and storage_weight must be positive")
-        for name in ("backoff_c", "backoff_T"):
+        for name in ("backoff_c", "backoff_T", "backoff_S"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be in [0, 1) (a share of the scaled half-range), got "
                                  f"{getattr(self, name)!r}")
@@ -166,7 +167,7 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     counts = torch.tensor(quarter_counts(), dtype=dtype, device=device)
     # only the coolant move u~1 costs: sum_k (u_k[1] + 1) p_k = sum_j counts_j p_j v_j[1] + const
     c = torch.stack([torch.zeros_like(prices), prices * counts], -1).reshape(-1, N_V)
-    lower, upper = bounds(dtype, device, config.backoff_c, config.backoff_T)
+    lower, upper = bounds(dtype, device, config.backoff_c, config.backoff_T, config.backoff_S)
     if config.storage_weight != 1.0:
         # the storage rows in units of 1 / storage_weight: their slacks cost storage_weight^2 (and, with the exact
         # penalty, storage_weight) times as much per hour of storage
@@ -176,13 +177,15 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     return CondensedQP(Phi, y0, c, lower, upper, config)
 
 
-def bounds(dtype, device, backoff_c: float = 0.0, backoff_T: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
-    """The soft bounds of the 105 outputs: scaled (c, T) at k = 1..35 within +-(1 - backoff), then the storage."""
-    n_y = N_TRANSITIONS * 2
+def bounds(dtype, device, backoff_c: float = 0.0, backoff_T: float = 0.0,
+           backoff_S: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The soft bounds of the 105 outputs: scaled (c, T) at k = 1..35 within +-(1 - backoff), then the storage
+    within [S_LB, S_UB] narrowed by backoff_S of its half-range (the terminal storage bound stays, unless tighter)."""
     margin = torch.tensor([backoff_c, backoff_T]).repeat(N_TRANSITIONS)  # (k, output) order: c, T, c, T, ...
-    lower = torch.cat([margin - 1.0, torch.full((N_TRANSITIONS,), C.S_LB)]).to(dtype=dtype, device=device)
-    lower[-1] = TERMINAL_STORAGE
-    upper = torch.cat([1.0 - margin, torch.full((N_TRANSITIONS,), C.S_UB)]).to(dtype=dtype, device=device)
+    margin_S = backoff_S * (C.S_UB - C.S_LB) / 2
+    lower = torch.cat([margin - 1.0, torch.full((N_TRANSITIONS,), C.S_LB + margin_S)]).to(dtype=dtype, device=device)
+    lower[-1] = max(TERMINAL_STORAGE, C.S_LB + margin_S)
+    upper = torch.cat([1.0 - margin, torch.full((N_TRANSITIONS,), C.S_UB - margin_S)]).to(dtype=dtype, device=device)
     return lower, upper
 
 
