@@ -42,17 +42,22 @@ from training.validation import held_out_starts
 BOUND_FIELDS = {"c": ("backoff_c",), "T": ("backoff_T",), "both": ("backoff_c", "backoff_T"), "S": ("backoff_S",)}
 
 
-def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: str, penalty: str | None,
-           variable: str, log=print, settings: dict | None = None) -> list[dict]:
-    """The run's controller on `weeks` training-price weeks with each back-off: one metrics dict per value."""
-    from training.shac import resolve_prices
-
+def run_files(run_dir: pathlib.Path, controller: str) -> tuple[pathlib.Path, dict, EnvConfig]:
+    """The run's controller checkpoint, its resolved config and its environment's config (on the CPU)."""
     path = run_dir / f"{controller}.pt"
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found (a SHAC or PPO run directory holds selected.pt and validated.pt)")
     config_file = run_dir / "config.yaml"
     run_cfg = yaml.safe_load(config_file.read_text()) if config_file.is_file() else {}
-    env_cfg = dataclasses.replace(from_dict(EnvConfig, run_cfg.get("env", {})), device="cpu")
+    return path, run_cfg, dataclasses.replace(from_dict(EnvConfig, run_cfg.get("env", {})), device="cpu")
+
+
+def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: str, penalty: str | None,
+           variable: str, log=print, settings: dict | None = None) -> list[dict]:
+    """The run's controller on `weeks` training-price weeks with each back-off: one metrics dict per value."""
+    from training.shac import resolve_prices
+
+    path, run_cfg, env_cfg = run_files(run_dir, controller)
     prices = resolve_prices(run_cfg.get("prices", "auto"), "train")
     model, mpc = load_controller(path)
     mpc = mpc if mpc is not None else from_dict(MPCConfig, run_cfg.get("mpc", {}))
@@ -82,12 +87,7 @@ def replay_windows(run_dir: pathlib.Path, values: list[float], windows: list[str
     from training.shac import resolve_prices
     from warp_cstr.prices import resolve_window
 
-    path = run_dir / f"{controller}.pt"
-    if not path.is_file():
-        raise FileNotFoundError(f"{path} not found (a SHAC or PPO run directory holds selected.pt and validated.pt)")
-    config_file = run_dir / "config.yaml"
-    run_cfg = yaml.safe_load(config_file.read_text()) if config_file.is_file() else {}
-    env_cfg = dataclasses.replace(from_dict(EnvConfig, run_cfg.get("env", {})), device="cpu")
+    path, run_cfg, env_cfg = run_files(run_dir, controller)
     train_start, train_end = resolve_window("train")
     algorithm = load_controller(path)[0].extra.get("algorithm")
     kind = algorithm if algorithm in ("shac", "ppo") else "si"  # evaluate's controller of that checkpoint
