@@ -11,14 +11,11 @@ from __future__ import annotations
 
 import functools
 
-import numpy as np
 import torch
 
 from .ipm import IPMFunction
-from .problem import N_MOVES, N_POINTS, N_TRANSITIONS, N_U, N_V, STORAGE_RATE, TERMINAL_STORAGE, CondensedQP, \
-    MPCConfig, dense, hour_of
-
-from warp_cstr import constants as C
+from .problem import N_MOVES, N_POINTS, N_TRANSITIONS, N_U, N_V, STORAGE_RATE, CondensedQP, MPCConfig, bounds, \
+    dense, hour_of
 
 
 def solve_ipm(qp: CondensedQP):
@@ -68,12 +65,12 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[f
         cons += [z[k + 1] == A @ z[k] + Bm @ v[j], S[k + 1] == S[k] + STORAGE_RATE * v[j, 0]]
         cost += p[j] * (v[j, 1] + 1)
     y = [Cm @ z[k] for k in range(1, N_POINTS)]
-    bound = 1.0 - np.asarray(backoff[:2])  # (c, T)
-    margin_S = backoff[2] * (C.S_UB - C.S_LB) / 2
+    lower, upper = (b.numpy() for b in bounds(torch.float64, "cpu", *backoff))  # the condensed QP's bounds
+    n_y = 2 * N_TRANSITIONS
     for k in range(N_TRANSITIONS):
-        cons += [y[k] <= bound + s_x[k], y[k] >= -bound - s_x[k], S[k + 1] <= C.S_UB - margin_S + s_S[k]]
-        S_low = max(TERMINAL_STORAGE, C.S_LB + margin_S) if k == N_TRANSITIONS - 1 else C.S_LB + margin_S
-        cons += [S[k + 1] >= S_low - s_S[k]]
+        y_lo, y_hi = lower[2 * k:2 * k + 2], upper[2 * k:2 * k + 2]  # (c, T)
+        cons += [y[k] <= y_hi + s_x[k], y[k] >= y_lo - s_x[k]]
+        cons += [S[k + 1] <= upper[n_y + k] + s_S[k], S[k + 1] >= lower[n_y + k] - s_S[k]]
     w = storage_weight
     cost += M * (cp.sum_squares(s_x) + w ** 2 * cp.sum_squares(s_S)) + 0.5 * u_reg * cp.sum_squares(v)
     if penalty == "exact":
