@@ -12,7 +12,7 @@ import pytest
 
 from warp_cstr import ConfigError
 
-from training import report
+from training import plot_tradeoff, report
 from training.sweep import Paths, check_identity, expand, identity, load_sweep, resolve
 
 from conftest import quiet
@@ -164,6 +164,19 @@ def test_a_tiny_sweep_runs_everything_and_summarises_it(tiny_sweep):
     assert per_run.count("\n") == 2 + 5 and "| shac_actor_lr-2e-5_seed1 | " in per_run
     # the report reads the run directories too (same layout), and says the same
     assert report.sweep_summary(base / "runs" / "tiny")["configs"].keys() == configs.keys()
+
+
+def test_the_tradeoff_figure_has_a_point_per_run_with_the_evaluation(tiny_sweep, tmp_path):
+    base, _ = tiny_sweep
+    out = tmp_path / "tradeoff.png"
+    plot_tradeoff.main([str(base / "results" / "tiny"), "--evaluation", f"{WINDOW}_exact", "--out", str(out)])
+    points = json.loads(out.with_suffix(".json").read_text())["points"]
+    assert {k: len(v) for k, v in points.items()} == {"ppo": 1, "shac_actor_lr-1e-5": 2, "shac_actor_lr-2e-5": 2}
+    summary = json.loads((base / "results" / "tiny" / "summary.json").read_text())
+    cost, _, run = points["ppo"][0]
+    assert cost == summary["runs"][run]["evaluations"][f"{WINDOW}_exact"]["economic_cost"] and out.is_file()
+    with pytest.raises(SystemExit, match="no run has the evaluation 'test'"):
+        plot_tradeoff.main([str(base / "results" / "tiny"), "--evaluation", "test", "--out", str(out)])
 
 
 def test_a_sweep_started_again_runs_nothing_twice(tiny_sweep):
