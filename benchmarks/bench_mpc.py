@@ -7,9 +7,9 @@
 Instances: a Koopman model (runs/sysid/default/model.pt if present, else a seeded untrained one), states within
 1.3 times the bounds, storage uniform in [0, 6], prices uniform in [20, 60]. The loss of the backward pass is the
 sum of the first moves; gradients flow to the observation and the model. Times are medians over repetitions
-(the policy's whole call: encoder, condensing, solve, fallback check). Prints a table with ratios against qpth
-and cvxpylayers, the share of converged instances and the IPM's iterations, and writes JSON
-(default runs/bench/bench_mpc_<device>.json).
+(the policy's whole call: encoder, condensing, solve, fallback check). Prints a table with ratios against the
+torch IPM, qpth and cvxpylayers (those of them that ran), the share of converged instances and the IPM's
+iterations, and writes JSON (default runs/bench/bench_mpc_<device>.json).
 """
 from __future__ import annotations
 
@@ -25,6 +25,8 @@ import torch
 from training.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
+
+REFERENCES = ("ipm", "qpth", "cvxpylayers")  # the ratio columns: forward+backward speed-up over each, if run
 
 
 def instances(n, device, seed=0):
@@ -72,7 +74,7 @@ def main() -> None:
     model = (KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)).to(device)
     rows = []
     print(f"{'batch':>6} {'backend':<12} {'fwd [ms]':>10} {'fwd+bwd [ms]':>13} {'converged':>10} {'iters':>9} "
-          f"{'vs qpth':>8} {'vs cvxpylayers':>15}")
+          f"{'vs ipm':>8} {'vs qpth':>8} {'vs cvxpylayers':>15}")
     for n in a.batches:
         obs = instances(n, device)
         results = {}
@@ -101,13 +103,13 @@ def main() -> None:
                                 "iterations_mean": float(it.float().mean()) if (it >= 0).all() else None,
                                 "iterations_max": int(it.max()) if (it >= 0).all() else None}
         for r in results.values():
-            for ref in ("qpth", "cvxpylayers"):
+            for ref in REFERENCES:
                 if ref in results:
                     r[f"speedup_vs_{ref}"] = results[ref]["fwd_bwd_s"] / r["fwd_bwd_s"]
             its = f"{r['iterations_mean']:.1f}/{r['iterations_max']}" if r["iterations_mean"] is not None else "-"
+            ratios = [f"{r[f'speedup_vs_{ref}']:.2f}x" if f"speedup_vs_{ref}" in r else "-" for ref in REFERENCES]
             print(f"{n:>6} {r['backend']:<12} {r['fwd_s'] * 1e3:>10.1f} {r['fwd_bwd_s'] * 1e3:>13.1f} "
-                  f"{r['converged']:>10.3f} {its:>9} {r.get('speedup_vs_qpth', float('nan')):>7.1f}x "
-                  f"{r.get('speedup_vs_cvxpylayers', float('nan')):>14.1f}x", flush=True)
+                  f"{r['converged']:>10.3f} {its:>9} {ratios[0]:>8} {ratios[1]:>8} {ratios[2]:>15}", flush=True)
             rows.append(r)
     out = pathlib.Path(a.json or f"runs/bench/bench_mpc_{device.type}.json")
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -40,7 +40,7 @@ mpc:                     # training.mpc.MPCConfig (docs/mpc.md)
   M: 10000.0
   penalty: quadratic
   u_reg: 1.0e-06
-  backend: ipm
+  backend: auto
   tol: 1.0e-10
   tol_feas: 1.0e-09
   max_iter: 40

@@ -458,15 +458,22 @@ def test_storage_backoff_narrows_the_planned_storage_in_every_formulation(model)
 
 
 def test_auto_backend_takes_warp_for_small_cpu_batches_and_the_torch_ipm_for_large(model):
-    from training.mpc.problem import AUTO_WARP_MAX_BATCH
+    from training.mpc.problem import AUTO_WARP_BATCH_PER_THREAD, auto_takes_warp
 
-    x, S0, prices = instances(AUTO_WARP_MAX_BATCH + 8, seed=7)
+    threads = torch.get_num_threads()
+    x, S0, prices = instances(AUTO_WARP_BATCH_PER_THREAD * threads + 8, seed=7)
     obs = torch.cat([x, S0[:, None], prices], 1)
     with torch.no_grad():
         first = {b: KoopmanMPC(model, MPCConfig(backend=b))(obs[:4])[0] for b in ("auto", "warp", "ipm")}
         whole = {b: KoopmanMPC(model, MPCConfig(backend=b))(obs)[0] for b in ("auto", "warp", "ipm")}
     assert torch.equal(first["auto"], first["warp"]) and torch.equal(whole["auto"], whole["ipm"])
     assert not torch.equal(whole["warp"], whole["ipm"])  # (the two differ in round-off, so the check can tell)
+    # the limit grows with the threads (the Warp IPM launches once per thread); never on a GPU
+    cpu = torch.device("cpu")
+    assert auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads, cpu)
+    assert not auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads + 1, cpu)
+    assert not auto_takes_warp(1, torch.device("cuda"))
+    assert MPCConfig().backend == "auto"
 
 
 def test_storage_weight_prices_storage_slacks_alike_in_every_formulation(model):

@@ -18,21 +18,24 @@ evaluate:
   window: test
   exact: true
   rollout: true
+# mpc.backend=ipm: the backend these runs were made with (the default until the Table 1 and ablation sweeps had
+# finished; the default "auto" solves the same QP, but a rerun must be the same computation as the committed runs)
 groups:
   - name: shac_new_reward_old_data
     algorithm: shac
     seeds: 3
-    overrides: [init_model=docs/results/sysid_schemes/si_controls-uniform_restart-False_seed0/model.pt]
+    overrides: [init_model=docs/results/sysid_schemes/si_controls-uniform_restart-False_seed0/model.pt,
+                mpc.backend=ipm]
   - name: shac_old_reward_new_data
     algorithm: shac
     seeds: 3
-    overrides: [env.penalty=squared, env.alpha=1.0e-4, env.constraint_weight=1000.0]
+    overrides: [env.penalty=squared, env.alpha=1.0e-4, env.constraint_weight=1000.0, mpc.backend=ipm]
   - name: shac_old_reward_old_data
     algorithm: shac
     seeds: [0]
     overrides: [init_model=docs/results/sysid_schemes/si_controls-uniform_restart-False_seed0/model.pt,
-                env.penalty=squared, env.alpha=1.0e-4, env.constraint_weight=1000.0]
+                env.penalty=squared, env.alpha=1.0e-4, env.constraint_weight=1000.0, mpc.backend=ipm]
   - name: shac_h8
     algorithm: shac
     seeds: 3
-    overrides: [horizon=8, iterations=4000]
+    overrides: [horizon=8, iterations=4000, mpc.backend=ipm]

@@ -15,6 +15,8 @@ evaluate:
   window: test
   exact: true
   rollout: true
+# mpc.backend=ipm: the backend these runs were made with (the default until the Table 1 and ablation sweeps had
+# finished; the default "auto" solves the same QP, but a rerun must be the same computation as the committed runs)
 groups:
   - name: si  # the Koopman-SI controller itself: the default SI run (ten seeds, the best by validation loss)
     algorithm: sysid
@@ -23,6 +25,8 @@ groups:
   - name: shac
     algorithm: shac
     seeds: 10
+    overrides: [mpc.backend=ipm]
   - name: ppo
     algorithm: ppo
     seeds: 10
+    overrides: [mpc.backend=ipm]

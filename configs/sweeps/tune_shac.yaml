@@ -14,6 +14,8 @@ threads: 1
 evaluate:
   test: false
   rollout: true
+# mpc.backend=ipm: the backend these runs were made with (the default until the Table 1 and ablation sweeps had
+# finished; the default "auto" solves the same QP, but a rerun must be the same computation as the committed runs)
 groups:
   - name: shac
     algorithm: shac
@@ -21,3 +23,4 @@ groups:
     grid:
       env.alpha: [1.25e-5, 2.5e-5]
       actor_lr: [1.0e-5, 3.0e-5]
+    overrides: [mpc.backend=ipm]

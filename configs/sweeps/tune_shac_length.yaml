@@ -17,12 +17,14 @@ threads: 1
 evaluate:
   test: false
   rollout: true
+# mpc.backend=ipm: the backend these runs were made with (the default until the Table 1 and ablation sweeps had
+# finished; the default "auto" solves the same QP, but a rerun must be the same computation as the committed runs)
 groups:
   - name: shac
     algorithm: shac
     seeds: [0]
-    overrides: [iterations=2000]
+    overrides: [iterations=2000, mpc.backend=ipm]
   - name: shac_h16
     algorithm: shac
     seeds: [0]
-    overrides: [horizon=16, iterations=2000]
+    overrides: [horizon=16, iterations=2000, mpc.backend=ipm]

@@ -26,7 +26,7 @@ import warnings
 import torch
 import torch.nn.functional as F
 
-from .problem import AUTO_WARP_MAX_BATCH, N_V, CondensedQP
+from .problem import N_V, CondensedQP, auto_takes_warp
 
 
 @dataclasses.dataclass
@@ -329,9 +329,9 @@ _GRAPHS: dict = {}
 
 def _solver(qp: CondensedQP):
     """The forward solver: this module's torch IPM, or the same iteration as one Warp kernel (backend "warp", and
-    "auto" for CPU batches up to AUTO_WARP_MAX_BATCH, where it is the faster one: docs/mpc.md)."""
+    "auto" for the small CPU batches where it is the faster one: problem.auto_takes_warp)."""
     backend = qp.config.backend
-    if backend == "warp" or (backend == "auto" and qp.y0.device.type == "cpu" and qp.batch <= AUTO_WARP_MAX_BATCH):
+    if backend == "warp" or (backend == "auto" and auto_takes_warp(qp.batch, qp.y0.device)):
         from . import ipm_warp
         return ipm_warp.solve
     return solve

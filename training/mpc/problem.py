@@ -36,7 +36,15 @@ def hour_of(k: int) -> int:
 
 
 BACKENDS = ("ipm", "warp", "auto", "qpth", "cvxpylayers")
-AUTO_WARP_MAX_BATCH = 128  # backend "auto": the Warp IPM up to this CPU batch (measured faster to ~100, slower at 512)
+# Backend "auto": the Warp IPM for CPU batches up to this many instances per torch thread (it launches once per
+# thread), else the torch IPM. Measured (docs/mpc.md): one thread, warp ahead to 48, level at 64, behind at 128; two
+# threads, ahead at 128.
+AUTO_WARP_BATCH_PER_THREAD = 64
+
+
+def auto_takes_warp(batch: int, device: torch.device) -> bool:
+    """Whether backend "auto" solves a batch with the Warp IPM (else the torch IPM)."""
+    return device.type == "cpu" and batch <= AUTO_WARP_BATCH_PER_THREAD * torch.get_num_threads()
 
 
 @dataclasses.dataclass
@@ -44,8 +52,8 @@ class MPCConfig:
     M: float = 1e4  # slack penalty
     penalty: str = "quadratic"  # "quadratic": M s^2 (the paper's); "exact": M (s + s^2), s >= 0
     u_reg: float = 1e-6  # (u_reg / 2) |v|^2 makes the objective strictly convex (docs/mpc.md: its measured effect)
-    backend: str = "ipm"  # "ipm" (default), "warp" (the same IPM as one Warp kernel), "auto" (warp for small CPU
-    # batches, else ipm: the faster of the two, docs/mpc.md), "qpth", "cvxpylayers"
+    backend: str = "auto"  # "auto" (default: "warp" for small CPU batches, else "ipm", the faster of the two:
+    # docs/mpc.md), "ipm" (the torch IPM), "warp" (the same IPM as one Warp kernel), "qpth", "cvxpylayers"
     tol: float = 1e-10  # IPM: relative duality gap at which an instance has converged ...
     tol_feas: float = 1e-9  # ... with relative primal and dual residuals below this (1e-10 is round-off level)
     max_iter: int = 40  # IPM iterations (every instance measured converged within 21; a stalled one stops here)
