@@ -3,7 +3,7 @@
 #   new_reward_old_data: the revised reward (relu_sq, alpha 2.5e-5, w 1) from the first version's SI model
 #                        (uniform controls, no restarts; committed by the sysid_schemes sweep);
 #   old_reward_new_data: the first SPEC's reward (1e3 sum v^2, alpha 1e-4) from the new default SI model;
-#   old_reward_old_data: both of the first SPEC (one seed so far), with today's other defaults (actor_lr 3e-5,
+#   old_reward_old_data: both of the first SPEC, with today's other defaults (actor_lr 3e-5,
 #                        validation): separates the two SPEC changes from the tuning since the first version;
 #   h8:                  windows of 8 hours, 4,000 iterations (the default's environment steps): the gradient
 #                        analysis finds SHAC's gradients agree far more with short windows (0.77 at h 8 against
@@ -32,7 +32,7 @@ groups:
     overrides: [env.penalty=squared, env.alpha=1.0e-4, env.constraint_weight=1000.0, mpc.backend=ipm]
   - name: shac_old_reward_old_data
     algorithm: shac
-    seeds: [0]
+    seeds: 3
     overrides: [init_model=docs/results/sysid_schemes/si_controls-uniform_restart-False_seed0/model.pt,
                 env.penalty=squared, env.alpha=1.0e-4, env.constraint_weight=1000.0, mpc.backend=ipm]
   - name: shac_h8
