@@ -1,6 +1,8 @@
 """Profile one forward+backward of the QP layer (torch.profiler table, sorted by device or CPU time).
 
-    python benchmarks/profile_mpc.py [--device cuda] [--batch 4096] [--rows 25]
+    python benchmarks/profile_mpc.py [--device cuda] [--batch 4096] [--rows 25] [--backend ipm]
+
+The torch IPM by default: the profiler sees its individual operations (the Warp IPM is one opaque kernel).
 """
 from __future__ import annotations
 
@@ -12,6 +14,7 @@ from torch.profiler import ProfilerActivity, profile
 
 from training.koopman import KoopmanModel
 from training.mpc import MPCConfig
+from training.mpc.problem import BACKENDS
 from training.mpc.policy import KoopmanMPC
 
 from bench_mpc import instances
@@ -22,12 +25,13 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--batch", type=int, default=64)
     p.add_argument("--rows", type=int, default=25)
+    p.add_argument("--backend", default="ipm", choices=BACKENDS, help="mpc.backend")
     p.add_argument("--model", default="runs/sysid/default/model.pt")
     a = p.parse_args()
     dev = torch.device(a.device)
     path = pathlib.Path(a.model)
     model = (KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)).to(dev)
-    pol = KoopmanMPC(model, MPCConfig())
+    pol = KoopmanMPC(model, MPCConfig(backend=a.backend))
     obs = instances(a.batch, dev)
 
     def fwd_bwd():

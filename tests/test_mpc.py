@@ -39,7 +39,9 @@ def instances(n, seed=0):
 
 
 def build(model, x, S0, prices, cfg=None, **kw):
-    cfg = cfg or MPCConfig(**kw)
+    # the torch IPM unless a test names another backend (the default "auto" would take the Warp IPM for these
+    # small CPU batches, and the tests of the torch IPM, its compiled step among them, would no longer reach it)
+    cfg = cfg or MPCConfig(**{"backend": "ipm", **kw})
     return condense(model.A, model.B, model.C, model.encode(x), S0, prices, cfg)
 
 
