@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import pathlib
+import time
 
 import torch
 from torch.profiler import ProfilerActivity, profile
@@ -41,13 +42,24 @@ def main() -> None:
 
     for _ in range(3):
         fwd_bwd()
+    sync = torch.cuda.synchronize if dev.type == "cuda" else (lambda: None)
+    sync()
+    t0 = time.perf_counter()
+    fwd_bwd()
+    sync()
+    wall = time.perf_counter() - t0
     activities = [ProfilerActivity.CPU] + ([ProfilerActivity.CUDA] if dev.type == "cuda" else [])
     with profile(activities=activities) as prof:
         fwd_bwd()
-        if dev.type == "cuda":
-            torch.cuda.synchronize()
-    key = "cuda_time_total" if dev.type == "cuda" else "self_cpu_time_total"
+        sync()
+    key = "device_time_total" if dev.type == "cuda" else "self_cpu_time_total"
     print(prof.key_averages().table(sort_by=key, row_limit=a.rows))
+    if dev.type == "cuda":  # the share of the wall time that kernels run: the rest is launch overhead and host work
+        kernels = [e for e in prof.events() if e.device_type.name == "CUDA"]
+        busy = sum(e.time_range.elapsed_us() for e in kernels) / 1e6
+        print(f"one forward+backward at batch {a.batch} ({a.backend}): {wall * 1e3:.2f} ms wall (unprofiled), "
+              f"{len(kernels)} kernels, {busy * 1e3:.2f} ms of kernel time ({100 * busy / wall:.0f} % of the wall "
+              f"time; the rest is launch overhead and host work)")
 
 
 if __name__ == "__main__":
