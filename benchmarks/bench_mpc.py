@@ -15,14 +15,14 @@ from __future__ import annotations
 
 import argparse
 import json
-import statistics
 import pathlib
+import statistics
 import time
 import warnings
 
 import torch
 
-from training.koopman import KoopmanModel
+from training.models.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
 

@@ -17,10 +17,10 @@ import statistics
 
 import torch
 
-from warp_cstr.config import load_config
-
-from training.koopman import KoopmanModel
-from training.shac import SHAC, SHACConfig
+from training.agents.shac import SHAC, SHACConfig
+from training.common.run_config import load_run
+from training.models.koopman import KoopmanModel
+from warp_cstr.prices import resolve_prices
 
 PHASES = ("qp_forward", "simulation", "backward", "critic")
 
@@ -42,9 +42,9 @@ def main() -> None:
           + f" {'env steps/s':>12} {'solver fallbacks':>17}")
     for n, backend in ((n, b) for n in a.num_envs for b in a.backends):
         chosen = [f"mpc.backend={backend}"] if backend else []
-        cfg = load_config(SHACConfig, None, [*a.overrides, *chosen, f"num_envs={n}", f"env.device={a.device}"])
+        rc, cfg = load_run(SHACConfig, None, [*a.overrides, *chosen, f"num_envs={n}", f"env.device={a.device}"])
         model = KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)
-        trainer = SHAC(cfg, model, log=lambda *_: None)
+        trainer = SHAC(cfg, model, resolve_prices(rc.prices, log=lambda *_: None), log=lambda *_: None)
         trainer.iterate()  # warm-up
         stats = [trainer.iterate() for _ in range(a.iterations)]
         row = {"num_envs": n, "device": a.device, "backend": cfg.mpc.backend, "horizon": cfg.horizon,

@@ -11,12 +11,11 @@ import argparse
 import pathlib
 
 import torch
+from bench_mpc import instances
 
-from training.koopman import KoopmanModel
+from training.models.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
-
-from bench_mpc import instances
 
 
 def first_moves_and_grads(model, obs, compile_, graphs=False, backend="ipm"):

@@ -11,14 +11,13 @@ import pathlib
 import time
 
 import torch
+from bench_mpc import instances
 from torch.profiler import ProfilerActivity, profile
 
-from training.koopman import KoopmanModel
+from training.models.koopman import KoopmanModel
 from training.mpc import MPCConfig
-from training.mpc.problem import BACKENDS
 from training.mpc.policy import KoopmanMPC
-
-from bench_mpc import instances
+from training.mpc.problem import BACKENDS
 
 
 def main() -> None:

@@ -37,9 +37,9 @@ def tiny_si_model():
 
 def make_tiny_si_model():
     """A Koopman model fitted briefly to a small SI data set (realistic dynamics, seconds to make)."""
+    from training.identification.data import DataConfig, generate
+    from training.identification.sysid import SysIdConfig, train_seed
     from warp_cstr import load_config
-    from training.sysid import SysIdConfig, train_seed
-    from training.sysid_data import DataConfig, generate
 
     # the first version's data scheme, fixed here: the tests' QP instances and tolerances were chosen on this model
     data = generate(DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1, controls="uniform", restart=False))

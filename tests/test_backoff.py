@@ -4,7 +4,7 @@ import json
 import pytest
 import yaml
 
-from training.backoff import choose, main, replay, replay_windows
+from training.studies.backoff import choose, main, replay, replay_windows
 
 
 def test_the_rule_takes_the_smallest_clean_back_off_else_the_fewest_violations():

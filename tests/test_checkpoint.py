@@ -3,9 +3,15 @@ fall-back of a resume to the previous checkpoint."""
 import pytest
 import torch
 
-from training.checkpoint import (CorruptFileError, atomic_save, has_checkpoint, load_checkpoint, load_kind,
-                                 previous_path)
-from training.koopman import KoopmanModel
+from training.common.checkpoint import (
+    CorruptFileError,
+    atomic_save,
+    has_checkpoint,
+    load_checkpoint,
+    load_kind,
+    previous_path,
+)
+from training.models.koopman import KoopmanModel
 
 
 def damage(path, how):

@@ -3,7 +3,7 @@ import pathlib
 import pytest
 import torch
 
-from warp_cstr import CSTREnv, ConfigError, EnvConfig, load_config, synthetic_prices
+from warp_cstr import ConfigError, CSTREnv, EnvConfig, load_config, synthetic_prices
 from warp_cstr import constants as C
 
 REPO = pathlib.Path(__file__).resolve().parents[1]

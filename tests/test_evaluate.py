@@ -7,11 +7,10 @@ import numpy as np
 import pytest
 import torch
 
-from warp_cstr import integrate
+from training.evaluation.evaluate import evaluate, main, metrics_from_rows, write_outputs
 from warp_cstr import constants as C
+from warp_cstr import integrate
 from warp_cstr.prices import get_prices
-
-from training.evaluate import evaluate, main, metrics_from_rows, write_outputs
 
 WINDOW = "2018-04-02..2018-04-04"  # three days of the test half-year
 
@@ -97,7 +96,7 @@ def test_penalty_override_changes_the_mpc_and_the_label(prices, tiny_si_model, t
 
 
 def test_report_groups_runs_by_controller(tmp_path):
-    from training.report import main as report_main
+    from training.reporting.report import main as report_main
 
     for name, kind, cost, viol in (("a", "shac", 0.90, 1.0), ("b", "shac", 0.92, 3.0), ("c", "steady", 1.0, 0.0),
                                    ("d", "si", 0.5, 9.0), ("e", "shac", 0.8, 0.0)):
@@ -115,7 +114,7 @@ def test_report_groups_runs_by_controller(tmp_path):
 
 
 def test_reference_rows_head_a_sweeps_table(tmp_path):
-    from training.report import reference_rows
+    from training.reporting.report import reference_rows
 
     for name, label, penalty in (("n", "nmpc_exact", "exact"), ("s", "steady", "quadratic")):
         (tmp_path / name).mkdir()
@@ -148,7 +147,7 @@ def test_violation_shares_above_thresholds_by_hand():
 
 
 def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_path):
-    from training.plot_trajectories import main as plot_main
+    from training.evaluation.trajectories import main as plot_main
 
     for name, flow in (("a", C.F_ss), ("b", 2 * C.F_ss)):
         rows = [{"hour": h, "utc_timestamp": f"2018-03-26T{h:02d}", "price": 40.0 + h, "rho": 1.0, "F": flow,

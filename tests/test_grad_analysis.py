@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from training.grad_analysis import main, pairwise_cosine, run, tail_statistics
+from training.studies.grad_analysis import main, pairwise_cosine, run, tail_statistics
 
 
 def test_pairwise_cosine_on_constructed_vectors():
@@ -62,7 +62,7 @@ def test_tiny_analysis_gives_similarities_in_range(tiny_si_model, tmp_path):
 
 
 def test_cli_passes_overrides_freezes_the_critic_and_keeps_n_h(tiny_si_model, tmp_path, monkeypatch):
-    from training import grad_analysis
+    from training.studies import grad_analysis
 
     path = tmp_path / "si.pt"
     tiny_si_model.save(path)
@@ -84,7 +84,7 @@ def test_cli_passes_overrides_freezes_the_critic_and_keeps_n_h(tiny_si_model, tm
 
 
 def test_a_frozen_critic_is_not_refitted(tiny_si_model, tmp_path, monkeypatch):
-    from training.shac import SHAC
+    from training.agents.shac import SHAC
 
     calls = []
     original = SHAC.update_critic

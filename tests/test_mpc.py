@@ -3,13 +3,12 @@ import numpy as np
 import pytest
 import torch
 
-from warp_cstr import synthetic_prices
-
 from training.mpc import MPCConfig, condense
-from training.mpc.backends import solve_cvxpylayers, subset, solve_ipm, solve_qpth
+from training.mpc.backends import solve_cvxpylayers, solve_ipm, solve_qpth, subset
 from training.mpc.ipm import solve as ipm_solve
 from training.mpc.policy import KoopmanMPC
 from training.mpc.reference import solve_clarabel
+from warp_cstr import synthetic_prices
 
 N_INSTANCES = 200
 QPTH_INSTANCES = N_INSTANCES
@@ -201,9 +200,9 @@ def test_gradients_match_finite_differences(model, fd_problem):
 @pytest.mark.parametrize("wrong", ["Phi", "y0", "c"])
 def test_the_gradient_check_fails_on_a_wrong_backward(model, fd_problem, monkeypatch, wrong):
     """The check above can fail: a backward whose gradient to one input is 1 % off is caught."""
-    from training.mpc import ipm
+    from training.mpc import implicit
 
-    right = ipm.IPMFunction.backward
+    right = implicit.IPMFunction.backward
     position = {"Phi": 0, "y0": 1, "c": 2}[wrong]
 
     def backward(ctx, *grads):
@@ -211,7 +210,7 @@ def test_the_gradient_check_fails_on_a_wrong_backward(model, fd_problem, monkeyp
         out[position] = 1.01 * out[position]
         return tuple(out)
 
-    monkeypatch.setattr(ipm.IPMFunction, "backward", staticmethod(backward))
+    monkeypatch.setattr(implicit.IPMFunction, "backward", staticmethod(backward))
     assert len(_gradient_mismatches(model, fd_problem)) >= 3
 
 
@@ -296,7 +295,8 @@ def test_instances_where_the_ipm_stalls_get_valid_answers_and_finite_gradients(b
     them qpth returned moves up to 0.46 outside [-1, 1], and the compiled IPM's iterate of one overflowed to NaN,
     which made the gradient of the shared A, B, C NaN for the whole batch."""
     import pathlib
-    from training.koopman import KoopmanModel
+
+    from training.models.koopman import KoopmanModel
 
     data = torch.load(pathlib.Path(__file__).parent / "data" / "stalled_exact_qps.pt")
     model = KoopmanModel()
@@ -403,7 +403,7 @@ def test_warp_ipm_on_cuda_matches_the_cpu(model, problem):
 
 
 def test_model_terms_are_reused_only_while_the_model_is_unchanged():
-    from training.koopman import KoopmanModel
+    from training.models.koopman import KoopmanModel
     from training.mpc.problem import model_terms
 
     m = KoopmanModel(seed=0)

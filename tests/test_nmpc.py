@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from warp_cstr import constants as C, integrate
-
-from training.nmpc import N_X, N_Y, NMPC, NMPCConfig, _quarter_hour_model
+from training.evaluation.nmpc import N_X, N_Y, NMPC, NMPCConfig, _quarter_hour_model
 from training.mpc.problem import N_TRANSITIONS, N_V, hour_of
+from warp_cstr import constants as C
+from warp_cstr import integrate
 
 
 def test_prediction_model_is_the_plant():

@@ -7,22 +7,26 @@ import math
 import numpy as np
 import pytest
 import torch
-
-from warp_cstr import EnvConfig, load_config
-from warp_cstr.prices import get_prices, synthetic_prices
-
-from training.koopman import KoopmanModel
-from training.ppo import PPOConfig, main, train
-from training.vec_env import CSTRGymEnv, CSTRVecEnv
-
 from conftest import quiet
+
+from training.agents.ppo import PPOConfig, main, train
+from training.agents.vec_env import CSTRGymEnv, CSTRVecEnv
+from training.common.run_config import RunConfig, load_run
+from training.models.koopman import KoopmanModel
+from warp_cstr import EnvConfig
+from warp_cstr.prices import get_prices, synthetic_prices
 
 TINY = ["num_envs=4", "rollout_steps=16", "batch_size=8", "total_timesteps=48", "checkpoint_every=1",
         "env.episode_length=6", "prices=null"]
 
 
 def tiny_config(init_model, tmp_path, *extra):
-    return load_config(PPOConfig, None, TINY + [f"init_model={init_model}", f"out_dir={tmp_path}", "name=run", *extra])
+    return load_run(PPOConfig, None, TINY + [f"init_model={init_model}", f"out_dir={tmp_path}", "name=run", *extra])
+
+
+def tiny_train(init_model, tmp_path, *extra, run_dir, **kw):
+    run, cfg = tiny_config(init_model, tmp_path, *extra)
+    return train(cfg, run_dir, run=run, **kw)
 
 
 @pytest.mark.filterwarnings("ignore:.*infinity")  # observations are unbounded (prices, states beyond bounds)
@@ -59,7 +63,7 @@ def test_vec_env_resets_automatically_and_reports_episodes():
 
 
 def test_tiny_run_logs_checkpoints_and_saves_a_controller_evaluate_reads(init_model, tmp_path):
-    trainer = train(tiny_config(init_model, tmp_path), tmp_path / "run", log=quiet)
+    trainer = tiny_train(init_model, tmp_path, run_dir=tmp_path / "run", log=quiet)
     run = tmp_path / "run"
     assert trainer.algo.num_timesteps == 48 and trainer.updates == 3
     blob = torch.load(run / "checkpoint.pt", weights_only=False)
@@ -79,13 +83,13 @@ def test_tiny_run_logs_checkpoints_and_saves_a_controller_evaluate_reads(init_mo
     lrs = {g["name"]: g["lr"] for g in pol.optimizer.param_groups}
     assert lrs == {"actor": 1e-5, "critic": 1e-3}
 
-    from training.evaluate import evaluate
+    from training.evaluation.evaluate import evaluate
     metrics, rows = evaluate("ppo", get_prices(None, "2018-04-02..2018-04-03"), str(run / "selected.pt"))
     assert metrics["hours"] == len(rows) == 48
 
 
 def test_policy_is_a_fixed_std_gaussian_around_the_mpc_move(init_model, tmp_path):
-    trainer = train(tiny_config(init_model, tmp_path, "total_timesteps=16"), tmp_path / "run", log=quiet)
+    trainer = tiny_train(init_model, tmp_path, "total_timesteps=16", run_dir=tmp_path / "run", log=quiet)
     pol = trainer.policy
     obs = torch.as_tensor(trainer.env.reset())
     with torch.no_grad():
@@ -103,17 +107,17 @@ class Killed(Exception):
 
 
 def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_path):
-    full = train(tiny_config(init_model, tmp_path / "a", "total_timesteps=64"), tmp_path / "a" / "run", log=quiet)
+    full = tiny_train(init_model, tmp_path / "a", "total_timesteps=64", run_dir=tmp_path / "a" / "run", log=quiet)
 
     def kill_after_update_3(line):
         if line.startswith("[    3/"):
             raise Killed  # during update 3 (its rollout done); the last checkpoint is that after update 2
 
-    cfg = tiny_config(init_model, tmp_path / "b", "total_timesteps=64")
+    run, cfg = tiny_config(init_model, tmp_path / "b", "total_timesteps=64")
     with pytest.raises(Killed):
-        train(cfg, tmp_path / "b" / "run", log=kill_after_update_3)
+        train(cfg, tmp_path / "b" / "run", run=run, log=kill_after_update_3)
     assert torch.load(tmp_path / "b" / "run" / "checkpoint.pt", weights_only=False)["updates"] == 2
-    resumed = train(cfg, tmp_path / "b" / "run", resume=True, log=quiet)
+    resumed = train(cfg, tmp_path / "b" / "run", run=run, resume=True, log=quiet)
     assert resumed.algo.num_timesteps == 64
     for (k, a), b in zip(full.policy.state_dict().items(), resumed.policy.state_dict().values()):
         assert torch.equal(a, b), k
@@ -131,4 +135,5 @@ def test_cli_refuses_bad_input(init_model, tmp_path):
 def test_configs_ppo_yaml_holds_the_defaults():
     import pathlib
     root = pathlib.Path(__file__).resolve().parents[1]
-    assert load_config(PPOConfig, root / "configs" / "ppo.yaml") == PPOConfig()
+    assert load_run(PPOConfig, root / "configs" / "ppo.yaml", out_dir="runs/ppo") == (
+        RunConfig(out_dir="runs/ppo"), PPOConfig())

@@ -1,7 +1,7 @@
 """Progress lines of long loops: a line per tenth of the work in a log, one line rewritten in place on a terminal."""
 import io
 
-from training.progress import Progress
+from training.common.progress import Progress
 
 
 class Terminal(io.StringIO):

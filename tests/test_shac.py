@@ -5,14 +5,14 @@ import pathlib
 
 import pytest
 import torch
-
-from warp_cstr import ConfigError, load_config
-
-from training.critic import td_lambda_targets
-from training.koopman import KoopmanModel
-from training.shac import SHAC, SHACConfig, main, train
-
 from conftest import quiet
+
+from training.agents.shac import SHAC, SHACConfig, main, train
+from training.common.run_config import RunConfig, load_run
+from training.models.critic import td_lambda_targets
+from training.models.koopman import KoopmanModel
+from warp_cstr import ConfigError, load_config
+from warp_cstr.prices import resolve_prices
 
 # the tests' SHAC: a few environments, short windows, the quick critic
 TINY = ["num_envs=4", "horizon=4", "iterations=3", "checkpoint_every=2", "critic_iterations=2",
@@ -20,8 +20,13 @@ TINY = ["num_envs=4", "horizon=4", "iterations=3", "checkpoint_every=2", "critic
 
 
 def tiny_config(init_model, tmp_path, *extra):
-    return load_config(SHACConfig, None, TINY + [f"init_model={init_model}", f"out_dir={tmp_path}", "name=run",
+    return load_run(SHACConfig, None, TINY + [f"init_model={init_model}", f"out_dir={tmp_path}", "name=run",
                                                  *extra])
+
+
+def tiny_train(init_model, tmp_path, *extra, run_dir, **kw):
+    run, cfg = tiny_config(init_model, tmp_path, *extra)
+    return train(cfg, run_dir, run=run, **kw)
 
 
 def test_td_lambda_targets_match_the_definition():
@@ -43,8 +48,8 @@ def test_td_lambda_targets_match_the_definition():
 
 
 def test_tiny_run_writes_events_checkpoint_and_controller(init_model, tmp_path):
-    cfg = tiny_config(init_model, tmp_path)
-    trainer = train(cfg, tmp_path / "run", log=quiet)
+    run, cfg = tiny_config(init_model, tmp_path)
+    trainer = train(cfg, tmp_path / "run", run=run, log=quiet)
     run = tmp_path / "run"
     assert trainer.iteration == 3
     assert list(run.glob("events.out.tfevents.*"))
@@ -53,7 +58,7 @@ def test_tiny_run_writes_events_checkpoint_and_controller(init_model, tmp_path):
     selected = KoopmanModel.load(run / "selected.pt")
     info = json.loads((run / "selected.json").read_text())
     assert selected.extra["algorithm"] == "shac" and 0 <= info["iteration"] < 3
-    assert load_config(SHACConfig, run / "config.yaml").num_envs == 4
+    assert load_run(SHACConfig, run / "config.yaml")[1].num_envs == 4
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     tags = EventAccumulator(str(run)).Reload().Tags()["scalars"]
     for tag in ("charts/avg_reward", "charts/violation_rate", "charts/sps", "losses/actor_loss",
@@ -67,17 +72,17 @@ class Killed(Exception):
 
 
 def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_path):
-    full = train(tiny_config(init_model, tmp_path / "a", "iterations=4"), tmp_path / "a" / "run", log=quiet)
+    full = tiny_train(init_model, tmp_path / "a", "iterations=4", run_dir=tmp_path / "a" / "run", log=quiet)
 
     def kill_after_iteration_3(line):
         if line.startswith("[    3/"):
             raise Killed  # after iteration 3; the last checkpoint is that of iteration 2
 
-    cfg_b = tiny_config(init_model, tmp_path / "b", "iterations=4")
+    run, cfg_b = tiny_config(init_model, tmp_path / "b", "iterations=4")
     with pytest.raises(Killed):
-        train(cfg_b, tmp_path / "b" / "run", log=kill_after_iteration_3)
+        train(cfg_b, tmp_path / "b" / "run", run=run, log=kill_after_iteration_3)
     assert torch.load(tmp_path / "b" / "run" / "checkpoint.pt", weights_only=False)["iteration"] == 2
-    resumed = train(cfg_b, tmp_path / "b" / "run", resume=True, log=quiet)
+    resumed = train(cfg_b, tmp_path / "b" / "run", run=run, resume=True, log=quiet)
     assert resumed.iteration == 4
     for (k, a), b in zip(full.model.state_dict().items(), resumed.model.state_dict().values()):
         assert torch.equal(a, b), k
@@ -87,7 +92,8 @@ def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_pa
 
 def test_a_corrupt_checkpoint_falls_back_to_the_previous_one(init_model, tmp_path, capsys):
     from test_checkpoint import damage
-    from training.evaluate import main as evaluate_main
+
+    from training.evaluation.evaluate import main as evaluate_main
 
     args = ["--num-envs", "4", "--name", "cli", *TINY[1:], f"init_model={init_model}", f"out_dir={tmp_path}"]
     main(args)  # 3 iterations, checkpoints after 2 (now checkpoint.prev.pt) and 3
@@ -109,8 +115,8 @@ def test_a_corrupt_checkpoint_falls_back_to_the_previous_one(init_model, tmp_pat
 
 
 def test_same_seed_same_run(init_model, tmp_path):
-    a = train(tiny_config(init_model, tmp_path / "a", "iterations=2"), tmp_path / "a" / "run", log=quiet)
-    b = train(tiny_config(init_model, tmp_path / "b", "iterations=2"), tmp_path / "b" / "run", log=quiet)
+    a = tiny_train(init_model, tmp_path / "a", "iterations=2", run_dir=tmp_path / "a" / "run", log=quiet)
+    b = tiny_train(init_model, tmp_path / "b", "iterations=2", run_dir=tmp_path / "b" / "run", log=quiet)
     for x, y in zip(a.model.parameters(), b.model.parameters()):
         assert torch.equal(x, y)
 
@@ -129,27 +135,28 @@ def test_cli_refuses_unknown_keys_and_existing_runs(init_model, tmp_path, capsys
 
 
 def test_missing_si_model_gives_a_clear_message(tmp_path):
-    cfg = load_config(SHACConfig, None, TINY + [f"init_model={tmp_path}/none.pt", "make_sysid_if_missing=false"])
+    run, cfg = load_run(SHACConfig, None, TINY + [f"init_model={tmp_path}/none.pt", "make_sysid_if_missing=false"])
     with pytest.raises(FileNotFoundError, match="python training/sysid.py"):
-        train(cfg, tmp_path / "run", log=quiet)
+        train(cfg, tmp_path / "run", run=run, log=quiet)
 
 
 def test_nonfinite_updates_are_skipped_then_stop_the_run(init_model, tmp_path):
-    cfg = tiny_config(init_model, tmp_path, "max_nonfinite=2", "iterations=5")
-    trainer = SHAC(cfg, KoopmanModel.load(init_model), log=quiet)
+    run, cfg = tiny_config(init_model, tmp_path, "max_nonfinite=2", "iterations=5")
+    trainer = SHAC(cfg, KoopmanModel.load(init_model), resolve_prices(run.prices, log=quiet), log=quiet)
     before = [p.detach().clone() for p in trainer.model.parameters()]
     timers = dict.fromkeys(("backward",), 0.0)
     trainer.update_actor(torch.tensor(float("nan"), dtype=torch.float64, requires_grad=True), timers)
     assert trainer.counters["nonfinite_skips"] == 1
     assert all(torch.equal(a, b) for a, b in zip(before, trainer.model.parameters()))
-    from training.shac import NonFiniteError
+    from training.agents.shac import NonFiniteError
     with pytest.raises(NonFiniteError, match="2 consecutive"):
         trainer.update_actor(torch.tensor(float("inf"), dtype=torch.float64, requires_grad=True), timers)
 
 
 def test_configs_shac_yaml_holds_the_defaults():
     root = pathlib.Path(__file__).resolve().parents[1]
-    assert load_config(SHACConfig, root / "configs" / "shac.yaml") == SHACConfig()
+    assert load_run(SHACConfig, root / "configs" / "shac.yaml", out_dir="runs/shac") == (
+        RunConfig(out_dir="runs/shac"), SHACConfig())
     with pytest.raises(ConfigError, match="unknown key"):
         load_config(SHACConfig, None, ["mpc.no_such_key=1"])
 
@@ -161,14 +168,12 @@ LEARN = ["num_envs=8", "horizon=8", "actor_lr=1e-3", "betas=[0.9,0.999]", "criti
 def test_short_training_raises_the_average_reward(tiny_si_model):
     """The tiny SI model violates its bounds often; eight SHAC updates at a larger learning rate must improve
     its deterministic average reward on the same 16 day-long episodes."""
-    from training.rollout import evaluate_policy
-    from training.shac import resolve_prices
-
+    from training.evaluation.rollout import evaluate_policy
     cfg = load_config(SHACConfig, None, LEARN)
     prices = resolve_prices("auto", log=quiet)
     model = _trainable_copy(tiny_si_model)
     before = evaluate_policy(model, prices, cfg.env, cfg.mpc, num_envs=16, hours=24)
-    trainer = SHAC(cfg, model, log=quiet)
+    trainer = SHAC(cfg, model, prices, log=quiet)
     for _ in range(8):
         trainer.iterate()
     after = evaluate_policy(trainer.model, prices, cfg.env, cfg.mpc, num_envs=16, hours=24)
@@ -189,7 +194,7 @@ def test_actor_gradient_matches_finite_differences(tiny_si_model, tmp_path):
     same window (same start states, no exploration noise); the window crosses an episode end."""
     import copy
     cfg = load_config(SHACConfig, None, ["num_envs=2", "horizon=4", "noise_std=0", "env.episode_length=3"])
-    trainer = SHAC(cfg, _trainable_copy(tiny_si_model), log=quiet)
+    trainer = SHAC(cfg, _trainable_copy(tiny_si_model), resolve_prices("auto", log=quiet), log=quiet)
     snapshot = copy.deepcopy(trainer.state_dict())
     params = list(trainer.model.parameters())
     g = torch.Generator().manual_seed(3)
@@ -220,7 +225,7 @@ def test_actor_gradient_matches_finite_differences(tiny_si_model, tmp_path):
 def test_missing_si_model_is_made_with_the_default_sysid_config(tiny_si_model, tmp_path, monkeypatch):
     """On a fresh install, the run first makes the SI model where init_model points (the 8-minute default SI
     run is replaced by saving the tiny model; what is checked is the wiring)."""
-    from training import sysid
+    from training.identification import sysid
 
     calls = []
 
@@ -230,7 +235,7 @@ def test_missing_si_model_is_made_with_the_default_sysid_config(tiny_si_model, t
 
     monkeypatch.setattr(sysid, "run", fake_run)
     target = tmp_path / "sysid" / "mine" / "model.pt"
-    cfg = tiny_config(target, tmp_path, "iterations=1")
-    trainer = train(cfg, tmp_path / "run", log=quiet)
+    run, cfg = tiny_config(target, tmp_path, "iterations=1")
+    trainer = train(cfg, tmp_path / "run", run=run, log=quiet)
     assert len(calls) == 1 and calls[0].name == "mine" and calls[0].num_seeds == sysid.SysIdConfig().num_seeds
     assert target.is_file() and trainer.iteration == 1

@@ -9,13 +9,12 @@ import sys
 import time
 
 import pytest
-
-from warp_cstr import ConfigError
-
-from training import plot_tradeoff, report
-from training.sweep import Paths, check_identity, expand, identity, load_sweep, resolve
-
 from conftest import quiet
+
+from training.reporting import report
+from training.reporting import tradeoff as plot_tradeoff
+from training.studies.sweep import Paths, check_identity, expand, identity, load_sweep, resolve
+from warp_cstr import ConfigError
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 TINY_SHAC = ["num_envs=4", "horizon=4", "iterations=3", "checkpoint_every=2", "critic_iterations=2",
@@ -58,8 +57,8 @@ def test_runs_are_named_by_configuration_and_seed(tmp_path, init_model):
     assert [r.name for r in runs] == ["shac_actor_lr-1e-5_seed0", "shac_actor_lr-1e-5_seed1",
                                       "shac_actor_lr-2e-5_seed0", "shac_actor_lr-2e-5_seed1", "ppo_seed0"]
     assert runs[2].overrides[-1] == "actor_lr=2e-05" and runs[2].config == "shac_actor_lr-2e-5"
-    cfg = resolve(runs[2], sweep, tmp_path / "runs")
-    assert cfg.actor_lr == 2e-5 and cfg.seed == 0 and cfg.threads == 1 and cfg.name == runs[2].name
+    rc, cfg = resolve(runs[2], sweep, tmp_path / "runs")
+    assert cfg.actor_lr == 2e-5 and cfg.seed == 0 and rc.threads == 1 and rc.name == runs[2].name
 
 
 def test_order_seed_starts_every_configurations_first_seed_first(tmp_path, init_model):
@@ -98,7 +97,7 @@ def finished_run(tmp_path, init_model, edit=lambda recorded: None):
     paths = Paths(tmp_path / "runs", tmp_path / "results")
     cfg = resolve(run, sweep, paths.runs)
     blob = pathlib.Path(init_model).read_bytes()
-    recorded = identity(cfg, sweep, blob)
+    recorded = identity(*cfg, sweep, blob)
     edit(recorded)
     stored = paths.results / "tiny" / run.name / "sweep_run.json"
     stored.parent.mkdir(parents=True)
@@ -108,12 +107,12 @@ def finished_run(tmp_path, init_model, edit=lambda recorded: None):
 
 def test_a_changed_configuration_under_the_same_name_is_refused(tmp_path, init_model):
     sweep, run, paths, cfg, blob = finished_run(tmp_path, init_model)
-    assert check_identity(run, identity(cfg, sweep, blob), paths) == "finished"
+    assert check_identity(run, identity(*cfg, sweep, blob), paths) == "finished"
     changed = resolve(type(run)(**{**run.__dict__, "overrides": run.overrides + ["gamma=0.9"]}), sweep, paths.runs)
     with pytest.raises(ConfigError, match=r"another configuration .*gamma: 0.99 -> 0.9"):
-        check_identity(run, identity(changed, sweep, blob), paths)
+        check_identity(run, identity(*changed, sweep, blob), paths)
     with pytest.raises(ConfigError, match="init_model_sha256"):
-        check_identity(run, identity(cfg, sweep, blob + b"x"), paths)
+        check_identity(run, identity(*cfg, sweep, blob + b"x"), paths)
 
 
 def test_a_field_added_after_a_run_counts_as_unchanged_only_at_its_default(tmp_path, init_model):
@@ -121,11 +120,11 @@ def test_a_field_added_after_a_run_counts_as_unchanged_only_at_its_default(tmp_p
         del recorded["config"]["mpc"]["u_reg"], recorded["config"]["gamma"]
 
     sweep, run, paths, cfg, blob = finished_run(tmp_path, init_model, added_later)
-    assert check_identity(run, identity(cfg, sweep, blob), paths) == "finished"  # both at their defaults
+    assert check_identity(run, identity(*cfg, sweep, blob), paths) == "finished"  # both at their defaults
     changed = resolve(type(run)(**{**run.__dict__, "overrides": run.overrides + ["mpc.u_reg=1e-5"]}), sweep,
                       paths.runs)
     with pytest.raises(ConfigError, match=r"mpc.u_reg: None -> 1e-05"):
-        check_identity(run, identity(changed, sweep, blob), paths)
+        check_identity(run, identity(*changed, sweep, blob), paths)
 
 
 # --- sweeps under a local Ray -------------------------------------------------------------------------------------
@@ -229,7 +228,7 @@ def test_a_failing_run_is_reported_with_its_log_and_does_not_stop_the_others(ini
 
 
 def test_initial_models_are_made_once_stored_and_restored_on_a_fresh_machine(tmp_path, tiny_si_model):
-    from training.sweep import ensure_init_models
+    from training.studies.sweep import ensure_init_models
 
     target = tmp_path / "runs" / "sysid" / "default" / "model.pt"
     body = {"name": "s",
@@ -237,7 +236,7 @@ def test_initial_models_are_made_once_stored_and_restored_on_a_fresh_machine(tmp
     (tmp_path / "s.yaml").write_text(json.dumps(body))
     sweep = load_sweep(tmp_path / "s.yaml")
     paths = Paths(tmp_path / "runs" / "sweeps", tmp_path / "results")
-    runs = [(r, resolve(r, sweep, paths.runs)) for r in expand(sweep)]
+    runs = [(r, *resolve(r, sweep, paths.runs)) for r in expand(sweep)]
     made = []
     blobs = ensure_init_models(runs, sweep, paths, lambda p: made.append(p) or tiny_si_model.save(p), quiet)
     assert made == [str(target)] and set(blobs) == {"a_seed0", "a_seed1"}

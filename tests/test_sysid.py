@@ -5,13 +5,12 @@ import numpy as np
 import pytest
 import torch
 
+from training.identification.data import DataConfig, generate, load, load_or_generate, save
+from training.identification.loss import prediction_rmse, windows
+from training.identification.sysid import SysIdConfig, run, train_seed
+from training.models.koopman import KoopmanConfig, KoopmanModel
 from warp_cstr import ConfigError, integrate, load_config
 from warp_cstr import constants as C
-
-from training.koopman import KoopmanConfig, KoopmanModel
-from training.sysid import SysIdConfig, run, train_seed
-from training.sysid_data import DataConfig, generate, load, load_or_generate, save
-from training.sysid_loss import prediction_rmse, windows
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 SMALL = DataConfig(num_trajectories=12, hours=24, num_train=9, seed=1)
@@ -29,7 +28,7 @@ def test_model_shapes_and_rollout():
     assert m.rollout_latent(m.encode(x0), u).shape == (5, 7, 8) and m.rollout(x0, u).shape == (5, 7, 2)
     assert m.A.shape == (8, 8) and m.B.shape == (8, 2) and m.C.shape == (2, 8)
     assert (m.A - torch.eye(8, dtype=torch.float64)).abs().max() < 0.1  # near identity
-    sizes = [l.out_features for l in m.encoder if isinstance(l, torch.nn.Linear)]
+    sizes = [layer.out_features for layer in m.encoder if isinstance(layer, torch.nn.Linear)]
     assert sizes == [4, 6, 8]
     z = m.encode(x0)
     assert torch.allclose(m.step(z, u[:, 0]), z @ m.A.T + u[:, 0] @ m.B.T)
@@ -103,7 +102,7 @@ def test_training_lowers_validation_loss_and_beats_untrained_prediction(small_da
     cfg.data = SMALL
     untrained = KoopmanModel(cfg.model, seed=0)
     x_va, u_va = windows(*small_data.val, 4)
-    from training.sysid_loss import sysid_loss
+    from training.identification.loss import sysid_loss
     with torch.no_grad():
         loss0 = float(sysid_loss(untrained, x_va, u_va, cfg.loss)["total"])
     model, info = train_seed(cfg, small_data, seed=0, log=lambda *_: None)

@@ -5,12 +5,10 @@ import json
 import pytest
 import torch
 
+from training.evaluation.validation import ValidationConfig, Validator, held_out_starts, training_starts
+from training.models.koopman import KoopmanModel
 from warp_cstr import CSTREnv, EnvConfig, synthetic_prices
 from warp_cstr import constants as C
-
-from training.koopman import KoopmanModel
-from training.validation import ValidationConfig, Validator, held_out_starts, training_starts
-
 
 PRICES = synthetic_prices("train", seed=4)
 
@@ -55,15 +53,17 @@ def test_a_validation_is_deterministic(tiny_si_model):
 def test_runs_keep_the_best_validated_controller(init_model, tmp_path, algorithm):
     if algorithm == "shac":
         from test_shac import tiny_config
-        from training.shac import train
+
+        from training.agents.shac import train
         extra = ["iterations=4"]
     else:
         from test_ppo import tiny_config
-        from training.ppo import train
+
+        from training.agents.ppo import train
         extra = ["total_timesteps=64"]
-    cfg = tiny_config(init_model, tmp_path, "validation.every=2", "validation.weeks=3", *extra)
+    run, cfg = tiny_config(init_model, tmp_path, "validation.every=2", "validation.weeks=3", *extra)
     said = []
-    train(cfg, tmp_path / "run", log=said.append)
+    train(cfg, tmp_path / "run", run=run, log=said.append)
     validations = [line for line in said if line.startswith("validation at")]
     assert [int(line.split()[2].rstrip(":")) for line in validations] == [0, 2, 4]
     info = json.loads((tmp_path / "run" / "validated.json").read_text())

@@ -6,13 +6,13 @@ import importlib
 
 from . import constants
 from .config import ConfigError, load_config
-from .prices import PriceDataError, PriceSeries, get_prices, load_prices, synthetic_prices
+from .prices import PriceDataError, PriceSeries, get_prices, load_prices, resolve_prices, synthetic_prices
 
 _LAZY = {"CSTREnv": "env", "EnvConfig": "env", "integrate": "plant", "DEFAULT_SUBSTEPS": "plant"}
 
 __all__ = [
     "constants", "integrate", "DEFAULT_SUBSTEPS", "CSTREnv", "EnvConfig", "PriceSeries", "PriceDataError",
-    "load_prices", "synthetic_prices", "get_prices", "ConfigError", "load_config",
+    "load_prices", "synthetic_prices", "get_prices", "resolve_prices", "ConfigError", "load_config",
 ]
 
 

@@ -132,6 +132,22 @@ class CSTREnv:
         """Cut the autograd graph of the state (between SHAC windows)."""
         self.x, self.S = self.x.detach(), self.S.detach()
 
+    def state_dict(self) -> dict:
+        """The environments' state (on the CPU) and their generator: what a checkpoint needs to go on exactly."""
+        return {"x": self.x.detach().cpu(), "S": self.S.detach().cpu(), "t": self.t.cpu(), "steps": self.steps,
+                "generator": self._generator.get_state()}
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restore a state_dict() (of a checkpoint); other keys of `state` are ignored."""
+        n = self.num_envs
+        for key, shape in (("x", (n, 2)), ("S", (n,)), ("t", (n,))):
+            if tuple(state[key].shape) != shape:
+                raise ValueError(f"environment state {key!r} has shape {list(state[key].shape)}, expected "
+                                 f"{list(shape)}: the checkpoint holds {state[key].shape[0]} environments, not {n}")
+        self.x, self.S = state["x"].to(self.device, self.dtype), state["S"].to(self.device, self.dtype)
+        self.t, self.steps = state["t"].to(self.device), state["steps"]
+        self._generator.set_state(state["generator"])
+
     def observation(self) -> torch.Tensor:
         return self._observe(self.x, self.S, self.t)
 

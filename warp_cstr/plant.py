@@ -4,13 +4,12 @@ One thread integrates one environment over one control step (1 h, zero-order hol
 static number of substeps per 15 minutes, writing the state at the four quarter-hour points. The loops are
 unrolled (``wp.static``) so that Warp's adjoint is exact.
 """
-from typing import Optional
-
 import contextlib
 import functools
 import os
 import sys
 import tempfile
+from typing import Optional
 
 import torch
 import warp as wp

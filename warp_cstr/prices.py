@@ -250,3 +250,14 @@ def get_prices(path: Union[str, pathlib.Path, None] = None, window: Window = "tr
     if path is None:
         return synthetic_prices(window, seed)
     return load_prices(path, window, **kwargs)
+
+
+def resolve_prices(spec: Union[str, pathlib.Path, None], window: Window = "train", log=print) -> PriceSeries:
+    """A run's `prices` setting as a series: "auto" (the price file of default_price_file(), else synthetic
+    prices, said in the log), a CSV path, or None (synthetic)."""
+    if spec == "auto":
+        path = default_price_file()
+        if path is None:
+            log("prices: the shared price file was not found (set WARP_CSTR_PRICE_FILE); using synthetic prices")
+        return get_prices(path, window)
+    return get_prices(spec, window)

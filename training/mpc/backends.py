@@ -13,9 +13,20 @@ import functools
 
 import torch
 
-from .ipm import IPMFunction
-from .problem import N_MOVES, N_POINTS, N_TRANSITIONS, N_U, N_V, STORAGE_RATE, CondensedQP, MPCConfig, bounds, \
-    dense, hour_of
+from .implicit import IPMFunction
+from .problem import (
+    N_MOVES,
+    N_POINTS,
+    N_TRANSITIONS,
+    N_U,
+    N_V,
+    STORAGE_RATE,
+    CondensedQP,
+    MPCConfig,
+    bounds,
+    dense,
+    hour_of,
+)
 
 
 def solve_ipm(qp: CondensedQP):

@@ -4,7 +4,7 @@ The torch IPM costs about 40 fused kernels per iteration and 15 iterations per s
 launch and dispatch overhead (batch 1: ~5 ms on the CPU, ~20 ms on an H100). Here the whole Mehrotra loop, the
 18x18 Cholesky and the convergence test run in one launch; each instance stops at its own convergence. The
 arithmetic is the torch step's, term by term (same start, same centring, same step rule, same tolerances), so the
-two agree to round-off; the backward pass is the torch one (:class:`training.mpc.ipm.IPMFunction`), fed with this
+two agree to round-off; the backward pass is the torch one (:class:`training.mpc.implicit.IPMFunction`), fed with this
 solution.
 
 Per-instance working memory lives in global scratch arrays indexed [b, slot, ...]: the row arrays [b, slot, R, n_w]
@@ -24,10 +24,10 @@ import warp as wp
 
 from warp_cstr.plant import init as warp_init
 
-from .ipm import IPMResult
 from .problem import N_TRANSITIONS, N_V, CondensedQP
+from .result import IPMResult
 
-wp.set_module_options({"enable_backward": False})  # differentiated implicitly (ipm.IPMFunction), not by a tape
+wp.set_module_options({"enable_backward": False})  # differentiated implicitly (implicit.IPMFunction), not by a tape
 
 N_Y = 3 * N_TRANSITIONS  # outputs: (c, T) and S at k = 1..35
 NV = wp.constant(N_V)

@@ -7,9 +7,9 @@ import logging
 import torch
 from torch import nn
 
+from training.models.koopman import KoopmanModel
 from warp_cstr import constants as C
 
-from ..koopman import KoopmanModel
 from . import backends
 from .problem import N_U, MPCConfig, condense
 

@@ -21,10 +21,9 @@ import dataclasses
 import numpy as np
 import torch
 
+from training.mpc.problem import N_MOVES, N_TRANSITIONS, N_U, N_V, bounds, hour_of, quarter_counts, storage_matrix
 from warp_cstr import constants as C
 from warp_cstr.plant import DEFAULT_SUBSTEPS
-
-from training.mpc.problem import N_MOVES, N_TRANSITIONS, N_U, N_V, bounds, hour_of, quarter_counts, storage_matrix
 
 N_X = 2
 N_Y = N_TRANSITIONS * N_X + N_TRANSITIONS  # 70 state rows and 35 storage rows, as in the Koopman QP

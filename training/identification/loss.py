@@ -6,7 +6,7 @@ import dataclasses
 import numpy as np
 import torch
 
-from .koopman import KoopmanModel
+from training.models.koopman import KoopmanModel
 
 
 @dataclasses.dataclass

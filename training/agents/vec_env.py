@@ -16,7 +16,8 @@ import numpy as np
 import torch
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
-from warp_cstr import CSTREnv, EnvConfig, constants as C
+from warp_cstr import CSTREnv, EnvConfig
+from warp_cstr import constants as C
 from warp_cstr.prices import PriceSeries
 
 
@@ -100,17 +101,13 @@ class CSTRVecEnv(VecEnv):
 
     # --- state for checkpoints --------------------------------------------------------------------------------
     def state_dict(self) -> dict:
-        e = self.env
-        return {"x": e.x.cpu(), "S": e.S.cpu(), "t": e.t.cpu(), "steps": e.steps, "generator": e._generator.get_state(),
-                "episode": {k: v.copy() for k, v in self._episode.items()}}
+        return {**self.env.state_dict(), "episode": {k: v.copy() for k, v in self._episode.items()}}
 
     def load_state_dict(self, state: dict) -> np.ndarray:
         """Restore the environments; returns their observation (what reset() would have returned)."""
-        e, dev = self.env, self.env.device
-        e.x, e.S, e.t, e.steps = state["x"].to(dev), state["S"].to(dev), state["t"].to(dev), state["steps"]
-        e._generator.set_state(state["generator"])
+        self.env.load_state_dict(state)
         self._episode = {k: v.copy() for k, v in state["episode"].items()}
-        return self._np(e.observation())
+        return self._np(self.env.observation())
 
     @staticmethod
     def _np(obs: torch.Tensor) -> np.ndarray:

@@ -15,13 +15,13 @@ from typing import Callable, Optional
 
 import torch
 
+from training.common.artifacts import save_selected
+from training.evaluation.rollout import run_episode
+from training.models.koopman import KoopmanModel
+from training.mpc import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr import constants as C
 from warp_cstr.prices import PriceSeries
-
-from training.koopman import KoopmanModel
-from training.mpc import MPCConfig
-from training.rollout import run_episode
 
 
 @dataclasses.dataclass
@@ -81,8 +81,6 @@ class Validator:
         """Validate `model` (the parameters after `step` updates); if it is the best so far, save it as
         validated.pt and validated.json. Logs the scalars charts/validation_* with `add_scalar(tag, value,
         step)` (if given) and a line with `log`. Returns the validation metrics, with `improved`."""
-        from training.shac import save_selected
-
         stats = self(model)
         self.last_step = step
         stats["improved"] = stats["avg_reward"] > self.best

@@ -11,9 +11,8 @@ import pathlib
 import torch
 from torch import nn
 
+from training.common.checkpoint import atomic_save, load_kind
 from warp_cstr.config import from_dict, to_dict
-
-from .checkpoint import atomic_save, load_kind
 
 
 @dataclasses.dataclass

@@ -8,9 +8,9 @@ import datetime
 import pathlib
 import sys
 
-from warp_cstr.config import ConfigError, load_config
-
-from training.checkpoint import CorruptFileError, has_checkpoint
+from training.common.checkpoint import CorruptFileError, has_checkpoint
+from training.common.run_config import RunConfig, load_run
+from warp_cstr.config import ConfigError
 
 
 def parse_args(doc: str, config_file: str, example: str, argv=None) -> argparse.Namespace:
@@ -25,8 +25,9 @@ def parse_args(doc: str, config_file: str, example: str, argv=None) -> argparse.
     return p.parse_args(argv)
 
 
-def resolve_run(prog: str, config_cls, a: argparse.Namespace):
-    """(config, run directory) from the parsed arguments; exits with a message naming the problem."""
+def resolve_run(prog: str, config_cls, a: argparse.Namespace, out_dir: str):
+    """(run settings, algorithm config, run directory) from the parsed arguments; exits with a message naming the
+    problem. `out_dir` is the script's default folder of runs (runs/shac, runs/ppo)."""
     overrides = list(a.overrides)
     for flag, key in ((a.num_envs, "num_envs"), (a.seed, "seed"), (a.name, "name")):
         if flag is not None:
@@ -35,25 +36,26 @@ def resolve_run(prog: str, config_cls, a: argparse.Namespace):
         if a.resume:
             run_dir = pathlib.Path(a.resume)
             if not run_dir.is_dir():
-                run_dir = pathlib.Path(config_cls.out_dir) / a.resume
+                run_dir = pathlib.Path(out_dir) / a.resume
             if not has_checkpoint(run_dir / "checkpoint.pt"):
                 sys.exit(f"{prog}: no checkpoint to resume in {run_dir}")
-            return load_config(config_cls, run_dir / "config.yaml", overrides), run_dir
-        cfg = load_config(config_cls, a.config, overrides)
-        if cfg.name is None:
-            cfg = dataclasses.replace(cfg, name=f"seed{cfg.seed}_{datetime.datetime.now():%Y%m%d-%H%M%S}")
-        run_dir = pathlib.Path(cfg.out_dir) / cfg.name
+            run, cfg = load_run(config_cls, run_dir / "config.yaml", overrides, out_dir)
+            return run, cfg, run_dir
+        run, cfg = load_run(config_cls, a.config, overrides, out_dir)
+        if run.name is None:
+            run = dataclasses.replace(run, name=f"seed{cfg.seed}_{datetime.datetime.now():%Y%m%d-%H%M%S}")
+        run_dir = pathlib.Path(run.out_dir) / run.name
         if has_checkpoint(run_dir / "checkpoint.pt"):
             sys.exit(f"{prog}: {run_dir} already holds a run; continue it with --resume {run_dir} or pick --name")
-        return cfg, run_dir
+        return run, cfg, run_dir
     except (ConfigError, ValueError) as e:
         sys.exit(f"{prog}: {e}")
 
 
-def run_training(prog: str, train, cfg, run_dir: pathlib.Path, resume: bool, errors: tuple) -> None:
-    """train(cfg, run_dir, resume=...) with the expected failures turned into exits that say what is left."""
+def run_training(prog: str, train, run: RunConfig, cfg, run_dir: pathlib.Path, resume: bool, errors: tuple) -> None:
+    """train(cfg, run_dir, run=run, resume=...) with the expected failures turned into exits that say what is left."""
     try:
-        train(cfg, run_dir, resume=resume)
+        train(cfg, run_dir, run=run, resume=resume)
     except errors as e:
         kept = (f"; the last checkpoint in {run_dir} is intact"
                 if (run_dir / "checkpoint.pt").is_file() and not isinstance(e, CorruptFileError) else "")

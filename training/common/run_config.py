@@ -1,0 +1,69 @@
+"""Where and how a training run runs, apart from what it computes: its name and folder, CPU threads, the model
+it starts from and the prices it trains on. The training configs (SHACConfig, PPOConfig) hold the algorithm.
+
+A run's YAML (configs/shac.yaml, a run's config.yaml) and its KEY=VALUE overrides stay one flat namespace, as
+users write them (`name=quick init_model=PATH horizon=16`): `load_run` sends the keys of RunConfig here and the
+rest to the algorithm's config.
+"""
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from typing import Any, Iterable, Optional, TypeVar
+
+import yaml
+
+from warp_cstr.config import ConfigError, apply_overrides, from_dict, to_dict
+
+T = TypeVar("T")
+
+
+@dataclasses.dataclass
+class RunConfig:
+    name: Optional[str] = None  # run directory under out_dir; default seed<seed>_<date-time>
+    out_dir: str = "runs"  # the training scripts' defaults: runs/shac, runs/ppo
+    threads: int = 0  # torch CPU threads (0: torch's default)
+    init_model: str = "runs/sysid/default/model.pt"  # the Koopman-SI model the actor starts from
+    make_sysid_if_missing: bool = True  # run training/sysid.py's default config when init_model does not exist
+    prices: Optional[str] = "auto"  # price CSV; "auto": the shared data file if present, else synthetic prices;
+    # null: synthetic
+
+    def __post_init__(self):
+        if self.threads < 0:
+            raise ValueError(f"threads must be >= 0, got {self.threads}")
+
+
+RUN_KEYS = tuple(f.name for f in dataclasses.fields(RunConfig))
+
+
+def read_yaml(path: str | pathlib.Path | None) -> tuple[dict[str, Any], str]:
+    """A config file's mapping (empty without a file) and the name its errors should give."""
+    if path is None:
+        return {}, "config"
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    data = yaml.safe_load(path.read_text()) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return data, str(path)
+
+
+def load_run(cls: type[T], path: str | pathlib.Path | None = None, overrides: Iterable[str] = (),
+             out_dir: str = "runs") -> tuple[RunConfig, T]:
+    """(RunConfig, the algorithm's config `cls`) from the defaults, the flat YAML at `path` and the overrides."""
+    data, where = read_yaml(path)
+    data = apply_overrides(data, overrides)
+    run = {k: data.pop(k) for k in RUN_KEYS if k in data}
+    run.setdefault("out_dir", out_dir)
+    known = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(data) - set(known))
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known keys: "
+                          f"{', '.join(RUN_KEYS + tuple(known))}")
+    return from_dict(RunConfig, run, where), from_dict(cls, data, where)
+
+
+def run_dict(run: RunConfig, cfg) -> dict[str, Any]:
+    """The flat mapping of a run's config.yaml: the run settings, then the algorithm's."""
+    return {**to_dict(run), **to_dict(cfg)}

@@ -1,0 +1,236 @@
+"""Replay a controller on a price window with the Warp plant and report the paper's metrics (SPEC section 8).
+
+    python training/evaluate.py --controller {steady,si,shac,ppo,nmpc} [--checkpoint PATH] [--prices PATH]
+                                [--window test] [--penalty quadratic|exact] [--mpc KEY=VALUE ...]
+                                [--label NAME] [--out DIR]
+
+Test episode: steady-state start, empty storage, the whole window as one episode, no exploration noise.
+--penalty replaces the slack penalty of the controller's MPC (M s^2 or M (s + s^2)); --mpc sets other fields of a
+Koopman controller's MPCConfig (e.g. backoff_c=0.05: the predicted c kept 5 % of its half-range inside the bounds;
+backend=warp: the one-kernel IPM, the fastest at batch 1); --label names the row in training/report.py (default:
+the controller, with "_exact" where its MPC uses the exact penalty).
+Writes to --out (default runs/eval/<label>_<window>/):
+  metrics.json    economic_cost (total electricity cost over that of steady-state production), violation_pct
+                  (share of control steps whose end state violates a bound of c, T or S), avg_violation_size
+                  (distance outside the bound over the variable's feasible range, averaged over the violations;
+                  null if none), violation_pct_gt_1e-4, _gt_1e-3, _gt_1e-2 (the share of steps violating by more
+                  than that share of the range; with _by_variable: per c, T, S), hours, controller time per step
+                  (median and 95th percentile)
+  trajectory.csv  one row per hour: hour, utc_timestamp, price, rho, F (applied during the hour), c, T, S (at its end)
+  trajectory.png  price against coolant flow, the states with their bounds, the storage (first two weeks)
+
+Controllers: steady (steady-state controls), si (a Koopman-SI model, default runs/sysid/default/model.pt), shac and
+ppo (a run's selected.pt), nmpc (economic NMPC with the mechanistic model, CasADi and IPOPT: training/nmpc.py; it
+also reports its IPOPT iterations and failures). The Koopman controllers report their QP solves, the instances the
+IPM did not converge on and the fallback solves (mpc_solves, mpc_not_converged, mpc_fallbacks,
+mpc_fallback_rejected).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+import torch
+import yaml
+
+from training.common.progress import Progress
+from training.evaluation.nmpc import NMPC, NMPCConfig
+from training.evaluation.rollout import VIOLATION_THRESHOLDS, load_controller
+from training.evaluation.trajectories import plot_trajectories
+from training.mpc.policy import KoopmanMPC
+from training.mpc.problem import MPCConfig
+from warp_cstr import CSTREnv, EnvConfig
+from warp_cstr import constants as C
+from warp_cstr.prices import PriceDataError, PriceSeries, resolve_prices
+
+CONTROLLERS = ("steady", "si", "shac", "ppo", "nmpc")
+DEFAULT_CHECKPOINTS = {"si": "runs/sysid/default/model.pt"}
+COLUMNS = ("hour", "utc_timestamp", "price", "rho", "F", "c", "T", "S")
+
+
+def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, penalty: str | None = None,
+                    mpc_overrides: dict | None = None):
+    """(controller: obs [1, 12] -> scaled action [1, 2], the slack penalty its MPC uses or None). penalty
+    overrides the MPC's slack penalty (None: the controller's own; quadratic for the NMPC); mpc_overrides other
+    fields of a Koopman controller's MPCConfig (e.g. {"backoff_c": 0.05, "backend": "warp"})."""
+    if mpc_overrides and kind in ("steady", "nmpc"):
+        raise ValueError(f"MPC settings ({', '.join(mpc_overrides)}) apply to the Koopman controllers (si, shac, "
+                         f"ppo), not to {kind}")
+    if kind == "steady":
+        if penalty is not None:
+            raise ValueError("a penalty applies to the MPC controllers (si, shac, ppo, nmpc), not to steady")
+        u_ss = C.scale_u(torch.tensor([C.U_SS], dtype=dtype))
+        return (lambda obs: u_ss), None
+    if kind == "nmpc":
+        if checkpoint is not None:
+            raise ValueError("--controller nmpc uses the mechanistic model and takes no --checkpoint")
+        config = NMPCConfig(penalty=penalty or "quadratic")
+        return NMPC(config), config.penalty
+    path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
+    if path is None:
+        raise ValueError(f"--controller {kind} needs --checkpoint (e.g. runs/shac/<run>/selected.pt)")
+    model, mpc = load_controller(path)  # refuses a missing file or a file of another kind, naming it
+    algorithm = model.extra.get("algorithm")
+    if kind in ("shac", "ppo") and algorithm != kind:
+        raise ValueError(f"{path} is not a {kind.upper()} controller (algorithm {algorithm!r}); use a "
+                         f"runs/{kind}/<run>/selected.pt")
+    mpc = mpc or MPCConfig()
+    if penalty is not None:
+        mpc = dataclasses.replace(mpc, penalty=penalty)
+    mpc = with_settings(mpc, mpc_overrides)
+    return KoopmanController(KoopmanMPC(model.to(dtype=dtype), mpc)), mpc.penalty
+
+
+def with_settings(mpc: MPCConfig, settings: dict | None) -> MPCConfig:
+    """`mpc` with the fields in `settings` replaced; an unknown field is refused by name, and MPCConfig checks the
+    values."""
+    if not settings:
+        return mpc
+    known = [f.name for f in dataclasses.fields(MPCConfig)]
+    unknown = sorted(set(settings) - set(known))
+    if unknown:
+        raise ValueError(f"unknown MPC setting(s) {', '.join(unknown)}; known: {', '.join(known)}")
+    return dataclasses.replace(mpc, **settings)
+
+
+class KoopmanController:
+    """A Koopman-eNMPC policy as a controller; statistics() reports its QP solves and fallbacks."""
+
+    def __init__(self, policy: KoopmanMPC):
+        self.policy = policy
+
+    def __call__(self, obs: torch.Tensor) -> torch.Tensor:
+        with torch.no_grad():
+            return self.policy(obs)[0]
+
+    def statistics(self) -> dict:
+        return {f"mpc_{k}": v for k, v in self.policy.stats.items()}
+
+
+def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None,
+             penalty: str | None = None, label: str | None = None, progress: bool = False,
+             mpc_overrides: dict | None = None):
+    """Run the controller over the whole window; returns (metrics, trajectory rows). label names the row
+    in training/report.py (default: the controller, with "_exact" where its MPC uses the exact penalty);
+    `progress` shows the hours done on stderr; mpc_overrides: see make_controller."""
+    env = CSTREnv(1, prices, env_config or EnvConfig(), mode="test")
+    controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)
+    obs = env.observation()
+    rows, seconds = [], []
+    cost = ss_cost = 0.0
+    bar = Progress(env.episode_length, f"evaluate {label or kind}", "h", enabled=progress)
+    for hour in range(env.episode_length):
+        t0 = time.perf_counter()
+        with torch.no_grad():
+            action = controller(obs)
+        seconds.append(time.perf_counter() - t0)
+        obs, _, _, info = env.step(action)
+        end = info["terminal_obs"][0]
+        x = C.unscale_x(end[:2])
+        rows.append({"hour": hour, "utc_timestamp": str(prices.timestamps[hour]) + ":00Z",
+                     "price": float(info["price"][0]), "rho": float(info["u"][0, 0]), "F": float(info["u"][0, 1]),
+                     "c": float(x[0]), "T": float(x[1]), "S": float(end[2])})
+        cost += float(info["cost"][0])
+        ss_cost += float(info["steady_state_cost"][0])
+        bar.update(note=f"economic cost so far {cost / ss_cost:.4f}")
+    bar.close()
+    metrics = metrics_from_rows(rows)
+    metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
+                    "label": label or (f"{kind}_exact" if mpc_penalty == "exact" else kind),
+                    "checkpoint": checkpoint, "prices": prices.source,
+                    "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
+                    "time_per_step_p95_s": float(np.percentile(seconds, 95))})
+    if hasattr(controller, "statistics"):
+        metrics.update(controller.statistics())
+    if mpc_overrides:
+        metrics["mpc_overrides"] = dict(mpc_overrides)
+    return metrics, rows
+
+
+def metrics_from_rows(rows: list[dict]) -> dict:
+    """The SPEC 8 metrics from a trajectory (so that metrics.json can be recomputed from trajectory.csv)."""
+    a = {k: np.array([float(r[k]) for r in rows]) for k in ("price", "F", "c", "T", "S")}
+    cost = (a["price"] * a["F"] * C.DT_CTRL).sum()
+    ss_cost = (a["price"] * C.F_ss * C.DT_CTRL).sum()
+    distance = C.bound_distance(np.stack([a["c"], a["T"], a["S"]], 1))
+    violated = distance > 0
+    metrics = {"economic_cost": float(cost / ss_cost), "violation_pct": float(100 * violated.any(1).mean()),
+               "avg_violation_size": float(distance[violated].mean()) if violated.any() else None,
+               "hours": len(rows)}
+    # Beyond the paper (SPEC 8): the share of hours violating by more than a threshold, which separates grazes of
+    # a bound from real violations, in all and per variable.
+    for name, threshold in VIOLATION_THRESHOLDS.items():
+        above = distance > threshold
+        metrics[f"violation_pct_gt_{name}"] = float(100 * above.any(1).mean())
+        metrics[f"violation_pct_gt_{name}_by_variable"] = dict(zip(("c", "T", "S"), (100 * above.mean(0)).tolist()))
+    return metrics
+
+
+def write_outputs(out: pathlib.Path, metrics: dict, rows: list[dict]) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    with open(out / "trajectory.csv", "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(rows)
+    plot(out / "trajectory.png", rows, metrics)
+
+
+PLOT_HOURS = 336  # the figure shows the first two weeks (the whole half-year is unreadable at this size)
+
+
+def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
+    plot_trajectories(path, [(metrics["label"], rows)], f"{metrics['label']}: economic cost "
+                      f"{metrics['economic_cost']:.3f}, violations {metrics['violation_pct']:.1f} %", 0, PLOT_HOURS)
+
+
+def parse_settings(items: list[str]) -> dict:
+    """["key=value", ...] -> {key: value}, the values read as YAML scalars (numbers, booleans, strings)."""
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--mpc takes KEY=VALUE, got {item!r}")
+        out[key] = yaml.safe_load(value)
+    return out
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--controller", choices=CONTROLLERS, required=True)
+    p.add_argument("--checkpoint", default=None)
+    p.add_argument("--prices", default="auto", help="price CSV (default: the shared data file, else synthetic)")
+    p.add_argument("--window", default="test", help='"test", "train" or "START..END"')
+    p.add_argument("--penalty", choices=("quadratic", "exact"), default=None,
+                   help="slack penalty of the controller's MPC: M s^2 or M (s + s^2) (no tiny violations); default: "
+                        "the controller's own (stored with a shac/ppo checkpoint; quadratic for si and nmpc)")
+    p.add_argument("--label", default=None, help="row name in training/report.py (default: the controller, "
+                                                 "with _exact where its MPC uses the exact penalty)")
+    p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="other MPC settings of a Koopman controller, e.g. backoff_c=0.05 backend=warp")
+    p.add_argument("--out", type=pathlib.Path, default=None)
+    a = p.parse_args(argv)
+    try:
+        prices = resolve_prices(a.prices, a.window)
+        metrics, rows = evaluate(a.controller, prices, a.checkpoint, penalty=a.penalty, label=a.label,
+                                 progress=True, mpc_overrides=parse_settings(a.mpc))
+    except (FileNotFoundError, ValueError, TypeError, PriceDataError) as e:
+        sys.exit(f"evaluate: {e}")
+    out = a.out or pathlib.Path("runs/eval") / f"{metrics['label']}_{a.window.replace('..', '_')}"
+    write_outputs(out, metrics, rows)
+    size = f"{metrics['avg_violation_size']:.2e}" if metrics["avg_violation_size"] is not None else "-"
+    print(f"{metrics['label']}: {metrics['hours']} h, economic cost {metrics['economic_cost']:.4f}, violations "
+          f"{metrics['violation_pct']:.2f} % (> 1e-4: {metrics['violation_pct_gt_1e-4']:.2f} %, > 1e-3: "
+          f"{metrics['violation_pct_gt_1e-3']:.2f} %; avg size {size}), "
+          f"{1e3 * metrics['time_per_step_median_s']:.1f} ms "
+          f"per step (p95 {1e3 * metrics['time_per_step_p95_s']:.1f}); wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,281 @@
+"""Table 1 of the paper from evaluated runs, with the mean and standard deviation over seeds, beside the paper's
+numbers (SPEC section 8).
+
+    python training/report.py docs/results/SWEEP     # or runs/sweeps/SWEEP: a sweep's summary (training/sweep.py)
+                              [--references docs/results/reference] [--json docs/results/SWEEP.json]
+    python training/report.py [--runs runs/eval] [--window-start 2018-03-26T00] [--out runs/eval/table1.md]
+
+A sweep's summary has one row per configuration and evaluation (the selected controller on the test window, with
+its own and with the exact slack penalty) with the number of seeds, the training-distribution rollout beside it,
+and a learning-curve figure over seeds per configuration; it writes table.md, summary.json (with every seed's
+metrics), runs.md (a row per run: its selected iterations and every evaluation) and
+curves/<configuration>.png into the sweep's folder. Without a sweep, every metrics.json under --runs
+that training/evaluate.py wrote is grouped by its label; only runs on the same window are compared.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import statistics
+
+import numpy as np
+
+from training.reporting.curves import plot_mean_std
+
+RUN_INFO = "sweep_run.json"  # (training/sweep.py)
+
+# Rows are evaluate.py's labels: the known ones in this order, then any others (e.g. set with --label) by name.
+# (docs/results.md's exact-penalty experiments: "+exact" = trained with M s^2, run with M (s + s^2); "trained_exact"
+# = trained and run with M (s + s^2).)
+ORDER = ("steady", "nmpc", "nmpc_exact", "si", "si_exact", "ppo", "ppo+exact", "ppo_exact", "ppo_trained_exact",
+         "shac", "shac+exact", "shac_exact", "shac_trained_exact", "shac_trained_exact_w100")
+NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "nmpc_exact": "NMPC (true model, exact penalty)",
+         "si": "Koopman-SI", "si_exact": "Koopman-SI, exact penalty", "shac": "Koopman-SHAC",
+         "shac_exact": "Koopman-SHAC, exact penalty", "ppo": "Koopman-PPO", "ppo_exact": "Koopman-PPO, exact penalty",
+         "ppo+exact": "Koopman-PPO, run with the exact penalty",
+         "shac+exact": "Koopman-SHAC, run with the exact penalty",
+         "shac_trained_exact": "Koopman-SHAC, trained and run with the exact penalty",
+         "ppo_trained_exact": "Koopman-PPO, trained and run with the exact penalty",
+         "shac_trained_exact_w100": "Koopman-SHAC, exact penalty, linear violation weight 100"}
+TEST_START, TEST_HOURS = "2018-03-26T00", 4536  # the test episode (SPEC 2)
+PAPER = {"si": (0.88, 19.88, 5.1e-2), "ppo": (0.90, 17.57, 1.3e-2), "shac": (0.90, 0.0, None)}
+
+
+def collect(root: pathlib.Path, window_start: str) -> dict[str, list[dict]]:
+    groups: dict[str, list[dict]] = {}
+    for path in sorted(root.rglob("metrics.json")):
+        m = json.loads(path.read_text())
+        if "controller" not in m or m.get("window_start") != window_start:
+            continue
+        m["run"] = str(path.parent)
+        # Files written before evaluate.py's --label carry only the controller name.
+        groups.setdefault(m.get("label", m["controller"]), []).append(m)
+    return groups
+
+
+def _mean_std(values) -> dict | None:
+    values = [v for v in values if v is not None]
+    if not values:
+        return None
+    return {"mean": statistics.mean(values), "std": statistics.pstdev(values), "n": len(values)}
+
+
+def _ms(stat, fmt: str, scale: float = 1.0) -> str:
+    if stat is None:
+        return "-"
+    if stat["n"] == 1:
+        return format(scale * stat["mean"], fmt)
+    return f"{format(scale * stat['mean'], fmt)} +- {format(scale * stat['std'], fmt)}"
+
+
+def table(groups: dict[str, list[dict]]) -> str:
+    """Table 1 from plain evaluations (evaluate.py's metrics.json), one row per label, with the sweep table's
+    columns (files written before the threshold shares show '-' there)."""
+    lines = ["| controller | runs | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
+             "| time per step [ms] | paper: cost / viols. / size |", "|---|---|---|---|---|---|---|---|---|"]
+    for kind in [k for k in ORDER if k in groups] + sorted(set(groups) - set(ORDER)):
+        runs = groups[kind]
+        stat = lambda key: _mean_std([r.get(key) for r in runs])  # noqa: E731
+        lines.append(f"| {NAMES.get(kind, kind)} | {len(runs)} | " + " | ".join(_evaluation_cells(stat))
+                     + f" | {_paper_cell(kind)} |")
+    return "\n".join(lines) + "\n"
+
+
+def _paper_cell(kind: str | None) -> str:
+    """The paper's Table 1 numbers of a controller (cost / violations [%] / average size), or nothing."""
+    paper = PAPER.get(kind)
+    if not paper:
+        return ""
+    return f"{paper[0]:.2f} / {paper[1]:.2f} / {format(paper[2], '.1e') if paper[2] is not None else '-'}"
+
+
+# --- a sweep's summary -------------------------------------------------------------------------------------------
+# metrics.json and rollout.json keys summarised per configuration (mean, std over seeds)
+TEST_KEYS = ("economic_cost", "violation_pct", "violation_pct_gt_1e-4", "violation_pct_gt_1e-3", "avg_violation_size",
+             "time_per_step_median_s")
+PAPER_ALGORITHMS = {"sysid": "si", "ppo": "ppo", "shac": "shac"}  # a sweep's algorithm -> PAPER's row
+ROLLOUT_KEYS = ("avg_reward", "economic_cost", "violation_pct")
+VALIDATION_KEYS = ("iteration", "avg_reward", "economic_cost", "violation_rate")  # validated.json (SPEC 7)
+
+
+def sweep_runs(root: pathlib.Path) -> list[dict]:
+    """Every run folder under `root` with its sweep_run.json, evaluations, rollout and learning curve."""
+    runs = []
+    for info_path in sorted(root.glob(f"*/{RUN_INFO}")):
+        d = info_path.parent
+        info = json.loads(info_path.read_text())
+        evals = {p.parent.name[len("eval_"):]: json.loads(p.read_text()) for p in sorted(d.glob("eval_*/metrics.json"))}
+        read = lambda name: json.loads((d / name).read_text()) if (d / name).is_file() else None  # noqa: E731
+        runs.append({"run": info["run"], "config": info["config_name"], "algorithm": info["algorithm"],
+                     "seed": info["seed"], "finished": info.get("finished"), "evaluations": evals,
+                     "rollout": read("rollout.json"), "curve": read("curve.json"),
+                     "validated": read("validated.json"), "selected": read("selected.json")})
+    return runs
+
+
+def sweep_summary(root: pathlib.Path) -> dict:
+    runs = sweep_runs(root)
+    configs: dict[str, dict] = {}
+    for r in runs:
+        c = configs.setdefault(r["config"], {"algorithm": r["algorithm"], "seeds": [], "runs": []})
+        c["seeds"].append(r["seed"])
+        c["runs"].append(r["run"])
+    for name, c in configs.items():
+        members = [r for r in runs if r["config"] == name]
+        variants = sorted({v for r in members for v in r["evaluations"]})
+        c["evaluations"] = {v: {"n": sum(v in r["evaluations"] for r in members),
+                                **{k: _mean_std([r["evaluations"][v].get(k) for r in members if v in r["evaluations"]])
+                                   for k in TEST_KEYS}} for v in variants}
+        rollouts = [r["rollout"] for r in members if r["rollout"]]
+        c["rollout"] = {"n": len(rollouts), **{k: _mean_std([x.get(k) for x in rollouts]) for k in ROLLOUT_KEYS}}
+        validated = [r["validated"] for r in members if r["validated"]]
+        c["validation"] = {"n": len(validated),
+                           **{k: _mean_std([x.get(k) for x in validated]) for k in VALIDATION_KEYS},
+                           "selected_iteration": _mean_std([r["selected"]["iteration"] for r in members
+                                                            if r["selected"]])}
+    per_run = {r["run"]: {"config": r["config"], "seed": r["seed"], "finished": r["finished"],
+                          "selected_iteration": r["selected"]["iteration"] if r["selected"] else None,
+                          "validated": {k: r["validated"].get(k) for k in VALIDATION_KEYS} if r["validated"] else None,
+                          "evaluations": {v: {k: m.get(k) for k in TEST_KEYS}
+                                          for v, m in r["evaluations"].items()},
+                          "rollout": {k: r["rollout"].get(k) for k in ROLLOUT_KEYS} if r["rollout"] else None}
+               for r in runs}
+    return {"root": str(root), "configs": configs, "runs": per_run}
+
+
+def _evaluation_cells(stat) -> list[str]:
+    """The table's cells of one evaluation, from stat(key): mean/std/n over seeds (or None) of a TEST_KEYS entry."""
+    return [_ms(stat("economic_cost"), ".3f"), _ms(stat("violation_pct"), ".2f"),
+            _ms(stat("violation_pct_gt_1e-4"), ".2f"), _ms(stat("violation_pct_gt_1e-3"), ".2f"),
+            _ms(stat("avg_violation_size"), ".1e"), _ms(stat("time_per_step_median_s"), ".1f", 1e3)]
+
+
+def reference_rows(root: pathlib.Path | None) -> list[str]:
+    """Table rows for single evaluations outside the sweep (evaluate.py's metrics.json under `root`, e.g. the
+    steady state and the true-model NMPC), in ORDER."""
+    if root is None:
+        return []
+    found = {}
+    for path in sorted(root.rglob("metrics.json")):
+        m = json.loads(path.read_text())
+        if "controller" in m:
+            found[m.get("label", m["controller"])] = m
+    rows = []
+    for label in [k for k in ORDER if k in found] + sorted(set(found) - set(ORDER)):
+        m = found[label]
+        one = lambda key: {"mean": m[key], "std": 0.0, "n": 1} if m.get(key) is not None else None  # noqa: E731
+        window = ("test" if m.get("window_start") == TEST_START and m.get("hours") == TEST_HOURS
+                  else str(m.get("window_start", "-")))
+        window += "_exact" if m.get("mpc_penalty") == "exact" else ""
+        rows.append(f"| {NAMES.get(label, label)} | {window} | 1 | " + " | ".join(_evaluation_cells(one)) + " | - | - |  |")
+    return rows
+
+
+def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
+    lines = ["| configuration | evaluation | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
+             "| time per step [ms] | train-dist. reward | train-dist. viols. [%] | paper: cost / viols. / size |",
+             "|---|---|---|---|---|---|---|---|---|---|---|---|"] + reference_rows(references)
+    rank = lambda item: (list(PAPER_ALGORITHMS).index(item[1]["algorithm"]), item[0])  # noqa: E731  (SI, PPO, SHAC)
+    for name, c in sorted(summary["configs"].items(), key=rank):
+        ro = c["rollout"]
+        for v, e in c["evaluations"].items() or {"-": None}.items():
+            cells = [str(e["n"])] + _evaluation_cells(e.get) if e else [str(len(c["seeds"]))] + ["-"] * 6
+            # the paper's numbers beside its own setting: the test episode, its selection rule and penalty
+            paper_s = _paper_cell(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" else ""
+            lines.append(f"| {name} | {v} | " + " | ".join(cells) +
+                         f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
+    validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
+    if validated:
+        lines += ["", "| configuration | seeds | validated at iteration | validation reward (own reward) "
+                  "| validation economic cost | validation viols. [%] | selected at iteration |",
+                  "|---|---|---|---|---|---|---|"]
+        for name, v in validated:
+            lines.append(f"| {name} | {v['n']} | {_ms(v['iteration'], '.0f')} | {_ms(v['avg_reward'], '.4f')} "
+                         f"| {_ms(v['economic_cost'], '.4f')} | {_ms(v['violation_rate'], '.2f', 100)} "
+                         f"| {_ms(v['selected_iteration'], '.0f')} |")
+    return "\n".join(lines) + "\n"
+
+
+def per_run_table(summary: dict) -> str:
+    """One row per run: where its controllers were selected and, per evaluation, cost / violations / > 1e-3."""
+    variants = sorted({v for r in summary["runs"].values() for v in r["evaluations"]})
+    lines = ["| run | selected at | validated at | " + " | ".join(f"{v}: cost / viols. / > 1e-3 [%]" for v in variants)
+             + " |", "|---|---|---|" + "---|" * len(variants)]
+    for name, r in sorted(summary["runs"].items(), key=lambda item: (item[1]["config"], item[1]["seed"])):
+        cells = []
+        for v in variants:
+            m = r["evaluations"].get(v)
+            cells.append(" / ".join("-" if m.get(k) is None else format(m[k], f) for k, f in
+                                    (("economic_cost", ".4f"), ("violation_pct", ".2f"), ("violation_pct_gt_1e-3", ".2f")))
+                         if m else "-")
+        validated = r["validated"]["iteration"] if r["validated"] else "-"
+        lines.append(f"| {name} | {r['selected_iteration'] if r['selected_iteration'] is not None else '-'} "
+                     f"| {validated} | " + " | ".join(cells) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def sweep_curves(root: pathlib.Path, out_dir: pathlib.Path) -> list[pathlib.Path]:
+    """One learning-curve figure (mean +- std over seeds) per configuration with curves."""
+    written = []
+    by_config: dict[str, list] = {}
+    for r in sweep_runs(root):
+        if r["curve"]:
+            curve = (np.array(r["curve"]["steps"]), np.array(r["curve"]["values"]))
+            by_config.setdefault(r["config"], []).append(curve)
+    for name, curves in by_config.items():
+        path = out_dir / "curves" / f"{name}.png"
+        smooth_window = max(1, min(10, min(len(s) for s, _ in curves) // 5))
+        blob = plot_mean_std(path, curves, name, "charts/avg_reward", smooth_window, xlabel="actor update")
+        path.with_suffix(".json").write_text(json.dumps(blob))
+        written.append(path)
+    return written
+
+
+def report_sweep(root: pathlib.Path, out_dir: pathlib.Path | None = None, json_copy: pathlib.Path | None = None,
+                 references: pathlib.Path | None = None) -> str:
+    out_dir = out_dir or root
+    summary = sweep_summary(root)
+    text = sweep_table(summary, references)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    (out_dir / "table.md").write_text(text)
+    (out_dir / "runs.md").write_text(per_run_table(summary))
+    for path in (out_dir / "summary.json", json_copy):
+        if path is not None:
+            path.write_text(json.dumps(summary, indent=2))
+    figures = sweep_curves(root, out_dir)
+    return text + f"wrote {out_dir}/table.md, runs.md (per run), summary.json and {len(figures)} learning-curve figure(s) in curves/"
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("root", nargs="?", type=pathlib.Path, default=None,
+                   help="a sweep's results or runs folder (else: --runs)")
+    p.add_argument("--runs", type=pathlib.Path, default=pathlib.Path("runs/eval"))
+    p.add_argument("--window-start", default=TEST_START, help="the first hour of the window to compare")
+    p.add_argument("--out", type=pathlib.Path, default=None)
+    p.add_argument("--json", type=pathlib.Path, default=None,
+                   help="a sweep's summary (with every seed's metrics) also to this file, e.g. docs/results/table1.json")
+    p.add_argument("--references", type=pathlib.Path, default=None,
+                   help="a folder of single evaluations (evaluate.py's metrics.json) whose rows head a sweep's table, "
+                        "e.g. docs/results/reference (the steady state and the true-model NMPC)")
+    a = p.parse_args(argv)
+    if a.references is not None and not a.references.is_dir():
+        raise SystemExit(f"report: --references {a.references} is not a folder")
+    if a.root is not None and any(a.root.glob(f"*/{RUN_INFO}")):
+        print(report_sweep(a.root, a.out, a.json, a.references) + (f"; the summary also to {a.json}" if a.json else ""))
+        return
+    if a.root is not None:
+        a.runs = a.root
+    groups = collect(a.runs, a.window_start)
+    if not groups:
+        raise SystemExit(f"report: no metrics.json of the window starting {a.window_start} under {a.runs}")
+    text = table(groups)
+    out = a.out or a.runs / "table1.md"
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(text)
+    print(text + f"wrote {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,170 @@
+"""Choose a back-off of the MPC's predicted c (and T) bounds for trained controllers, on training prices only.
+
+    python training/backoff.py docs/results/table1/shac_seed* [--values 0 0.01 0.02 0.05 0.1] [--weeks 26]
+        [--controller validated|selected] [--penalty exact|quadratic] [--variable c|T|both|S]
+        [--windows START..END ...] [--mpc KEY=VALUE ...] [--json docs/results/backoff/validation.json]
+
+What is left of the SHAC controllers' violations on the test episode are isolated hours of c outside its bounds
+by more than 1e-3 of the range: the Koopman model's prediction error. A back-off keeps the predicted c a share
+`backoff` of its half-range inside the bounds (`mpc.backoff_c`), trading a little cost for a margin. Each run's
+controller is replayed deterministically on `weeks` weeks of the training window, evenly spaced (more than the
+trainers' 8 validation weeks, since such hours are rare), with every back-off; the table gives the mean over the
+runs of the economic cost and of the shares of hours violating at all and by more than 1e-3 of the range.
+`--variable S` backs off the planned storage instead (`mpc.backoff_S`, a share of its 3-hour half-range): the
+storage model is exact, so what it removes are the QP's planned dips below empty, not prediction errors.
+`--windows` replays training-price windows as single long episodes like the test episode (steady-state start,
+empty storage) instead of weeks: weekly episodes start with the storage at U[1, 2] h and rarely run it empty.
+The choice: the smallest back-off with no hour above 1e-3 in any run; if none has that, the one with the fewest
+such hours (the lower cost breaks ties). The test window is never used: evaluate the choice on it with
+`python training/evaluate.py --controller shac --checkpoint RUN/validated.pt --penalty exact --mpc backoff_c=X`.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import pathlib
+import statistics
+import sys
+
+import torch
+import yaml
+
+from training.evaluation.evaluate import evaluate, parse_settings, with_settings
+from training.evaluation.rollout import load_controller, run_episode
+from training.evaluation.validation import held_out_starts
+from training.mpc import MPCConfig
+from warp_cstr import CSTREnv, EnvConfig
+from warp_cstr.config import from_dict
+from warp_cstr.prices import PriceDataError, resolve_prices, resolve_window
+
+BOUND_FIELDS = {"c": ("backoff_c",), "T": ("backoff_T",), "both": ("backoff_c", "backoff_T"), "S": ("backoff_S",)}
+
+
+def run_files(run_dir: pathlib.Path, controller: str) -> tuple[pathlib.Path, dict, EnvConfig]:
+    """The run's controller checkpoint, its resolved config and its environment's config (on the CPU)."""
+    path = run_dir / f"{controller}.pt"
+    if not path.is_file():
+        raise FileNotFoundError(f"{path} not found (a SHAC or PPO run directory holds selected.pt and validated.pt)")
+    config_file = run_dir / "config.yaml"
+    run_cfg = yaml.safe_load(config_file.read_text()) if config_file.is_file() else {}
+    return path, run_cfg, dataclasses.replace(from_dict(EnvConfig, run_cfg.get("env", {})), device="cpu")
+
+
+def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: str, penalty: str | None,
+           variable: str, log=print, settings: dict | None = None) -> list[dict]:
+    """The run's controller on `weeks` training-price weeks with each back-off: one metrics dict per value."""
+    path, run_cfg, env_cfg = run_files(run_dir, controller)
+    prices = resolve_prices(run_cfg.get("prices", "auto"), "train")
+    model, mpc = load_controller(path)
+    mpc = mpc if mpc is not None else from_dict(MPCConfig, run_cfg.get("mpc", {}))
+    if penalty is not None:
+        mpc = dataclasses.replace(mpc, penalty=penalty)
+    mpc = with_settings(mpc, settings)
+    starts = held_out_starts(prices.n_hours, env_cfg.episode_length, weeks)
+    out = []
+    for value in values:
+        cfg = dataclasses.replace(mpc, **{f: value for f in BOUND_FIELDS[variable]})
+        env = CSTREnv(weeks, prices, env_cfg, mode="validate", starts=starts)
+        env.reset()
+        with torch.no_grad():
+            stats = run_episode(env, model, cfg)
+        stats.update({"run": run_dir.name, "backoff": value, "settings": dict(settings or {})})
+        log(f"  {run_dir.name} backoff {value:g}: cost {stats['economic_cost']:.4f}, violations "
+            f"{stats['violation_pct']:.2f} % (> 1e-3: {stats['violation_pct_gt_1e-3']:.2f} %)")
+        out.append(stats)
+    return out
+
+
+def replay_windows(run_dir: pathlib.Path, values: list[float], windows: list[str], controller: str,
+                   penalty: str | None, variable: str, log=print, settings: dict | None = None) -> list[dict]:
+    """The run's controller on each training-price window as one test-style episode (steady-state start, empty
+    storage, the whole window: what the test episode is, on other prices) with each back-off."""
+    path, run_cfg, env_cfg = run_files(run_dir, controller)
+    train_start, train_end = resolve_window("train")
+    algorithm = load_controller(path)[0].extra.get("algorithm")
+    kind = algorithm if algorithm in ("shac", "ppo") else "si"  # evaluate's controller of that checkpoint
+    out = []
+    for window in windows:
+        start, end = resolve_window(window)
+        if start < train_start or end > train_end:
+            raise ValueError(f"window {window} is not inside the training window ({train_start} .. {train_end}): "
+                             "a back-off is chosen on training prices only")
+        prices = resolve_prices(run_cfg.get("prices", "auto"), window)
+        for value in values:
+            overrides = {**(settings or {}), **{f: value for f in BOUND_FIELDS[variable]}}
+            stats, _ = evaluate(kind, prices, str(path), env_cfg, penalty, mpc_overrides=overrides)
+            stats.update({"run": run_dir.name, "backoff": value, "window": window, "settings": dict(settings or {})})
+            log(f"  {run_dir.name} {window} backoff {value:g}: cost {stats['economic_cost']:.4f}, violations "
+                f"{stats['violation_pct']:.2f} % (> 1e-3: {stats['violation_pct_gt_1e-3']:.2f} %)")
+            out.append(stats)
+    return out
+
+
+def choose(rows: list[dict]) -> float:
+    """The smallest back-off without an hour above 1e-3 in any run, else the one with the fewest (cost breaks ties)."""
+    by_value: dict[float, list[dict]] = {}
+    for r in rows:
+        by_value.setdefault(r["backoff"], []).append(r)
+    clean = sorted(v for v, rs in by_value.items() if all(r["violation_pct_gt_1e-3"] == 0 for r in rs))
+    if clean:
+        return clean[0]
+    return min(by_value, key=lambda v: (sum(r["violation_pct_gt_1e-3"] for r in by_value[v]),
+                                        sum(r["economic_cost"] for r in by_value[v])))
+
+
+def table(rows: list[dict]) -> str:
+    values = sorted({r["backoff"] for r in rows})
+    lines = ["| back-off | runs | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] |", "|---|---|---|---|---|---|"]
+    for v in values:
+        rs = [r for r in rows if r["backoff"] == v]
+        mean = lambda k: statistics.fmean(r[k] for r in rs)  # noqa: E731
+        lines.append(f"| {v:g} | {len(rs)} | {mean('economic_cost'):.4f} | {mean('violation_pct'):.2f} | "
+                     f"{mean('violation_pct_gt_1e-4'):.2f} | {mean('violation_pct_gt_1e-3'):.3f} |")
+    return "\n".join(lines)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("runs", nargs="+", type=pathlib.Path, help="run directories (with selected.pt, validated.pt)")
+    p.add_argument("--values", type=float, nargs="+", default=[0.0, 0.01, 0.02, 0.05, 0.1])
+    p.add_argument("--weeks", type=int, default=26, help="weeks of the training window, evenly spaced")
+    p.add_argument("--windows", nargs="+", default=None, metavar="START..END",
+                   help="instead of weeks: training-price windows, each replayed as one episode like the test "
+                        "episode (e.g. 2017-03-27T00..2017-10-01T23, the test's season a year before)")
+    p.add_argument("--controller", choices=("validated", "selected"), default="validated")
+    p.add_argument("--penalty", choices=("quadratic", "exact"), default="exact")
+    p.add_argument("--variable", choices=sorted(BOUND_FIELDS), default="c", help="which predicted bounds back off")
+    p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
+                   help="further MPC settings for every value, e.g. storage_weight=10")
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--json", type=pathlib.Path, default=None)
+    a = p.parse_args(argv)
+    torch.set_num_threads(a.threads)
+    if any(not 0.0 <= v < 1.0 for v in a.values):
+        sys.exit(f"backoff: --values must lie in [0, 1), got {a.values}")
+    rows = []
+    try:
+        settings = parse_settings(a.mpc)
+        for run_dir in a.runs:
+            if a.windows:
+                rows += replay_windows(run_dir, a.values, a.windows, a.controller, a.penalty, a.variable,
+                                       settings=settings)
+            else:
+                rows += replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable, settings=settings)
+    except (FileNotFoundError, ValueError, PriceDataError) as e:
+        sys.exit(f"backoff: {e}")
+    chosen = choose(rows)
+    print(table(rows))
+    where = f"{len(a.windows)} training-price episodes" if a.windows else f"{a.weeks} weeks of training prices"
+    print(f"chosen back-off of {a.variable}: {chosen:g} (on {where}, {len(a.runs)} runs)")
+    if a.json:
+        a.json.parent.mkdir(parents=True, exist_ok=True)
+        a.json.write_text(json.dumps({"variable": a.variable, "controller": a.controller, "penalty": a.penalty,
+                                      "weeks": a.weeks, "windows": a.windows, "settings": settings, "chosen": chosen,
+                                      "rows": rows}, indent=2))
+        print(f"wrote {a.json}")
+
+
+if __name__ == "__main__":
+    main()

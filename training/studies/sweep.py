@@ -1,0 +1,567 @@
+"""Sweeps: many seeds and configurations as one resumable command, each run a Ray task (docs/sweeps.md).
+
+    python training/sweep.py configs/sweeps/NAME.yaml [--address ADDRESS] [--max-parallel N] [--dry-run]
+
+A sweep file names groups of runs (an algorithm, seeds, fixed overrides and a grid of overrides whose every point
+is a configuration of its own) and what to evaluate afterwards. Each run trains through the training script's
+own `train` (`training/shac.py`, `training/ppo.py`, `training/sysid.py`), then evaluates its selected controller
+on the test window (`training/evaluate.py`, optionally also with the exact slack penalty) and on the training
+distribution (`training/rollout.py`). Everything lands under runs/sweeps/<sweep>/<run>/; a finished run's small
+artifacts (its controller, config, metrics and learning curve) go to docs/results/<sweep>/<run>/, which git keeps:
+a run found there counts as finished, also on a fresh machine without runs/.
+
+Without --address a local Ray instance is started (the command works on a laptop); with it the sweep joins a
+running Ray cluster (`ray start --head` on one machine, `ray start --address HEAD:6379` on the others).
+Started again, a sweep skips finished runs and resumes unfinished ones from their checkpoints; a run whose
+configuration changed under the same name is refused. At the end it prints the summary of training/report.py.
+"""
+from __future__ import annotations
+
+import argparse
+import contextlib
+import dataclasses
+import hashlib
+import io
+import itertools
+import json
+import os
+import pathlib
+import re
+import shutil
+import sys
+import time
+import traceback
+from typing import Any, Optional
+
+import ray
+import torch
+import yaml
+
+from training.agents import ppo, shac
+from training.agents.ppo import PPOConfig
+from training.agents.shac import SHACConfig
+from training.common.checkpoint import has_checkpoint
+from training.common.run_config import RunConfig, load_run
+from training.evaluation.evaluate import evaluate, write_outputs
+from training.evaluation.rollout import evaluate_file
+from training.identification import sysid
+from training.identification.sysid import SysIdConfig, make_default_model
+from training.reporting import report
+from training.reporting.curves import read_scalar
+from warp_cstr.config import ConfigError, load_config, to_dict
+from warp_cstr.prices import resolve_prices
+
+ALGORITHMS = ("sysid", "shac", "ppo")
+# In a run directory and in its results folder: what the run is (and, in the results folder, that it finished).
+RUN_INFO = "sweep_run.json"
+# A run's small artifacts, copied to the results folder once it finished (paths relative to the run directory).
+ARTIFACTS = ("config.yaml", "selected.pt", "selected.json", "validated.pt", "validated.json", "model.pt", "seeds.json",
+             "metrics.json", "curve.json", "rollout.json")
+# The keys of SysIdConfig that say where and how fast it runs, not what it computes (SHAC and PPO keep theirs in
+# RunConfig).
+SYSID_EXECUTION_KEYS = ("name", "out_dir", "threads")
+
+
+# --- the sweep file --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Evaluation:
+    test: bool = True  # the selected controller on `window` (evaluate.py); off for tuning on training prices
+    window: str = "test"  # evaluate.py's window for the selected controller
+    exact: bool = False  # also run it with the exact slack penalty M (s + s^2) (evaluate.py --penalty exact)
+    rollout: bool = True  # the training distribution (rollout.py)
+    rollout_envs: int = 64
+    rollout_seed: int = 12345
+    prices: Optional[str] = "auto"  # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic
+
+
+@dataclasses.dataclass
+class Group:
+    name: str  # the configuration's name (report rows); grid points add _KEY-VALUE
+    algorithm: str
+    seeds: Any = 1  # n (seeds 0 .. n-1) or a list of seeds
+    overrides: list = dataclasses.field(default_factory=list)  # KEY=VALUE, as the training scripts take them
+    grid: dict = dataclasses.field(default_factory=dict)  # KEY: [values]; every combination is a configuration
+
+
+@dataclasses.dataclass
+class Sweep:
+    name: str
+    groups: list
+    evaluate: Evaluation = dataclasses.field(default_factory=Evaluation)
+    threads: int = 1  # torch threads (and Ray CPUs) per run
+    gpus: float = 0.0  # GPUs (or a fraction of one) per run; put the run there with env.device=cuda
+    # the order runs start in: "file" (group by group), or "seed" (every configuration's first seed, then every
+    # one's second, ...; a long sweep stopped part-way then has some seeds of every configuration)
+    order: str = "file"
+
+
+@dataclasses.dataclass
+class Run:
+    sweep: str
+    name: str  # <config>_seed<k>
+    config: str  # the configuration's name (the report's row)
+    algorithm: str
+    seed: int
+    overrides: list
+
+
+def load_sweep(path: str | pathlib.Path) -> Sweep:
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise FileNotFoundError(f"sweep file not found: {path}")
+    try:
+        data = yaml.safe_load(path.read_text()) or {}
+    except yaml.YAMLError as e:
+        raise ConfigError(f"{path}: not valid YAML: {e}") from None
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping with 'groups'")
+    known = {f.name for f in dataclasses.fields(Sweep)}
+    if set(data) - known:
+        raise ConfigError(f"{path}: unknown key(s) {sorted(set(data) - known)} (known: {sorted(known)})")
+    if not data.get("groups"):
+        raise ConfigError(f"{path}: 'groups' must list at least one group of runs")
+    groups = []
+    for i, g in enumerate(data["groups"]):
+        where = f"{path}: groups[{i}]"
+        if not isinstance(g, dict) or set(g) - {f.name for f in dataclasses.fields(Group)}:
+            raise ConfigError(f"{where}: expected keys name, algorithm, seeds, overrides, grid; got {g!r}")
+        for key in ("name", "algorithm"):
+            if key not in g:
+                raise ConfigError(f"{where}: '{key}' is missing")
+        group = Group(**g)
+        if group.algorithm not in ALGORITHMS:
+            raise ConfigError(f"{where}: algorithm must be one of {ALGORITHMS}, got {group.algorithm!r}")
+        if not re.fullmatch(r"[A-Za-z0-9][A-Za-z0-9_.+-]*", str(group.name)):
+            raise ConfigError(f"{where}: name {group.name!r} must be letters, digits, '_', '.', '+', '-'")
+        if isinstance(group.seeds, int) and not isinstance(group.seeds, bool):
+            if group.seeds < 1:
+                raise ConfigError(f"{where}: seeds must be >= 1 or a list")
+        elif not (isinstance(group.seeds, list) and group.seeds and all(isinstance(s, int) for s in group.seeds)):
+            raise ConfigError(f"{where}: seeds must be a count or a list of integers, got {group.seeds!r}")
+        if not isinstance(group.overrides, list) or not all(isinstance(o, str) and "=" in o for o in group.overrides):
+            raise ConfigError(f"{where}: overrides must be a list of KEY=VALUE strings")
+        if not isinstance(group.grid, dict) or not all(isinstance(v, list) and v for v in group.grid.values()):
+            raise ConfigError(f"{where}: grid must map keys to non-empty lists of values")
+        groups.append(group)
+    evaluation = data.get("evaluate") or {}
+    if set(evaluation) - {f.name for f in dataclasses.fields(Evaluation)}:
+        raise ConfigError(f"{path}: evaluate: unknown key(s) "
+                          f"{sorted(set(evaluation) - {f.name for f in dataclasses.fields(Evaluation)})}")
+    sweep = Sweep(name=str(data.get("name") or path.stem), groups=groups, evaluate=Evaluation(**evaluation),
+                  threads=int(data.get("threads", 1)), gpus=float(data.get("gpus", 0.0)),
+                  order=str(data.get("order", "file")))
+    if sweep.threads < 1 or sweep.gpus < 0:
+        raise ConfigError(f"{path}: threads must be >= 1 and gpus >= 0")
+    if sweep.order not in ("file", "seed"):
+        raise ConfigError(f"{path}: order must be 'file' or 'seed', got {sweep.order!r}")
+    return sweep
+
+
+def _value_name(value) -> str:
+    return re.sub(r"[^A-Za-z0-9.+-]", "", str(value).replace("e-0", "e-").replace("e+0", "e"))
+
+
+def expand(sweep: Sweep) -> list[Run]:
+    """Every (configuration, seed) of the sweep as a run, in the sweep's order; names are unique."""
+    runs, seen, rank = [], set(), []
+    for g in sweep.groups:
+        keys = list(g.grid)
+        for point in itertools.product(*(g.grid[k] for k in keys)):
+            config = g.name + "".join(f"_{k.split('.')[-1]}-{_value_name(v)}" for k, v in zip(keys, point))
+            grid_overrides = [f"{k}={json.dumps(v) if isinstance(v, (list, dict)) else v}" for k, v in zip(keys, point)]
+            seeds = range(g.seeds) if isinstance(g.seeds, int) else g.seeds
+            for k, seed in enumerate(seeds):
+                rank.append(k)
+                name = f"{config}_seed{seed}"
+                if name in seen:
+                    raise ConfigError(f"sweep {sweep.name}: two runs are named {name} (rename a group)")
+                seen.add(name)
+                runs.append(Run(sweep.name, name, config, g.algorithm, int(seed), g.overrides + grid_overrides))
+    if sweep.order == "seed":  # (a stable sort: configurations keep the file's order within a seed)
+        runs = [run for _, run in sorted(zip(rank, runs), key=lambda pair: pair[0])]
+    return runs
+
+
+# --- one run ---------------------------------------------------------------------------------------------------
+
+CONFIGS = {"shac": SHACConfig, "ppo": PPOConfig, "sysid": SysIdConfig}
+TRAINERS = {"shac": shac.train, "ppo": ppo.train}
+
+
+def config_class(algorithm: str):
+    return CONFIGS[algorithm]
+
+
+def resolve(run: Run, sweep: Sweep, runs_root: pathlib.Path) -> tuple[Optional[RunConfig], Any]:
+    """(run settings, config) of the run, as its training script would resolve them (SI has no RunConfig: its
+    SysIdConfig holds its name, folder and threads)."""
+    seed_key = "first_seed" if run.algorithm == "sysid" else "seed"
+    extra = [f"{seed_key}={run.seed}", f"threads={sweep.threads}", f"out_dir={runs_root / run.sweep}",
+             f"name={run.name}"]
+    if run.algorithm == "sysid" and not any(o.startswith("num_seeds=") for o in run.overrides):
+        extra.append("num_seeds=1")  # one model per run, unless the group trains several (the best is kept)
+    try:
+        if run.algorithm == "sysid":
+            return None, load_config(SysIdConfig, None, run.overrides + extra)
+        return load_run(config_class(run.algorithm), None, run.overrides + extra)
+    except (ConfigError, ValueError) as e:
+        raise ConfigError(f"run {run.name}: {e}") from None
+
+
+def identity(rc: Optional[RunConfig], cfg, sweep: Sweep, init_model: Optional[bytes]) -> dict:
+    """What makes two runs the same computation: the config without where and how fast it runs (with the run's
+    price setting, which the records keep beside the algorithm's keys), the evaluation, and the initial model's
+    content."""
+    config = to_dict(cfg) if rc is None else {**to_dict(cfg), "prices": rc.prices}
+    return {"config": {k: v for k, v in config.items() if rc is not None or k not in SYSID_EXECUTION_KEYS},
+            "evaluate": dataclasses.asdict(sweep.evaluate),
+            "init_model_sha256": hashlib.sha256(init_model).hexdigest() if init_model is not None else None}
+
+
+def differences(a: dict, b: dict, prefix: str = "", defaults: Optional[dict] = None) -> list[str]:
+    """The keys where a (stored) and b (wanted) differ, as 'key: old -> new'. A key that a lacks and b holds at
+    its value in `defaults` is no difference: a field added to a config after the run was made, at the default
+    under which the run was in fact made (so adding a field does not invalidate every finished run)."""
+    keys = sorted(set(a) | set(b))
+    out = []
+    for k in keys:
+        va, vb = a.get(k), b.get(k)
+        default = (defaults or {}).get(k, _NO_DEFAULT)
+        if isinstance(va, dict) and isinstance(vb, dict):
+            out += differences(va, vb, f"{prefix}{k}.", default if isinstance(default, dict) else None)
+        elif k not in a and k in b and not isinstance(vb, dict) and default == vb:
+            continue
+        elif va != vb:
+            out.append(f"{prefix}{k}: {va!r} -> {vb!r}")
+    return out
+
+
+_NO_DEFAULT = object()
+
+
+class _Tee(io.TextIOBase):
+    """A run's log file, and progress reports to the sweep's board from the training scripts' lines."""
+
+    PROGRESS = re.compile(r"^\[\s*(\d+)/(\d+)\]")
+
+    def __init__(self, f, report):
+        self.f, self.report = f, report
+
+    def write(self, text: str) -> int:
+        self.f.write(text)
+        self.f.flush()
+        for line in text.splitlines():
+            m = self.PROGRESS.match(line)
+            if m:
+                self.report(iteration=int(m.group(1)), total=int(m.group(2)))
+        return len(text)
+
+
+def execute(run: Run, sweep: Sweep, runs_root: str, init_model: Optional[bytes] = None,
+            board=None) -> dict[str, bytes]:
+    """Train, evaluate and summarise one run in this process; returns its small artifacts {path: content}. The
+    body of the sweep's Ray task (also callable without Ray). `init_model` is the content of the run's initial
+    model, which travels with the task, so that a cluster's machines need no copy of it."""
+    runs_root = pathlib.Path(runs_root)
+    rc, cfg = resolve(run, sweep, runs_root)
+    run_dir = runs_root / run.sweep / run.name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    if init_model is not None:
+        init_path = run_dir / "init_model.pt"
+        if not init_path.is_file() or init_path.read_bytes() != init_model:
+            init_path.write_bytes(init_model)
+        rc = dataclasses.replace(rc, init_model=str(init_path), make_sysid_if_missing=False)
+
+    def report(**kw):
+        if board is not None:
+            board.report.remote(run.name, **kw)
+
+    info = {"sweep": run.sweep, "run": run.name, "config_name": run.config, "algorithm": run.algorithm,
+            "seed": run.seed, "overrides": run.overrides, **identity(rc, cfg, sweep, init_model)}
+    (run_dir / RUN_INFO).write_text(json.dumps(info, indent=2))
+    torch.set_num_threads(sweep.threads)
+    with open(run_dir / "log.txt", "a") as f:
+        out = _Tee(f, report)
+        with contextlib.redirect_stdout(out), contextlib.redirect_stderr(out):
+            print(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} run {run.name} ({run.algorithm}, seed {run.seed}) "
+                  f"on {os.uname().nodename}")
+            try:
+                report(phase="train")
+                controller = _train(run, rc, cfg, run_dir)
+                report(phase="evaluate")
+                _evaluate(run, sweep, controller, run_dir)
+                _write_curve(run, cfg, run_dir)
+            except BaseException:
+                traceback.print_exc()  # into the run's log, where the failure report points
+                print(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} run {run.name} failed")
+                raise
+            print(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} run {run.name} finished")
+    report(phase="done")
+    return collect_artifacts(run_dir)
+
+
+
+def _train(run: Run, rc: Optional[RunConfig], cfg, run_dir: pathlib.Path) -> pathlib.Path:
+    """Train (or resume, or find finished) the run; returns its controller file."""
+    if run.algorithm == "sysid":
+        if not (run_dir / "model.pt").is_file():  # (SI is not resumable; a lost run starts over)
+            sysid.run(cfg, log=print)
+        return run_dir / "model.pt"
+    resume = has_checkpoint(run_dir / "checkpoint.pt")
+    if resume:
+        print(f"resuming from {run_dir}/checkpoint.pt")
+    TRAINERS[run.algorithm](cfg, run_dir, run=rc, resume=resume, log=print)
+    return run_dir / "selected.pt"
+
+
+def _evaluate(run: Run, sweep: Sweep, controller: pathlib.Path, run_dir: pathlib.Path) -> None:
+    ev = sweep.evaluate
+    kind = "si" if run.algorithm == "sysid" else run.algorithm
+    prices = resolve_prices(ev.prices, ev.window) if ev.test else None
+    # both selections (SPEC 7): the paper's (selected.pt) and the validation's (validated.pt), where there is one
+    controllers = {"": controller, "_validated": controller.with_name("validated.pt")}
+    for selection, path in controllers.items() if ev.test else ():
+        for penalty in (None, "exact") if ev.exact else (None,):
+            out = run_dir / (f"eval_{_value_name(ev.window)}{selection}" + ("_exact" if penalty else ""))
+            if not path.is_file() or (out / "metrics.json").is_file():
+                continue
+            metrics, rows = evaluate(kind, prices, str(path), penalty=penalty, progress=True)
+            write_outputs(out, metrics, rows)
+            print(f"evaluated {path.name} on {ev.window}" + (" with the exact penalty" if penalty else "") +
+                  f": economic cost {metrics['economic_cost']:.4f}, violations {metrics['violation_pct']:.2f} %")
+    if ev.rollout and not (run_dir / "rollout.json").is_file():
+        r = evaluate_file(controller, resolve_prices(ev.prices, "train"), num_envs=ev.rollout_envs,
+                          seed=ev.rollout_seed, progress="rollout")
+        (run_dir / "rollout.json").write_text(json.dumps(r, indent=2))
+
+
+def _write_curve(run: Run, cfg, run_dir: pathlib.Path) -> None:
+    """The learning curve (charts/avg_reward per actor update) as JSON."""
+    if run.algorithm == "sysid":
+        return
+    steps, values = read_scalar(run_dir, "charts/avg_reward")
+    if run.algorithm == "ppo":  # SB3 logs against environment steps
+        steps = steps // cfg.rollout_steps
+    (run_dir / "curve.json").write_text(json.dumps({"tag": "charts/avg_reward", "x": "update",
+                                                    "steps": steps.tolist(), "values": values.tolist()}))
+
+
+def collect_artifacts(run_dir: pathlib.Path) -> dict[str, bytes]:
+    files = [run_dir / a for a in ARTIFACTS] + sorted(run_dir.glob("eval_*/metrics.json"))
+    blobs = {str(p.relative_to(run_dir)): p.read_bytes() for p in files if p.is_file()}
+    blobs[RUN_INFO] = (run_dir / RUN_INFO).read_bytes()
+    return blobs
+
+
+def store_results(results_dir: pathlib.Path, blobs: dict[str, bytes]) -> None:
+    """Write a finished run's artifacts; its RUN_INFO, marked finished, goes last, so that a run is counted as
+    finished only once everything else is there."""
+    tmp = results_dir.with_name(results_dir.name + ".tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    for rel, data in blobs.items():
+        if rel == RUN_INFO:
+            continue
+        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / rel).write_bytes(data)
+    info = json.loads(blobs[RUN_INFO])
+    info["finished"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+    tmp.mkdir(parents=True, exist_ok=True)
+    (tmp / RUN_INFO).write_text(json.dumps(info, indent=2))
+    shutil.rmtree(results_dir, ignore_errors=True)
+    os.replace(tmp, results_dir)
+
+
+# --- the driver ------------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass
+class Paths:
+    runs: pathlib.Path = pathlib.Path("runs/sweeps")  # run directories (git ignores runs/)
+    results: pathlib.Path = pathlib.Path("docs/results")  # finished runs' artifacts (committed)
+
+
+def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
+    """'finished' if the run's results are there, None if not; raises if a run of that name was made with
+    another configuration (in the results folder or the run directory)."""
+    status = None
+    defaults = {"config": to_dict(config_class(run.algorithm)())}  # of fields a run's record may lack
+    for where in (paths.results / run.sweep / run.name / RUN_INFO, paths.runs / run.sweep / run.name / RUN_INFO):
+        if not where.is_file():
+            continue
+        have = json.loads(where.read_text())
+        diff = differences({k: have[k] for k in want if k in have}, want, defaults=defaults)
+        if diff:
+            raise ConfigError(f"run {run.name} of sweep {run.sweep} was made with another configuration "
+                              f"({where}): {'; '.join(diff[:5])}{' ...' if len(diff) > 5 else ''}. Give the "
+                              "changed configuration a new group name (or sweep name), or delete the old run")
+        if where.parent.parent.parent == paths.results and have.get("finished"):
+            status = "finished"
+    return status
+
+
+def ensure_init_models(runs: list[tuple[Run, Optional[RunConfig], Any]], sweep: Sweep, paths: Paths, submit,
+                       log=print) -> dict[str, bytes]:
+    """Every SHAC/PPO run's initial (Koopman-SI) model: restored from the sweep's committed copy on a fresh
+    machine, else made once by system identification (a Ray task) and committed, before the runs start.
+    Returns {run: the model file's content}."""
+    store = paths.results / sweep.name / "init_models"
+    index_path = store / "index.json"
+    index = json.loads(index_path.read_text()) if index_path.is_file() else {}
+    contents: dict[str, bytes] = {}
+    for path in sorted({rc.init_model for run, rc, cfg in runs if rc is not None}):
+        target = pathlib.Path(path)
+        if not target.is_file() and path in index and (store / f"{index[path]}.pt").is_file():
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(store / f"{index[path]}.pt", target)
+            log(f"restored the initial model {path} from {store}")
+        if not target.is_file():
+            log(f"no initial model at {path}: running system identification with its default config first "
+                "(python training/sysid.py; about 1 min on 2 cores)")
+            submit(path)
+        contents[path] = target.read_bytes()
+        sha = hashlib.sha256(contents[path]).hexdigest()
+        if index.get(path) != sha:
+            store.mkdir(parents=True, exist_ok=True)
+            (store / f"{sha}.pt").write_bytes(contents[path])
+            index[path] = sha
+            index_path.write_text(json.dumps(index, indent=2))
+    return {run.name: contents[rc.init_model] for run, rc, cfg in runs if rc is not None}
+
+
+def status_table(states: dict[str, dict], runs: list[Run]) -> str:
+    counts: dict[str, int] = {}
+    lines = []
+    for run in runs:
+        s = states[run.name]
+        counts[s["state"]] = counts.get(s["state"], 0) + 1
+        detail = ""
+        if s["state"] == "running":
+            it = s.get("iteration")
+            detail = s.get("phase", "") + (f" {it}/{s['total']}" if it is not None and s.get("phase") == "train"
+                                           else "")
+        elif s["state"] == "failed":
+            detail = f"log: {s['log']}"
+        lines.append(f"  {run.name:<40} {s['state']:<9} {detail}")
+    head = ", ".join(f"{n} {k}" for k, n in counts.items())
+    return f"[sweep {time.strftime('%H:%M:%S')}] {head}\n" + "\n".join(lines)
+
+
+def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = None,
+              max_parallel: Optional[int] = None, status_every: float = 30.0, log=print) -> dict[str, str]:
+    """Run every unfinished run of the sweep on Ray; returns {run: 'finished' | 'failed'}."""
+    runs = expand(sweep)
+    resolved = [(run, *resolve(run, sweep, paths.runs)) for run in runs]
+    log(f"sweep {sweep.name}: {len(runs)} runs ({sum(r.algorithm == 'sysid' for r in runs)} sysid, "
+        f"{sum(r.algorithm == 'shac' for r in runs)} shac, {sum(r.algorithm == 'ppo' for r in runs)} ppo); "
+        f"runs in {paths.runs / sweep.name}, results in {paths.results / sweep.name}")
+    started_here = not ray.is_initialized()
+    if started_here:
+        kw = dict(address=address) if address else dict(num_cpus=os.cpu_count(), include_dashboard=False)
+        ray.init(**kw, log_to_driver=False)
+    try:
+        # one fresh worker process per run (max_calls=1): a run imports the code as it is when the run starts
+        remote_opts = dict(num_cpus=sweep.threads, num_gpus=sweep.gpus, max_retries=1, max_calls=1)
+        task = ray.remote(**remote_opts)(execute)
+
+        def make(path):  # what a training script does when its init_model is missing, as a Ray task
+            ray.get(ray.remote(num_cpus=sweep.threads, max_retries=1)(make_default_model).remote(path))
+
+        init_models = ensure_init_models(resolved, sweep, paths, make, log)
+        states: dict[str, dict] = {}
+        pending = []
+        for run, rc, cfg in resolved:
+            if check_identity(run, identity(rc, cfg, sweep, init_models.get(run.name)), paths) == "finished":
+                states[run.name] = {"state": "finished"}
+            else:
+                states[run.name] = {"state": "queued"}
+                pending.append(run)
+        if max_parallel is None:
+            max_parallel = max(1, int(ray.cluster_resources().get("CPU", 1) // sweep.threads))
+        log(f"{len(runs) - len(pending)} finished before, {len(pending)} to run, at most {max_parallel} at once")
+        board = Board.remote() if pending else None
+        in_flight: dict[Any, Run] = {}
+        last_print = 0.0
+        while pending or in_flight:
+            while pending and len(in_flight) < max_parallel:
+                run = pending.pop(0)
+                in_flight[task.remote(run, sweep, str(paths.runs.resolve()), init_models.get(run.name), board)] = run
+                states[run.name] = {"state": "running", "phase": "starting"}
+            ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=min(status_every, 5.0))
+            for ref in ready:
+                run = in_flight.pop(ref)
+                try:
+                    blobs = ray.get(ref)
+                except ray.exceptions.RayError as e:
+                    states[run.name] = {"state": "failed", "log": str(paths.runs / run.sweep / run.name / "log.txt")}
+                    log(f"run {run.name} failed: {str(e).strip().splitlines()[-1][:300]}\n  log: "
+                        f"{states[run.name]['log']}")
+                    continue
+                store_results(paths.results / run.sweep / run.name, blobs)
+                states[run.name] = {"state": "finished"}
+                log(f"run {run.name} finished; results in {paths.results / run.sweep / run.name}")
+            if board is not None:
+                for name, s in ray.get(board.snapshot.remote()).items():
+                    if states[name]["state"] == "running":
+                        states[name].update(s)
+            if ready or time.monotonic() - last_print >= status_every or not (pending or in_flight):
+                log(status_table(states, runs))
+                last_print = time.monotonic()
+    finally:
+        if started_here:
+            ray.shutdown()
+    return {name: s["state"] for name, s in states.items()}
+
+
+@ray.remote(num_cpus=0)
+class Board:
+    """Where running tasks report their phase and iteration, for the driver's status lines."""
+
+    def __init__(self):
+        self.state: dict[str, dict] = {}
+
+    def report(self, run: str, **kw) -> None:
+        self.state.setdefault(run, {}).update(kw)
+
+    def snapshot(self) -> dict[str, dict]:
+        return self.state
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("sweep_file", type=pathlib.Path)
+    p.add_argument("--address", default=None, help="join this Ray cluster (e.g. HEAD:6379 or 'auto') instead of "
+                                                   "starting a local instance")
+    p.add_argument("--max-parallel", type=int, default=None, help="runs at once (default: CPUs / threads per run)")
+    p.add_argument("--runs-dir", type=pathlib.Path, default=Paths.runs)
+    p.add_argument("--results-dir", type=pathlib.Path, default=Paths.results)
+    p.add_argument("--status-every", type=float, default=60.0, help="seconds between status tables")
+    p.add_argument("--dry-run", action="store_true", help="list the runs and their state, run nothing")
+    a = p.parse_args(argv)
+    if a.max_parallel is not None and a.max_parallel < 1:
+        sys.exit("sweep: --max-parallel must be >= 1")
+    paths = Paths(a.runs_dir, a.results_dir)
+    try:
+        sweep = load_sweep(a.sweep_file)
+        if a.dry_run:
+            for run in expand(sweep):
+                resolve(run, sweep, paths.runs)  # (refuses bad overrides)
+                info = paths.results / sweep.name / run.name / RUN_INFO
+                state = "finished" if info.is_file() and json.loads(info.read_text()).get("finished") else "to run"
+                print(f"{run.name:<40} {run.algorithm:<6} {state:<9} {' '.join(run.overrides)}")
+            return
+        # flushed: a sweep's output usually goes to a log file, which must show where it is
+        states = run_sweep(sweep, paths, a.address, a.max_parallel, a.status_every,
+                           log=lambda line: print(line, flush=True))
+    except (ConfigError, FileNotFoundError, ValueError) as e:
+        sys.exit(f"sweep: {e}")
+    except KeyboardInterrupt:
+        sys.exit(f"sweep: interrupted; start it again to continue (finished runs are kept in {paths.results})")
+    report.main([str(paths.results / sweep.name)])
+    failed = [n for n, s in states.items() if s == "failed"]
+    if failed:
+        sys.exit(f"sweep: {len(failed)} run(s) failed: {', '.join(failed)} (their logs are in "
+                 f"{paths.runs / sweep.name}/<run>/log.txt)")
+
+
+if __name__ == "__main__":
+    main()
