@@ -15,7 +15,7 @@ OUT=${OUT:-runs/bench/gpu_run}
 mkdir -p "$OUT"
 export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
 RUNS=/tmp/gpu_runs
-INIT=${INIT:-docs/results/table1/init_models/6f6de124e4b912f65d6db6f77200997fe4f2eb7d5a5a82d0bd086ba26402249b.pt}
+INIT=${INIT:-results/table1/init_models/6f6de124e4b912f65d6db6f77200997fe4f2eb7d5a5a82d0bd086ba26402249b.pt}
 NAME=gpu${NUM_ENVS:-4096}
 if [ -n "${RESUME:-}" ]; then ARGS=(--resume "$RUNS/$NAME"); else
     ARGS=(--num-envs "${NUM_ENVS:-4096}" --name "$NAME" out_dir=$RUNS init_model="$INIT" env.device=cuda

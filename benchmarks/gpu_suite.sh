@@ -3,7 +3,7 @@
 #
 #   OUT=runs/bench/gpu bash benchmarks/gpu_suite.sh
 #
-# Needs a Koopman-SI model at runs/sysid/default/model.pt (Table 1's: docs/results/table1/init_models/6f6de1*.pt),
+# Needs a Koopman-SI model at runs/sysid/default/model.pt (Table 1's: results/table1/init_models/6f6de1*.pt),
 # torch with CUDA, and warp-lang (only its CUDA part is used: warp-clang.so, the CPU compiler, may be missing).
 # No qpth, cvxpy, casadi, SB3 or Ray are needed. Writes JSON, logs and profiles under $OUT.
 #

@@ -24,7 +24,7 @@ groups:
   - name: shac_new_reward_old_data
     algorithm: shac
     seeds: 3
-    overrides: [init_model=docs/results/sysid_schemes/si_controls-uniform_restart-False_seed0/model.pt,
+    overrides: [init_model=results/sysid_schemes/si_controls-uniform_restart-False_seed0/model.pt,
                 mpc.backend=ipm]
   - name: shac_old_reward_new_data
     algorithm: shac
@@ -33,7 +33,7 @@ groups:
   - name: shac_old_reward_old_data
     algorithm: shac
     seeds: 3
-    overrides: [init_model=docs/results/sysid_schemes/si_controls-uniform_restart-False_seed0/model.pt,
+    overrides: [init_model=results/sysid_schemes/si_controls-uniform_restart-False_seed0/model.pt,
                 env.penalty=squared, env.alpha=1.0e-4, env.constraint_weight=1000.0, mpc.backend=ipm]
   - name: shac_h8
     algorithm: shac

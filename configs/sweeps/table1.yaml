@@ -7,7 +7,7 @@
 # takes about 30 min and a PPO run about 45 (with its evaluations, one thread each, two runs at a time).
 #
 #   python training/sweep.py configs/sweeps/table1.yaml       # about 6.5 h on 2 cores; resumes where it stopped
-#   python training/report.py docs/results/table1 --json docs/results/table1.json
+#   python training/report.py results/table1 --json results/table1.json
 name: table1
 threads: 1
 order: seed

@@ -1,8 +1,8 @@
 """Table 1 of the paper from evaluated runs, with the mean and standard deviation over seeds, beside the paper's
 numbers (SPEC section 8).
 
-    python training/report.py docs/results/SWEEP     # or runs/sweeps/SWEEP: a sweep's summary (training/sweep.py)
-                              [--references docs/results/reference] [--json docs/results/SWEEP.json]
+    python training/report.py results/SWEEP     # or runs/sweeps/SWEEP: a sweep's summary (training/sweep.py)
+                              [--references results/reference] [--json results/SWEEP.json]
     python training/report.py [--runs runs/eval] [--window-start 2018-03-26T00] [--out runs/eval/table1.md]
 
 A sweep's summary has one row per configuration and evaluation (the selected controller on the test window, with
@@ -255,10 +255,10 @@ def main(argv=None) -> None:
     p.add_argument("--window-start", default=TEST_START, help="the first hour of the window to compare")
     p.add_argument("--out", type=pathlib.Path, default=None)
     p.add_argument("--json", type=pathlib.Path, default=None,
-                   help="a sweep's summary (with every seed's metrics) also to this file, e.g. docs/results/table1.json")
+                   help="a sweep's summary (with every seed's metrics) also to this file, e.g. results/table1.json")
     p.add_argument("--references", type=pathlib.Path, default=None,
                    help="a folder of single evaluations (evaluate.py's metrics.json) whose rows head a sweep's table, "
-                        "e.g. docs/results/reference (the steady state and the true-model NMPC)")
+                        "e.g. results/reference (the steady state and the true-model NMPC)")
     a = p.parse_args(argv)
     if a.references is not None and not a.references.is_dir():
         raise SystemExit(f"report: --references {a.references} is not a folder")

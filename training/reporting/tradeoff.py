@@ -1,8 +1,8 @@
 """Cost against violations, one point per run: where each configuration of one or more sweeps lands on the test
 episode (the picture of Table 1 and the ablations, docs/results.md).
 
-    python training/plot_tradeoff.py docs/results/table1 docs/results/ablations [--evaluation test_exact]
-        [--metric violation_pct_gt_1e-3] [--runs docs/results/ablations/margins] [--reference 0.886]
+    python training/plot_tradeoff.py results/table1 results/ablations [--evaluation test_exact]
+        [--metric violation_pct_gt_1e-3] [--runs results/ablations/margins] [--reference 0.886]
         [--out docs/figures/ablations_tradeoff.png]
 
 Positional folders are sweeps' results (training/sweep.py; each run's eval_<evaluation>/metrics.json); --runs

@@ -1,8 +1,8 @@
 """Choose a back-off of the MPC's predicted c (and T) bounds for trained controllers, on training prices only.
 
-    python training/backoff.py docs/results/table1/shac_seed* [--values 0 0.01 0.02 0.05 0.1] [--weeks 26]
+    python training/backoff.py results/table1/shac_seed* [--values 0 0.01 0.02 0.05 0.1] [--weeks 26]
         [--controller validated|selected] [--penalty exact|quadratic] [--variable c|T|both|S]
-        [--windows START..END ...] [--mpc KEY=VALUE ...] [--json docs/results/backoff/validation.json]
+        [--windows START..END ...] [--mpc KEY=VALUE ...] [--json results/backoff/validation.json]
 
 What is left of the SHAC controllers' violations on the test episode are isolated hours of c outside its bounds
 by more than 1e-3 of the range: the Koopman model's prediction error. A back-off keeps the predicted c a share

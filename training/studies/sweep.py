@@ -7,7 +7,7 @@ is a configuration of its own) and what to evaluate afterwards. Each run trains 
 own `train` (`training/shac.py`, `training/ppo.py`, `training/sysid.py`), then evaluates its selected controller
 on the test window (`training/evaluate.py`, optionally also with the exact slack penalty) and on the training
 distribution (`training/rollout.py`). Everything lands under runs/sweeps/<sweep>/<run>/; a finished run's small
-artifacts (its controller, config, metrics and learning curve) go to docs/results/<sweep>/<run>/, which git keeps:
+artifacts (its controller, config, metrics and learning curve) go to results/<sweep>/<run>/, which git keeps:
 a run found there counts as finished, also on a fresh machine without runs/.
 
 Without --address a local Ray instance is started (the command works on a laptop); with it the sweep joins a
@@ -377,7 +377,7 @@ def store_results(results_dir: pathlib.Path, blobs: dict[str, bytes]) -> None:
 @dataclasses.dataclass
 class Paths:
     runs: pathlib.Path = pathlib.Path("runs/sweeps")  # run directories (git ignores runs/)
-    results: pathlib.Path = pathlib.Path("docs/results")  # finished runs' artifacts (committed)
+    results: pathlib.Path = pathlib.Path("results")  # finished runs' artifacts (committed)
 
 
 def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
@@ -426,6 +426,27 @@ def ensure_init_models(runs: list[tuple[Run, Optional[RunConfig], Any]], sweep: 
             index[path] = sha
             index_path.write_text(json.dumps(index, indent=2))
     return {run.name: contents[rc.init_model] for run, rc, cfg in runs if rc is not None}
+
+
+def dry_run(sweep: Sweep, paths: Paths) -> list[tuple[Run, str]]:
+    """Each run's state without running anything: 'finished' where the results folder holds it with the same
+    identity (the initial model counted by its content, from runs/ or the sweep's committed copy), else 'to run'.
+    Raises ConfigError where a run of that name was made with another configuration, as the sweep itself would."""
+    store = paths.results / sweep.name / "init_models"
+    index = json.loads((store / "index.json").read_text()) if (store / "index.json").is_file() else {}
+    states = []
+    for run in expand(sweep):
+        rc, cfg = resolve(run, sweep, paths.runs)  # (refuses bad overrides)
+        init_model = None
+        if rc is not None:
+            target, kept = pathlib.Path(rc.init_model), store / f"{index.get(rc.init_model)}.pt"
+            source = target if target.is_file() else kept if kept.is_file() else None
+            if source is None:  # no initial model yet: the sweep would make it first
+                states.append((run, "to run"))
+                continue
+            init_model = source.read_bytes()
+        states.append((run, check_identity(run, identity(rc, cfg, sweep, init_model), paths) or "to run"))
+    return states
 
 
 def status_table(states: dict[str, dict], runs: list[Run]) -> str:
@@ -543,10 +564,7 @@ def main(argv=None) -> None:
     try:
         sweep = load_sweep(a.sweep_file)
         if a.dry_run:
-            for run in expand(sweep):
-                resolve(run, sweep, paths.runs)  # (refuses bad overrides)
-                info = paths.results / sweep.name / run.name / RUN_INFO
-                state = "finished" if info.is_file() and json.loads(info.read_text()).get("finished") else "to run"
+            for run, state in dry_run(sweep, paths):
                 print(f"{run.name:<40} {run.algorithm:<6} {state:<9} {' '.join(run.overrides)}")
             return
         # flushed: a sweep's output usually goes to a log file, which must show where it is
