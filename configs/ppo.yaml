@@ -1,7 +1,13 @@
-# PPO (Stable-Baselines3) for the Koopman-eNMPC policy (SPEC section 7); the defaults of training.ppo.PPOConfig.
+# PPO (Stable-Baselines3) for the Koopman-eNMPC policy (SPEC section 7); the defaults of RunConfig and PPOConfig.
 # Any key can be overridden on the command line: python training/ppo.py total_timesteps=204800
+# --- where the run runs (training.common.run_config.RunConfig) ---
 name: null               # run directory under out_dir; null: seed<seed>_<date-time>
 out_dir: runs/ppo
+threads: 0               # torch CPU threads (0: torch's default)
+init_model: runs/sysid/default/model.pt  # the Koopman-SI model (made by training/sysid.py if missing)
+make_sysid_if_missing: true
+prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic prices
+# --- the algorithm (training.agents.ppo.PPOConfig) ---
 seed: 0
 num_envs: 64             # parallel environments (the vectorised Warp plant behind SB3's VecEnv)
 rollout_steps: 2048      # transitions per update, all environments together (SPEC n_steps 2048; 32 per env)
@@ -18,11 +24,7 @@ critic_lr: 0.001         # (choice) SHAC's critic rate; null: learning_rate for 
 noise_std: 0.05          # fixed standard deviation of the Gaussian actions (log std not trained)
 critic_hidden: [64, 64]
 total_timesteps: 2048000 # 1000 updates, as many environment hours as SHAC's default run
-init_model: runs/sysid/default/model.pt  # the Koopman-SI model (made by training/sysid.py if missing)
-make_sysid_if_missing: true
-prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic prices
 checkpoint_every: 10     # updates between checkpoints (and one at the end)
-threads: 0               # torch CPU threads (0: torch's default)
 env:                     # warp_cstr.EnvConfig (configs/env.yaml)
   alpha: 2.5e-05
   constraint_weight: 1.0

@@ -1,7 +1,13 @@
-# SHAC fine-tuning of the Koopman-SI model inside the eNMPC policy (SPEC section 7); the defaults of
-# training.shac.SHACConfig. Any key can be overridden on the command line: python training/shac.py horizon=16
+# SHAC fine-tuning of the Koopman-SI model inside the eNMPC policy (SPEC section 7); the defaults of RunConfig and
+# SHACConfig. Any key can be overridden on the command line: python training/shac.py horizon=16
+# --- where the run runs (training.common.run_config.RunConfig) ---
 name: null               # run directory under out_dir; null: seed<seed>_<date-time>
 out_dir: runs/shac
+threads: 0               # torch CPU threads (0: torch's default)
+init_model: runs/sysid/default/model.pt  # the Koopman-SI model (made by training/sysid.py if missing)
+make_sysid_if_missing: true
+prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic prices
+# --- the algorithm (training.agents.shac.SHACConfig) ---
 seed: 0
 num_envs: 64             # N parallel environments
 horizon: 32              # h, steps per window (one actor update per window)
@@ -19,12 +25,8 @@ critic_iterations: 16
 critic_minibatches: 4
 critic_grad_norm: 1.0
 target_critic_alpha: 0.2 # target <- 0.2 target + 0.8 critic after each critic update
-init_model: runs/sysid/default/model.pt  # the Koopman-SI model (made by training/sysid.py if missing)
-make_sysid_if_missing: true
-prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic prices
 checkpoint_every: 10     # iterations between checkpoints (and one at the end)
 max_nonfinite: 5         # consecutive skipped updates (NaN/inf loss or gradient) before the run stops
-threads: 0               # torch CPU threads (0: torch's default)
 env:                     # warp_cstr.EnvConfig (configs/env.yaml); env.device places the whole run (cpu | cuda)
   alpha: 2.5e-05
   constraint_weight: 1.0

@@ -292,3 +292,17 @@ def test_cuda_env_matches_cpu_env_with_gradients():
 
 def test_exponent_without_dot_is_a_number():
     assert load_config(EnvConfig, None, ["alpha=3e-3"]).alpha == 3e-3
+
+
+def test_state_dict_restores_the_environments_exactly_and_refuses_another_batch():
+    prices = synthetic_prices("train")
+    a = CSTREnv(3, prices, EnvConfig(episode_length=6), seed=1)
+    a.step(torch.zeros(3, 2, dtype=torch.float64))
+    state = a.state_dict()
+    b = CSTREnv(3, prices, EnvConfig(episode_length=6), seed=2)
+    b.load_state_dict(state)
+    for env in (a, b):  # the same next steps, automatic resets included
+        env.trace = [env.step(torch.full((3, 2), 0.1, dtype=torch.float64))[0] for _ in range(7)]
+    assert all(torch.equal(x, y) for x, y in zip(a.trace, b.trace))
+    with pytest.raises(ValueError, match="holds 3 environments, not 4"):
+        CSTREnv(4, prices, EnvConfig(episode_length=6), seed=0).load_state_dict(state)

@@ -1,4 +1,4 @@
-"""The NMPC reference (training/nmpc.py): its prediction model is the Warp plant, and its solution is optimal
+"""The NMPC reference (training/evaluation/nmpc.py): its prediction model is the Warp plant, and its solution is optimal
 and consistent with the soft bounds."""
 import numpy as np
 import pytest

@@ -161,6 +161,14 @@ def test_configs_shac_yaml_holds_the_defaults():
         load_config(SHACConfig, None, ["mpc.no_such_key=1"])
 
 
+def test_run_settings_are_apart_from_the_algorithm_and_unknown_keys_name_both():
+    run, cfg = load_run(SHACConfig, None, ["name=x", "threads=1", "prices=null", "horizon=8"], out_dir="runs/shac")
+    assert (run.name, run.threads, run.prices, run.out_dir, cfg.horizon) == ("x", 1, None, "runs/shac", 8)
+    assert not hasattr(cfg, "init_model") and not hasattr(run, "horizon")
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) horizn; known keys: name, out_dir, .*, horizon"):
+        load_run(SHACConfig, None, ["horizn=8"])
+
+
 LEARN = ["num_envs=8", "horizon=8", "actor_lr=1e-3", "betas=[0.9,0.999]", "critic_iterations=4",
          "critic_minibatches=2", "env.episode_length=24"]
 

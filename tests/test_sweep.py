@@ -13,7 +13,7 @@ from conftest import quiet
 
 from training.reporting import report
 from training.reporting import tradeoff as plot_tradeoff
-from training.studies.sweep import Paths, check_identity, expand, identity, load_sweep, resolve
+from training.studies.sweep import Paths, check_identity, dry_run, expand, identity, load_sweep, resolve
 from warp_cstr import ConfigError
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
@@ -113,6 +113,15 @@ def test_a_changed_configuration_under_the_same_name_is_refused(tmp_path, init_m
         check_identity(run, identity(*changed, sweep, blob), paths)
     with pytest.raises(ConfigError, match="init_model_sha256"):
         check_identity(run, identity(*cfg, sweep, blob + b"x"), paths)
+
+
+def test_dry_run_checks_identities_as_the_sweep_would(tmp_path, init_model):
+    sweep, run, paths, cfg, blob = finished_run(tmp_path, init_model)
+    states = dict((r.name, state) for r, state in dry_run(sweep, paths))
+    assert states[run.name] == "finished" and set(states.values()) == {"finished", "to run"}
+    sweep.groups[0].overrides = sweep.groups[0].overrides + ["gamma=0.9"]  # the same name, another configuration
+    with pytest.raises(ConfigError, match=r"another configuration .*gamma: 0.99 -> 0.9"):
+        dry_run(sweep, paths)
 
 
 def test_a_field_added_after_a_run_counts_as_unchanged_only_at_its_default(tmp_path, init_model):

@@ -6,7 +6,7 @@
 The actor's mean is the same differentiable Koopman-eNMPC layer as SHAC's, started from the Koopman-SI model;
 the actions are Gaussian around it with the fixed standard deviation `noise_std` (log std not trained); the
 critic is a separate MLP. SB3's PPO does the rest: `rollout_steps` transitions per update (spread over the
-`num_envs` parallel Warp environments through training/vec_env.py), GAE, clipped surrogate, `n_epochs` passes
+`num_envs` parallel Warp environments through training/agents/vec_env.py), GAE, clipped surrogate, `n_epochs` passes
 in minibatches of `batch_size`. Where SB3 uses one learning rate for actor and critic, the critic here gets
 `critic_lr` (SHAC's critic rate; null: the actor's), so that the two algorithms differ in the policy gradient
 only.
@@ -95,7 +95,7 @@ class PPOConfig:
 
 class KoopmanMPCPolicy(ActorCriticPolicy):
     """SB3 actor-critic whose action mean is the Koopman-eNMPC first move (float64 inside) with a fixed log std,
-    and whose value function is an MLP critic on normalised observations (training/critic.py)."""
+    and whose value function is an MLP critic on normalised observations (training/models/critic.py)."""
 
     def __init__(self, observation_space, action_space, lr_schedule, koopman: KoopmanModel,
                  mpc: Optional[MPCConfig] = None, noise_std: float = 0.05, critic_hidden=(64, 64),

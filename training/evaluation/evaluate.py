@@ -20,7 +20,7 @@ Writes to --out (default runs/eval/<label>_<window>/):
   trajectory.png  price against coolant flow, the states with their bounds, the storage (first two weeks)
 
 Controllers: steady (steady-state controls), si (a Koopman-SI model, default runs/sysid/default/model.pt), shac and
-ppo (a run's selected.pt), nmpc (economic NMPC with the mechanistic model, CasADi and IPOPT: training/nmpc.py; it
+ppo (a run's selected.pt), nmpc (economic NMPC with the mechanistic model, CasADi and IPOPT: training/evaluation/nmpc.py; it
 also reports its IPOPT iterations and failures). The Koopman controllers report their QP solves, the instances the
 IPM did not converge on and the fallback solves (mpc_solves, mpc_not_converged, mpc_fallbacks,
 mpc_fallback_rejected).
