@@ -6,21 +6,33 @@
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import torch
 
 from . import constants as C
-from .config import load_config
+from .config import ConfigError, load_config
 from .env import CSTREnv, EnvConfig
-from .prices import get_prices
+from .prices import PriceDataError, get_prices
+
+
+def positive_int(text: str) -> int:
+    """argparse type: an integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
+    return value
 
 
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(prog="python -m warp_cstr", description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("--num-envs", type=int, default=64)
-    p.add_argument("--hours", type=int, default=168, help="control steps to run")
+    p.add_argument("--num-envs", type=positive_int, default=64)
+    p.add_argument("--hours", type=positive_int, default=168, help="control steps to run")
     p.add_argument("--policy", choices=["steady", "random"], default="steady",
                    help="steady: steady-state controls; random: uniform scaled controls")
     p.add_argument("--mode", choices=["train", "test"], default="train")
@@ -29,9 +41,12 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("overrides", nargs="*", help="config overrides KEY=VALUE, e.g. plant=torch")
     a = p.parse_args(argv)
-    cfg = load_config(EnvConfig, a.config, a.overrides)
-    prices = get_prices(a.prices, a.mode, seed=a.seed)
-    env = CSTREnv(a.num_envs, prices, cfg, mode=a.mode, seed=a.seed)
+    try:
+        cfg = load_config(EnvConfig, a.config, a.overrides)
+        prices = get_prices(a.prices, a.mode, seed=a.seed)
+        env = CSTREnv(a.num_envs, prices, cfg, mode=a.mode, seed=a.seed)
+    except (ConfigError, PriceDataError, ValueError, FileNotFoundError) as e:
+        sys.exit(f"warp_cstr: {e}")
     dtype, device = env.dtype, env.device
     steady = C.scale_u(torch.tensor(C.U_SS, dtype=dtype, device=device)).expand(a.num_envs, 2)
     g = torch.Generator(device=device).manual_seed(a.seed)

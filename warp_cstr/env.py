@@ -57,6 +57,10 @@ class EnvConfig:
         if min(self.alpha, self.constraint_weight, self.constraint_linear_weight) < 0:
             raise ValueError("alpha, constraint_weight and constraint_linear_weight must be >= 0")
         check_substeps(self.substeps)
+        try:
+            torch.device(self.device)
+        except RuntimeError:
+            raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}") from None
 
 
 class CSTREnv:
@@ -83,6 +87,9 @@ class CSTREnv:
         self.config = config = config or EnvConfig()
         self.num_envs, self.mode, self.price_series = num_envs, mode, prices
         self.dtype, self.device = _DTYPES[config.dtype], torch.device(config.device)
+        if self.device.type == "cuda" and not torch.cuda.is_available():
+            raise ValueError(f"env.device={config.device}: this torch sees no CUDA device (a CPU build, or no GPU); "
+                             "use env.device=cpu, or install a CUDA build of torch (README)")
         self.episode_length = config.episode_length if mode != "test" else prices.n_hours
         if self.episode_length > prices.n_hours:
             raise ValueError(f"episode_length {self.episode_length} h exceeds the price window ({prices.n_hours} h)")

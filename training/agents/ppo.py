@@ -294,6 +294,9 @@ def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None
         torch.set_num_threads(run.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
     blob = load_checkpoint(run_dir / "checkpoint.pt", "ppo_checkpoint", "PPO checkpoint", log) if resume else None
+    if blob is not None and cfg.total_timesteps < blob["num_timesteps"]:
+        raise ValueError(f"total_timesteps={cfg.total_timesteps} is fewer than the {blob['num_timesteps']} steps the "
+                         f"run has done (a resume can only go on: total_timesteps >= {blob['num_timesteps']})")
     model = KoopmanModel.load(run.init_model) if resume else initial_model(run.init_model, run.make_sysid_if_missing,
                                                                             log)
     trainer = PPOTrainer(cfg, model, resolve_prices(run.prices, "train", log), run_dir, log)

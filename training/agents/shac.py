@@ -342,6 +342,9 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = Non
     run_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path = run_dir / "checkpoint.pt"
     blob = load_checkpoint(ckpt_path, "shac_checkpoint", "SHAC checkpoint", log) if resume else None
+    if blob is not None and cfg.iterations < blob["iteration"]:
+        raise ValueError(f"iterations={cfg.iterations} is fewer than the {blob['iteration']} the run has done "
+                         f"(a resume can only go on: iterations >= {blob['iteration']})")
     model = KoopmanModel.load(run.init_model) if resume else initial_model(run.init_model, run.make_sysid_if_missing,
                                                                             log)
     trainer = SHAC(cfg, model, resolve_prices(run.prices, "train", log), log)
@@ -349,12 +352,13 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = Non
         trainer.load_state_dict(blob)
         log(f"resumed {run_dir} at iteration {trainer.iteration}")
     (run_dir / "config.yaml").write_text(yaml.safe_dump(run_dict(run, cfg), sort_keys=False))
-    writer = SummaryWriter(str(run_dir), purge_step=trainer.iteration if resume else None)
+    # a resume repeats the iterations after the checkpoint: their old scalars (from iteration + 1 on) are purged
+    writer = SummaryWriter(str(run_dir), purge_step=trainer.iteration + 1 if resume else None)
     if cfg.mpc.compile and trainer.iteration == 0:
         log("the QP layer compiles its IPM step on first use (about 30 s on a cold cache, cached afterwards)")
     log(f"SHAC: {cfg.num_envs} environments, windows of {cfg.horizon} h, iterations {trainer.iteration}.."
         f"{cfg.iterations}, run directory {run_dir}")
-    t_start = time.perf_counter()
+    t_start, first = time.perf_counter(), trainer.iteration
     try:
         if trainer.validator and trainer.iteration == 0:  # the initial (SI) model is a candidate too
             trainer.validator.keep_best(trainer.model, run_dir, "shac", cfg, 0, writer.add_scalar, log)
@@ -374,7 +378,8 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = Non
                 atomic_save(trainer.state_dict(), ckpt_path, keep_previous=True)
     finally:
         writer.close()
-    log(f"done: {trainer.iteration} iterations in {time.perf_counter() - t_start:.1f} s this session; "
+    log(f"done: {trainer.iteration - first} iterations in {time.perf_counter() - t_start:.1f} s this session "
+        f"({trainer.iteration} in all); "
         f"best average reward {trainer.best_reward:.4f} (selected.pt)")
     return trainer
 

@@ -15,7 +15,8 @@ def save_selected(run_dir: pathlib.Path, model: torch.nn.Module, state: dict, al
                   stats: dict, name: str = "selected") -> None:
     """A run's controller: `model` with the parameters `state`, its MPC settings (cfg.mpc) and where it came
     from, as <name>.pt (what training/evaluate.py reads) and <name>.json; `stats` holds avg_reward and
-    violation_rate and may hold more."""
+    violation_rate and may hold more. `iteration` counts the actor updates the parameters had received (SHAC's
+    selected.pt of iteration k collected the window of the log's line k + 1)."""
     selected = copy.deepcopy(model)
     selected.load_state_dict(state)
     info = {"algorithm": algorithm, "selection": name, "iteration": iteration, **stats, "mpc": to_dict(cfg.mpc),

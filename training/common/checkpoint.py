@@ -52,7 +52,7 @@ def load_kind(path: str | pathlib.Path, kind: str, what: str, weights_only: bool
     except Exception as e:  # torch reports a torn zip archive, a stray pickle, an empty file in many ways
         reason = str(e).strip().splitlines()[0] if str(e).strip() else type(e).__name__
         raise CorruptFileError(f"{path} ({what}, {path.stat().st_size} bytes) cannot be read: it is truncated "
-                               f"or corrupt ({reason[:120]}); {remedy}") from None
+                               f"or corrupt ({_shorten(reason)}); {remedy}") from None
     found = blob.get("kind") if isinstance(blob, dict) else None
     if found != kind:
         raise ValueError(f"{path} is not a {what} file (kind {found!r}, expected {kind!r})")
@@ -84,3 +84,10 @@ def load_checkpoint(path: str | pathlib.Path, kind: str, what: str, log: Callabl
         log(f"warning: {path} {problem}; resuming from the previous checkpoint {prev.name} instead "
             f"(one checkpoint interval of work is repeated)")
         return blob
+
+
+def _shorten(text: str, limit: int = 120) -> str:
+    """`text` cut at a word boundary, with an ellipsis, if longer than `limit`."""
+    if len(text) <= limit:
+        return text
+    return text[:limit].rsplit(" ", 1)[0].rstrip(",;:") + " ..."

@@ -9,7 +9,7 @@ import pathlib
 import sys
 
 from training.common.checkpoint import CorruptFileError, has_checkpoint
-from training.common.run_config import RunConfig, load_run
+from training.common.run_config import RunConfig, check_resume, load_run
 from warp_cstr.config import ConfigError
 
 
@@ -31,15 +31,23 @@ def resolve_run(prog: str, config_cls, a: argparse.Namespace, out_dir: str):
     overrides = list(a.overrides)
     for flag, key in ((a.num_envs, "num_envs"), (a.seed, "seed"), (a.name, "name")):
         if flag is not None:
+            same = [o for o in overrides if o.split("=", 1)[0].strip() == key]
+            if same:
+                sys.exit(f"{prog}: --{key.replace('_', '-')} {flag} and the override {same[0]} both set {key}; "
+                         "give one of them")
             overrides.append(f"{key}={flag}")
     try:
         if a.resume:
             run_dir = pathlib.Path(a.resume)
-            if not run_dir.is_dir():
-                run_dir = pathlib.Path(out_dir) / a.resume
+            if not run_dir.is_dir() and (pathlib.Path(out_dir) / a.resume).is_dir():
+                run_dir = pathlib.Path(out_dir) / a.resume  # a bare run name
             if not has_checkpoint(run_dir / "checkpoint.pt"):
-                sys.exit(f"{prog}: no checkpoint to resume in {run_dir}")
+                bare = pathlib.Path(a.resume).name == a.resume  # a run name, looked up under out_dir too
+                sys.exit(f"{prog}: no checkpoint to resume in {a.resume}" +
+                         (f" (nor in {pathlib.Path(out_dir) / a.resume})" if bare else ""))
+            saved = load_run(config_cls, run_dir / "config.yaml", (), out_dir)
             run, cfg = load_run(config_cls, run_dir / "config.yaml", overrides, out_dir)
+            check_resume(saved, (run, cfg))  # before anything is written
             return run, cfg, run_dir
         run, cfg = load_run(config_cls, a.config, overrides, out_dir)
         if run.name is None:
@@ -57,8 +65,16 @@ def run_training(prog: str, train, run: RunConfig, cfg, run_dir: pathlib.Path, r
     try:
         train(cfg, run_dir, run=run, resume=resume)
     except errors as e:
+        _remove_if_empty(run_dir)
         kept = (f"; the last checkpoint in {run_dir} is intact"
                 if (run_dir / "checkpoint.pt").is_file() and not isinstance(e, CorruptFileError) else "")
         sys.exit(f"{prog}: {e}{kept}")
     except KeyboardInterrupt:
+        _remove_if_empty(run_dir)
         sys.exit(f"{prog}: interrupted; continue with --resume {run_dir}")
+
+
+def _remove_if_empty(run_dir: pathlib.Path) -> None:
+    """A start that failed before writing anything leaves no empty run folder behind."""
+    if run_dir.is_dir() and not any(run_dir.iterdir()):
+        run_dir.rmdir()

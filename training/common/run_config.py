@@ -11,9 +11,7 @@ import dataclasses
 import pathlib
 from typing import Any, Iterable, Optional, TypeVar
 
-import yaml
-
-from warp_cstr.config import ConfigError, apply_overrides, from_dict, to_dict
+from warp_cstr.config import ConfigError, apply_overrides, from_dict, parse_yaml, to_dict
 
 T = TypeVar("T")
 
@@ -43,7 +41,7 @@ def read_yaml(path: str | pathlib.Path | None) -> tuple[dict[str, Any], str]:
     path = pathlib.Path(path)
     if not path.is_file():
         raise ConfigError(f"config file not found: {path}")
-    data = yaml.safe_load(path.read_text()) or {}
+    data = parse_yaml(path.read_text(), str(path)) or {}
     if not isinstance(data, dict):
         raise ConfigError(f"{path}: expected a mapping at the top level")
     return data, str(path)
@@ -67,3 +65,29 @@ def load_run(cls: type[T], path: str | pathlib.Path | None = None, overrides: It
 def run_dict(run: RunConfig, cfg) -> dict[str, Any]:
     """The flat mapping of a run's config.yaml: the run settings, then the algorithm's."""
     return {**to_dict(run), **to_dict(cfg)}
+
+
+# What a resumed run may change: how long it goes on and how it checkpoints and runs, not what it computes.
+RESUMABLE = ("iterations", "total_timesteps", "checkpoint_every", "max_nonfinite", "threads", "validation.every")
+
+
+def flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
+    """{"a": {"b": 1}} -> {"a.b": 1}."""
+    out: dict[str, Any] = {}
+    for k, v in data.items():
+        if isinstance(v, dict):
+            out.update(flat(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = v
+    return out
+
+
+def check_resume(saved: tuple[RunConfig, Any], wanted: tuple[RunConfig, Any]) -> None:
+    """Refuse overrides of a resumed run that the checkpoint cannot follow (shapes, seeds, the model, the
+    algorithm); raises ConfigError naming them. More iterations (or timesteps) and the like are allowed."""
+    old, new = flat(run_dict(*saved)), flat(run_dict(*wanted))
+    changed = [k for k in new if old.get(k) != new[k] and k not in RESUMABLE]
+    if changed:
+        what = ", ".join(f"{k} ({old.get(k)!r} -> {new[k]!r})" for k in changed)
+        raise ConfigError(f"a resumed run cannot change {what}: its checkpoint was made with the old value(s). "
+                          f"A resume may change only {', '.join(RESUMABLE)}; start a new run (--name) for the rest")

@@ -38,6 +38,15 @@ class TrainConfig:
     patience: int = 8  # epochs without a new best validation loss before stopping
     batches_per_epoch: Optional[int] = None  # None: one pass over all training windows
 
+    def __post_init__(self):
+        for key in ("batch_size", "max_epochs", "patience"):
+            if getattr(self, key) < 1:
+                raise ValueError(f"train.{key} must be >= 1, got {getattr(self, key)}")
+        if self.lr <= 0:
+            raise ValueError(f"train.lr must be > 0, got {self.lr}")
+        if self.batches_per_epoch is not None and self.batches_per_epoch < 1:
+            raise ValueError(f"train.batches_per_epoch must be >= 1 or null, got {self.batches_per_epoch}")
+
 
 @dataclasses.dataclass
 class SysIdConfig:
@@ -50,6 +59,12 @@ class SysIdConfig:
     model: KoopmanConfig = dataclasses.field(default_factory=KoopmanConfig)
     loss: LossConfig = dataclasses.field(default_factory=LossConfig)
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
+
+    def __post_init__(self):
+        if self.num_seeds < 1:
+            raise ValueError(f"num_seeds must be >= 1, got {self.num_seeds}")
+        if self.first_seed < 0 or self.threads < 0:
+            raise ValueError(f"first_seed and threads must be >= 0, got {self.first_seed} and {self.threads}")
 
 
 class _LossModule(torch.nn.Module):

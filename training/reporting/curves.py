@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import json
 import pathlib
+import sys
 
 import numpy as np
 
@@ -75,13 +76,17 @@ def main(argv=None) -> None:
     p.add_argument("runs", nargs="+", type=pathlib.Path)
     p.add_argument("--tag", default="charts/avg_reward")
     p.add_argument("--smooth", type=int, default=10, help="moving-average window in iterations")
-    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("docs/figures/shac_learning_curve.png"))
+    p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs/figures/learning_curve.png"))
     p.add_argument("--title", default="SHAC, Koopman-eNMPC policy")
     p.add_argument("--steps-per-update", type=int, default=1, help="divide the logged steps by this (PPO: 2048)")
     p.add_argument("--reference", type=pathlib.Path, default=None, help="a curve's JSON to overlay")
     p.add_argument("--reference-label", default="reference")
     a = p.parse_args(argv)
+    missing = [str(r) for r in a.runs if not r.is_dir()]
+    if missing:
+        sys.exit(f"plot_curves: no run folder {', '.join(missing)}")
     curves = [(s / a.steps_per_update, y) for s, y in (read_scalar(r, a.tag) for r in a.runs)]
+    a.out.parent.mkdir(parents=True, exist_ok=True)
     reference = json.loads(a.reference.read_text()) if a.reference is not None else None
     blob = plot_mean_std(a.out, curves, a.title, a.tag, a.smooth, reference, a.reference_label)
     a.out.with_suffix(".json").write_text(json.dumps({"tag": a.tag, "runs": [str(r) for r in a.runs], **blob}))
