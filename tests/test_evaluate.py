@@ -184,3 +184,29 @@ def test_mpc_settings_reach_the_controller_and_bad_ones_are_refused(prices, tiny
         evaluate("nmpc", prices, mpc_overrides={"backoff_c": 0.1})
     with pytest.raises(SystemExit, match="KEY=VALUE"):
         main(["--controller", "si", "--checkpoint", path, "--mpc", "backoff_c", "--out", str(tmp_path / "x")])
+
+
+def test_default_outputs_are_unique_labels_name_the_settings_and_nothing_is_replaced(tiny_si_model, tmp_path,
+                                                                                    monkeypatch):
+    """Two runs' selected.pt, and one of them with margins, land in three folders; a second evaluation into an
+    existing one is refused unless --overwrite; --controller si refuses a SHAC file."""
+    for run in ("a", "b"):
+        (tmp_path / run).mkdir()
+        tiny_si_model.save(tmp_path / run / "selected.pt", algorithm="shac", mpc={"penalty": "exact"})
+    monkeypatch.chdir(tmp_path)
+    base = ["--controller", "shac", "--window", WINDOW, "--prices", "null"]
+    monkeypatch.setattr("training.evaluation.evaluate.resolve_prices", lambda spec, window: get_prices(None, window))
+    main(base + ["--checkpoint", "a/selected.pt"])
+    main(base + ["--checkpoint", "b/selected.pt"])
+    main(base + ["--checkpoint", "a/selected.pt", "--mpc", "backoff_c=0.05", "backend=warp"])
+    window = WINDOW.replace("..", "_")
+    folders = sorted(p.name for p in (tmp_path / "runs" / "eval").iterdir())
+    assert folders == [f"a-selected_shac_exact_{window}", f"a-selected_shac_exact_backoff_c-0.05_{window}",
+                       f"b-selected_shac_exact_{window}"]
+    margins = json.loads((tmp_path / "runs" / "eval" / folders[1] / "metrics.json").read_text())
+    assert margins["label"] == "shac_exact_backoff_c-0.05"
+    with pytest.raises(SystemExit, match="already holds an evaluation; pass --overwrite"):
+        main(base + ["--checkpoint", "a/selected.pt"])
+    main(base + ["--checkpoint", "a/selected.pt", "--overwrite"])
+    with pytest.raises(SystemExit, match="is a SHAC controller, not a Koopman-SI model"):
+        main(["--controller", "si", "--checkpoint", "a/selected.pt", "--window", WINDOW])

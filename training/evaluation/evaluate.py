@@ -8,8 +8,10 @@ Test episode: steady-state start, empty storage, the whole window as one episode
 --penalty replaces the slack penalty of the controller's MPC (M s^2 or M (s + s^2)); --mpc sets other fields of a
 Koopman controller's MPCConfig (e.g. backoff_c=0.05: the predicted c kept 5 % of its half-range inside the bounds;
 backend=warp: the one-kernel IPM, the fastest at batch 1); --label names the row in training/report.py (default:
-the controller, with "_exact" where its MPC uses the exact penalty).
-Writes to --out (default runs/eval/<label>_<window>/):
+the controller, with "_exact" where its MPC uses the exact penalty and each --mpc setting that changes the
+controller, e.g. shac_exact_backoff_c-0.05).
+Writes to --out (default runs/eval/<run>-<file>_<label>_<window>/, e.g. shac_seed0-selected_shac_exact_test; an
+existing evaluation is replaced only with --overwrite):
   metrics.json    economic_cost (total electricity cost over that of steady-state production), violation_pct
                   (share of control steps whose end state violates a bound of c, T or S), avg_violation_size
                   (distance outside the bound over the variable's feasible range, averaged over the violations;
@@ -80,11 +82,36 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
     if kind in ("shac", "ppo") and algorithm != kind:
         raise ValueError(f"{path} is not a {kind.upper()} controller (algorithm {algorithm!r}); use a "
                          f"runs/{kind}/<run>/selected.pt")
+    if kind == "si" and algorithm in ("shac", "ppo"):
+        raise ValueError(f"{path} is a {algorithm.upper()} controller, not a Koopman-SI model: evaluate it with "
+                         f"--controller {algorithm}")
     mpc = mpc or MPCConfig()
     if penalty is not None:
         mpc = dataclasses.replace(mpc, penalty=penalty)
     mpc = with_settings(mpc, mpc_overrides)
     return KoopmanController(KoopmanMPC(model.to(dtype=dtype), mpc)), mpc.penalty
+
+
+# MPC settings that change how the same QP is solved, not the controller: left out of the default label
+SOLVER_SETTINGS = ("backend", "compile", "cuda_graphs", "fallback")
+
+
+def default_label(kind: str, penalty: str | None, settings: dict | None = None) -> str:
+    """The report's row of an evaluation: the controller, "_exact" for the exact penalty, and each MPC setting
+    given with --mpc that changes the controller (e.g. shac_exact_backoff_c-0.05_backoff_S-0.05)."""
+    label = f"{kind}_exact" if penalty == "exact" else kind
+    defaults = MPCConfig()
+    for key, value in sorted((settings or {}).items()):
+        if key not in SOLVER_SETTINGS and getattr(defaults, key, object()) != value:
+            label += f"_{key}-{value:g}" if isinstance(value, float) else f"_{key}-{value}"
+    return label
+
+
+def default_out(metrics: dict, window: str) -> pathlib.Path:
+    """runs/eval/<the checkpoint's run>-<file>_<label>_<window>: one folder per controller file and settings."""
+    checkpoint = metrics.get("checkpoint")
+    source = f"{pathlib.Path(checkpoint).parent.name}-{pathlib.Path(checkpoint).stem}_" if checkpoint else ""
+    return pathlib.Path("runs/eval") / f"{source}{metrics['label']}_{window.replace('..', '_')}"
 
 
 def with_settings(mpc: MPCConfig, settings: dict | None) -> MPCConfig:
@@ -142,7 +169,7 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
     bar.close()
     metrics = metrics_from_rows(rows)
     metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
-                    "label": label or (f"{kind}_exact" if mpc_penalty == "exact" else kind),
+                    "label": label or default_label(kind, mpc_penalty, mpc_overrides),
                     "checkpoint": checkpoint, "prices": prices.source,
                     "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
                     "time_per_step_p95_s": float(np.percentile(seconds, 95))})
@@ -210,19 +237,28 @@ def main(argv=None) -> None:
     p.add_argument("--penalty", choices=("quadratic", "exact"), default=None,
                    help="slack penalty of the controller's MPC: M s^2 or M (s + s^2) (no tiny violations); default: "
                         "the controller's own (stored with a shac/ppo checkpoint; quadratic for si and nmpc)")
-    p.add_argument("--label", default=None, help="row name in training/report.py (default: the controller, "
-                                                 "with _exact where its MPC uses the exact penalty)")
+    p.add_argument("--label", default=None, help="row name in training/report.py (default: the controller, with "
+                                                 "_exact for the exact penalty and the --mpc settings that change it)")
     p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
                    help="other MPC settings of a Koopman controller, e.g. backoff_c=0.05 backend=warp")
-    p.add_argument("--out", type=pathlib.Path, default=None)
+    p.add_argument("--out", type=pathlib.Path, default=None,
+                   help="output folder (default: runs/eval/<run>-<file>_<label>_<window>)")
+    p.add_argument("--overwrite", action="store_true", help="replace an existing evaluation in the output folder")
     a = p.parse_args(argv)
     try:
+        settings = parse_settings(a.mpc)
+        # the controller (cheap to build) first: its penalty names the default label and output folder, which are
+        # checked before the evaluation runs
+        _, penalty = make_controller(a.controller, a.checkpoint, penalty=a.penalty, mpc_overrides=settings)
+        label = a.label or default_label(a.controller, penalty, settings)
+        out = a.out or default_out({"checkpoint": a.checkpoint, "label": label}, a.window)
+        if (out / "metrics.json").is_file() and not a.overwrite:
+            sys.exit(f"evaluate: {out} already holds an evaluation; pass --overwrite to replace it, or --out DIR")
         prices = resolve_prices(a.prices, a.window)
-        metrics, rows = evaluate(a.controller, prices, a.checkpoint, penalty=a.penalty, label=a.label,
-                                 progress=True, mpc_overrides=parse_settings(a.mpc))
+        metrics, rows = evaluate(a.controller, prices, a.checkpoint, penalty=a.penalty, label=label,
+                                 progress=True, mpc_overrides=settings)
     except (FileNotFoundError, ValueError, TypeError, PriceDataError) as e:
         sys.exit(f"evaluate: {e}")
-    out = a.out or pathlib.Path("runs/eval") / f"{metrics['label']}_{a.window.replace('..', '_')}"
     write_outputs(out, metrics, rows)
     size = f"{metrics['avg_violation_size']:.2e}" if metrics["avg_violation_size"] is not None else "-"
     print(f"{metrics['label']}: {metrics['hours']} h, economic cost {metrics['economic_cost']:.4f}, violations "
