@@ -7,6 +7,7 @@ threads: 0               # torch CPU threads (0: torch's default)
 init_model: runs/sysid/default/model.pt  # the Koopman-SI model (made by training/sysid.py if missing)
 make_sysid_if_missing: true
 prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic prices
+prices_used: null        # what prices gave at the start (sha256:<file hash> or synthetic(seed=0)), written by the run
 # --- the algorithm (training.agents.shac.SHACConfig) ---
 seed: 0
 num_envs: 64             # N parallel environments

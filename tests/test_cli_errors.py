@@ -123,3 +123,11 @@ def test_corrupt_file_messages_keep_whole_words(tmp_path):
     path.write_bytes(b"not a torch file " * 20)
     with pytest.raises(CorruptFileError, match=r"x.pt \(Koopman model, 340 bytes\) cannot be read"):
         load_kind(path, "koopman_model", "Koopman model")
+
+
+def test_the_prices_a_run_started_on_are_recorded_and_a_resume_on_others_is_refused(tiny_run):
+    config = (tiny_run / "config.yaml").read_text()
+    assert "prices_used: synthetic(seed=0)" in config  # (the tests hide the price file)
+    (tiny_run / "config.yaml").write_text(config.replace("prices_used: synthetic(seed=0)", "prices_used: sha256:ab"))
+    with pytest.raises(SystemExit, match=r"started on prices sha256:ab, but prices=auto gives synthetic\(seed=0\)"):
+        shac.main(["--resume", str(tiny_run), "iterations=4"])

@@ -104,13 +104,36 @@ def test_report_groups_runs_by_controller(tmp_path):
         (tmp_path / name / "metrics.json").write_text(json.dumps(
             {"controller": kind, "economic_cost": cost, "violation_pct": viol, "avg_violation_size": None,
              "time_per_step_median_s": 0.001, "window_start": "2018-03-26T00" if name != "d" else "2018-04-02T00",
+             "prices": "prices.csv", "prices_sha256": "ab" * 32,
              **({"label": "shac_w1"} if name == "e" else {})}))  # a labelled run gets its own row
     report_main(["--runs", str(tmp_path)])
     text = (tmp_path / "table1.md").read_text()
-    assert "| Koopman-SHAC | 2 | 0.910 +- 0.010 | 2.00 +- 1.00 | - | - | - |" in text  # no threshold shares
+    file = "file sha256:abababababab"
+    assert f"| Koopman-SHAC | {file} | 2 | 0.910 +- 0.010 | 2.00 +- 1.00 | - | - | - |" in text  # no threshold shares
     assert "| 0.90 / 0.00 / - |" in text  # the paper's SHAC row, formatted as in a sweep's table
-    assert "steady state | 1 | 1.000" in text and "Koopman-SI" not in text  # another window
-    assert "| shac_w1 | 1 | 0.800 |" in text
+    assert f"steady state | {file} | 1 | 1.000" in text and "Koopman-SI" not in text  # another window
+    assert f"| shac_w1 | {file} | 1 | 0.800 |" in text and "synthetic" not in text
+
+
+def test_report_shows_the_price_source_and_never_averages_across_sources(tmp_path):
+    """Synthetic rows carry no paper numbers and a note; real and synthetic runs of one label are refused."""
+    from training.reporting.report import main as report_main
+
+    def write(name, label, source, sha=None):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.json").write_text(json.dumps(
+            {"controller": "shac", "label": label, "economic_cost": 0.9, "violation_pct": 1.0,
+             "avg_violation_size": None, "time_per_step_median_s": 0.001, "window_start": "2018-03-26T00",
+             "prices": source, "prices_sha256": sha}))
+
+    write("a", "shac", "synthetic(seed=0)")
+    report_main(["--runs", str(tmp_path)])
+    text = (tmp_path / "table1.md").read_text()
+    assert "| Koopman-SHAC | synthetic(seed=0) | 1 |" in text and "0.90 / 0.00" not in text
+    assert "synthetic prices" in text and "not results" in text
+    write("b", "shac", "/data/prices.csv", "cd" * 32)
+    with pytest.raises(SystemExit, match=r"different prices \(file sha256:cdcdcdcdcdcd, synthetic\(seed=0\)\)"):
+        report_main(["--runs", str(tmp_path)])
 
 
 def test_reference_rows_head_a_sweeps_table(tmp_path):
@@ -124,8 +147,8 @@ def test_reference_rows_head_a_sweeps_table(tmp_path):
              "avg_violation_size": 1.6e-9, "time_per_step_median_s": 0.04, "window_start": "2018-03-26T00",
              "hours": 4536}))
     rows = reference_rows(tmp_path)
-    assert rows[0].startswith("| steady state | test | 1 | 0.887 | 0.50 | 0.00 | 0.00 | 1.6e-09 | 40.0 |")
-    assert rows[1].startswith("| NMPC (true model, exact penalty) | test_exact | 1 |") and len(rows) == 2
+    assert rows[0].startswith("| steady state | test | unknown | 1 | 0.887 | 0.50 | 0.00 | 0.00 | 1.6e-09 | 40.0 |")
+    assert rows[1].startswith("| NMPC (true model, exact penalty) | test_exact | unknown | 1 |") and len(rows) == 2
     assert reference_rows(None) == []
 
 

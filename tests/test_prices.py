@@ -109,3 +109,21 @@ def test_synthetic_is_the_default_and_seeded():
     a, b, c = get_prices(None, "test", seed=1), synthetic_prices("test", seed=1), synthetic_prices("test", seed=2)
     assert a.n_hours == 4536 and np.array_equal(a.prices, b.prices) and not np.array_equal(a.prices, c.prices)
     assert a.source.startswith("synthetic")
+
+
+def test_a_series_knows_its_provenance(tmp_path):
+    import hashlib
+
+    from warp_cstr.prices import source_id
+
+    path = write(tmp_path, hourly_csv())
+    s = load_prices(path, "2018-01-01T00..2018-01-01T12")
+    assert s.sha256 == hashlib.sha256(path.read_bytes()).hexdigest() and s.provenance == f"sha256:{s.sha256}"
+    assert synthetic_prices("test", seed=3).provenance == "synthetic(seed=3)"
+    assert source_id(s.source, s.sha256) == f"file sha256:{s.sha256[:12]}"
+    assert source_id("/old/record/prices.csv") == "file prices.csv" and source_id("synthetic(seed=0)") == "synthetic(seed=0)"
+
+
+def test_real_file_hash(price_file):
+    """The file of the README's fetch command and of the committed results."""
+    assert load_prices(price_file, "test").sha256 == "cf7336a8b177a1f88f7a88b0656dcbb847172847150197d5c694fe6e1d0107d0"

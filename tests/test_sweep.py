@@ -124,6 +124,16 @@ def test_dry_run_checks_identities_as_the_sweep_would(tmp_path, init_model):
         dry_run(sweep, paths)
 
 
+def test_a_sweep_refuses_to_continue_on_other_prices(tmp_path, init_model):
+    def made_on_the_file(recorded):
+        assert recorded["prices_used"] == "synthetic(seed=0)"  # what "auto" gives here (the file is hidden)
+        recorded["prices_used"] = "sha256:" + "ab" * 32
+
+    sweep, run, paths, cfg, blob = finished_run(tmp_path, init_model, made_on_the_file)
+    with pytest.raises(ConfigError, match="was made on other prices .*continue the sweep where the same price file"):
+        check_identity(run, identity(*cfg, sweep, blob), paths)
+
+
 def test_a_field_added_after_a_run_counts_as_unchanged_only_at_its_default(tmp_path, init_model):
     def added_later(recorded):  # as if these fields were added after the run
         del recorded["config"]["mpc"]["u_reg"], recorded["config"]["gamma"]
@@ -165,9 +175,10 @@ def test_a_tiny_sweep_runs_everything_and_summarises_it(tiny_sweep):
         assert (run / f).is_file(), f
     assert (base / "results" / "tiny" / "curves" / "shac_actor_lr-1e-5.png").is_file()
     table = (base / "results" / "tiny" / "table.md").read_text()
-    evaluations, selection = table.split("\n\n")
+    evaluations, selection = table.split("\n\n")[:2]
+    assert ("synthetic(seed=0)" in evaluations) == ("not results" in table)  # synthetic prices: a note at the end
     assert evaluations.count("\n") == 1 + 3 * 4  # header + 3 configurations x 2 selections x 2 penalties
-    assert selection.count("\n") == 2 + 3 and "| validated at iteration |" in selection
+    assert len(selection.strip().splitlines()) == 2 + 3 and "| validated at iteration |" in selection
     per_run = (base / "results" / "tiny" / "runs.md").read_text()
     assert per_run.count("\n") == 2 + 5 and "| shac_actor_lr-2e-5_seed1 | " in per_run
     # the report reads the run directories too (same layout), and says the same

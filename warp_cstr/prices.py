@@ -8,9 +8,10 @@ from __future__ import annotations
 
 import csv
 import dataclasses
+import hashlib
 import os
 import pathlib
-from typing import Sequence, Union
+from typing import Optional, Sequence, Union
 
 import numpy as np
 
@@ -38,7 +39,8 @@ class PriceSeries:
     prices: np.ndarray  # [n_hours + PRICE_HORIZON], float64
     start: np.datetime64  # first hour of the window (UTC, hour resolution)
     n_hours: int
-    source: str
+    source: str  # the CSV's path, or "synthetic(seed=N)"
+    sha256: Optional[str] = None  # of the CSV file's bytes (None: synthetic)
 
     def __post_init__(self):
         if self.prices.shape != (self.n_hours + PRICE_HORIZON,):
@@ -58,6 +60,27 @@ class PriceSeries:
 
     def __len__(self) -> int:
         return self.n_hours
+
+    @property
+    def provenance(self) -> str:
+        """What the prices are, the same on every machine: "sha256:<the file's hash>" or "synthetic(seed=N)"."""
+        return f"sha256:{self.sha256}" if self.sha256 else self.source
+
+
+def source_id(source: str | None, sha256: str | None = None) -> str:
+    """A short name of a price source for tables: "file sha256:cf7336a8b177" or "synthetic(seed=0)" (records
+    written before the hash was kept: "file <name>")."""
+    if sha256:
+        return f"file sha256:{sha256[:12]}"
+    if source is None:
+        return "unknown"
+    if source.startswith("synthetic"):
+        return source
+    return f"file {pathlib.Path(source).name}"
+
+
+def file_sha256(path: Union[str, pathlib.Path]) -> str:
+    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
 
 
 def resolve_window(window: Window) -> tuple[np.datetime64, np.datetime64]:
@@ -176,7 +199,7 @@ def load_prices(path: Union[str, pathlib.Path], window: Window = "train", *, col
         raise PriceDataError(f"{path}: no price in window {start} .. {end}")
     # Linear interpolation inside; the lookahead past the end of the data repeats the last value.
     filled = np.interp(np.arange(len(grid)), ok, values[ok])
-    return PriceSeries(prices=filled, start=start, n_hours=n_hours, source=str(path))
+    return PriceSeries(prices=filled, start=start, n_hours=n_hours, source=str(path), sha256=file_sha256(path))
 
 
 def _longest_run(mask: np.ndarray) -> tuple[int, int]:

@@ -37,7 +37,7 @@ from training.agents.vec_env import CSTRVecEnv
 from training.common import run_cli
 from training.common.artifacts import save_selected
 from training.common.checkpoint import atomic_save, load_checkpoint
-from training.common.run_config import RunConfig, run_dict
+from training.common.run_config import RunConfig, run_dict, training_prices
 from training.evaluation.validation import ValidationConfig, Validator
 from training.identification.sysid import initial_model
 from training.models.critic import Critic
@@ -47,7 +47,7 @@ from training.mpc.policy import KoopmanMPC
 from warp_cstr import EnvConfig
 from warp_cstr import constants as C
 from warp_cstr.config import to_dict
-from warp_cstr.prices import PriceSeries, resolve_prices
+from warp_cstr.prices import PriceSeries
 
 
 @dataclasses.dataclass
@@ -299,7 +299,8 @@ def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None
                          f"run has done (a resume can only go on: total_timesteps >= {blob['num_timesteps']})")
     model = KoopmanModel.load(run.init_model) if resume else initial_model(run.init_model, run.make_sysid_if_missing,
                                                                             log)
-    trainer = PPOTrainer(cfg, model, resolve_prices(run.prices, "train", log), run_dir, log)
+    run, prices = training_prices(run, log)
+    trainer = PPOTrainer(cfg, model, prices, run_dir, log)
     if blob is not None:
         trainer.load_state_dict(blob)
         log(f"resumed {run_dir} at update {trainer.updates} ({trainer.algo.num_timesteps} steps)")

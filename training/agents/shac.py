@@ -32,7 +32,7 @@ from torch.utils.tensorboard import SummaryWriter
 from training.common import run_cli
 from training.common.artifacts import save_selected
 from training.common.checkpoint import atomic_save, load_checkpoint
-from training.common.run_config import RunConfig, run_dict
+from training.common.run_config import RunConfig, run_dict, training_prices
 from training.evaluation.validation import ValidationConfig, Validator
 from training.identification.sysid import initial_model
 from training.models.critic import Critic, td_lambda_targets
@@ -42,7 +42,7 @@ from training.mpc.policy import KoopmanMPC
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr import constants as C
 from warp_cstr.config import to_dict
-from warp_cstr.prices import PriceSeries, resolve_prices
+from warp_cstr.prices import PriceSeries
 
 
 @dataclasses.dataclass
@@ -347,7 +347,8 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = Non
                          f"(a resume can only go on: iterations >= {blob['iteration']})")
     model = KoopmanModel.load(run.init_model) if resume else initial_model(run.init_model, run.make_sysid_if_missing,
                                                                             log)
-    trainer = SHAC(cfg, model, resolve_prices(run.prices, "train", log), log)
+    run, prices = training_prices(run, log)
+    trainer = SHAC(cfg, model, prices, log)
     if blob is not None:
         trainer.load_state_dict(blob)
         log(f"resumed {run_dir} at iteration {trainer.iteration}")

@@ -12,6 +12,7 @@ import pathlib
 from typing import Any, Iterable, Optional, TypeVar
 
 from warp_cstr.config import ConfigError, apply_overrides, from_dict, parse_yaml, to_dict
+from warp_cstr.prices import PriceSeries, resolve_prices
 
 T = TypeVar("T")
 
@@ -25,6 +26,8 @@ class RunConfig:
     make_sysid_if_missing: bool = True  # run training/sysid.py's default config when init_model does not exist
     prices: Optional[str] = "auto"  # price CSV; "auto": the shared data file if present, else synthetic prices;
     # null: synthetic
+    prices_used: Optional[str] = None  # what `prices` gave when the run started ("sha256:<file hash>" or
+    # "synthetic(seed=0)"; written by the trainer): a resume on other prices is refused
 
     def __post_init__(self):
         if self.threads < 0:
@@ -91,3 +94,14 @@ def check_resume(saved: tuple[RunConfig, Any], wanted: tuple[RunConfig, Any]) ->
         what = ", ".join(f"{k} ({old.get(k)!r} -> {new[k]!r})" for k in changed)
         raise ConfigError(f"a resumed run cannot change {what}: its checkpoint was made with the old value(s). "
                           f"A resume may change only {', '.join(RESUMABLE)}; start a new run (--name) for the rest")
+
+
+def training_prices(run: RunConfig, log=print) -> tuple[RunConfig, PriceSeries]:
+    """The run's training prices, and the run with their provenance recorded; refuses prices other than those
+    the run started on (a resume on a machine without the price file would otherwise train on synthetic ones)."""
+    prices = resolve_prices(run.prices, "train", log)
+    if run.prices_used is not None and run.prices_used != prices.provenance:
+        raise ValueError(f"the run started on prices {run.prices_used}, but prices={run.prices} gives "
+                         f"{prices.provenance} here: continue it where the same price file is found "
+                         "(WARP_CSTR_PRICE_FILE)")
+    return dataclasses.replace(run, prices_used=prices.provenance), prices

@@ -17,7 +17,7 @@ existing evaluation is replaced only with --overwrite):
                   (distance outside the bound over the variable's feasible range, averaged over the violations;
                   null if none), violation_pct_gt_1e-4, _gt_1e-3, _gt_1e-2 (the share of steps violating by more
                   than that share of the range; with _by_variable: per c, T, S), hours, controller time per step
-                  (median and 95th percentile)
+                  (median and 95th percentile), prices (the file or synthetic(seed)) and prices_sha256 (the file's)
   trajectory.csv  one row per hour: hour, utc_timestamp, price, rho, F (applied during the hour), c, T, S (at its end)
   trajectory.png  price against coolant flow, the states with their bounds, the storage (first two weeks)
 
@@ -170,7 +170,7 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
     metrics = metrics_from_rows(rows)
     metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
                     "label": label or default_label(kind, mpc_penalty, mpc_overrides),
-                    "checkpoint": checkpoint, "prices": prices.source,
+                    "checkpoint": checkpoint, "prices": prices.source, "prices_sha256": prices.sha256,
                     "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
                     "time_per_step_p95_s": float(np.percentile(seconds, 95))})
     if hasattr(controller, "statistics"):

@@ -22,6 +22,7 @@ import statistics
 import numpy as np
 
 from training.reporting.curves import plot_mean_std
+from warp_cstr.prices import source_id
 
 RUN_INFO = "sweep_run.json"  # (training/sweep.py)
 
@@ -49,9 +50,26 @@ def collect(root: pathlib.Path, window_start: str) -> dict[str, list[dict]]:
         if "controller" not in m or m.get("window_start") != window_start:
             continue
         m["run"] = str(path.parent)
+        m["price_source"] = source_id(m.get("prices"), m.get("prices_sha256"))
         # Files written before evaluate.py's --label carry only the controller name.
         groups.setdefault(m.get("label", m["controller"]), []).append(m)
+    for label, runs in groups.items():
+        one_source(runs, f"the runs labelled {label}")
     return groups
+
+
+def one_source(metrics: list[dict], what: str) -> str:
+    """The one price source of these evaluations; refuses (SystemExit) to put runs on different prices in one
+    row: real and synthetic prices are not comparable."""
+    sources = sorted({m.get("price_source") or source_id(m.get("prices"), m.get("prices_sha256")) for m in metrics})
+    if len(sources) > 1:
+        raise SystemExit(f"report: {what} were evaluated on different prices ({', '.join(sources)}); they are not "
+                         "averaged together: evaluate them on one price file, or report them apart")
+    return sources[0] if sources else "-"
+
+
+SYNTHETIC_NOTE = ("Rows on synthetic prices (prices column) are a check of the pipeline, not results: the paper's "
+                  "numbers are shown beside real prices only.")
 
 
 def _mean_std(values) -> dict | None:
@@ -72,14 +90,17 @@ def _ms(stat, fmt: str, scale: float = 1.0) -> str:
 def table(groups: dict[str, list[dict]]) -> str:
     """Table 1 from plain evaluations (evaluate.py's metrics.json), one row per label, with the sweep table's
     columns (files written before the threshold shares show '-' there)."""
-    lines = ["| controller | runs | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
-             "| time per step [ms] | paper: cost / viols. / size |", "|---|---|---|---|---|---|---|---|---|"]
+    lines = ["| controller | prices | runs | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
+             "| time per step [ms] | paper: cost / viols. / size |", "|---|---|---|---|---|---|---|---|---|---|"]
+    synthetic = False
     for kind in [k for k in ORDER if k in groups] + sorted(set(groups) - set(ORDER)):
         runs = groups[kind]
+        source = one_source(runs, f"the runs labelled {kind}")
+        synthetic |= source.startswith("synthetic")
         stat = lambda key: _mean_std([r.get(key) for r in runs])  # noqa: E731
-        lines.append(f"| {NAMES.get(kind, kind)} | {len(runs)} | " + " | ".join(_evaluation_cells(stat))
-                     + f" | {_paper_cell(kind)} |")
-    return "\n".join(lines) + "\n"
+        lines.append(f"| {NAMES.get(kind, kind)} | {source} | {len(runs)} | " + " | ".join(_evaluation_cells(stat))
+                     + f" | {'' if source.startswith('synthetic') else _paper_cell(kind)} |")
+    return "\n".join(lines) + "\n" + (f"\n{SYNTHETIC_NOTE}\n" if synthetic else "")
 
 
 def _paper_cell(kind: str | None) -> str:
@@ -125,6 +146,8 @@ def sweep_summary(root: pathlib.Path) -> dict:
         members = [r for r in runs if r["config"] == name]
         variants = sorted({v for r in members for v in r["evaluations"]})
         c["evaluations"] = {v: {"n": sum(v in r["evaluations"] for r in members),
+                                "prices": one_source([r["evaluations"][v] for r in members if v in r["evaluations"]],
+                                                     f"the {v} evaluations of {name}"),
                                 **{k: _mean_std([r["evaluations"][v].get(k) for r in members if v in r["evaluations"]])
                                    for k in TEST_KEYS}} for v in variants}
         rollouts = [r["rollout"] for r in members if r["rollout"]]
@@ -168,21 +191,28 @@ def reference_rows(root: pathlib.Path | None) -> list[str]:
         window = ("test" if m.get("window_start") == TEST_START and m.get("hours") == TEST_HOURS
                   else str(m.get("window_start", "-")))
         window += "_exact" if m.get("mpc_penalty") == "exact" else ""
-        rows.append(f"| {NAMES.get(label, label)} | {window} | 1 | " + " | ".join(_evaluation_cells(one)) + " | - | - |  |")
+        source = source_id(m.get("prices"), m.get("prices_sha256"))
+        rows.append(f"| {NAMES.get(label, label)} | {window} | {source} | 1 | " + " | ".join(_evaluation_cells(one))
+                    + " | - | - |  |")
     return rows
 
 
 def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
-    lines = ["| configuration | evaluation | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] | avg. size "
-             "| time per step [ms] | train-dist. reward | train-dist. viols. [%] | paper: cost / viols. / size |",
-             "|---|---|---|---|---|---|---|---|---|---|---|---|"] + reference_rows(references)
+    lines = ["| configuration | evaluation | prices | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] "
+             "| avg. size | time per step [ms] | train-dist. reward | train-dist. viols. [%] "
+             "| paper: cost / viols. / size |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"] \
+        + reference_rows(references)
+    synthetic = False
     rank = lambda item: (list(PAPER_ALGORITHMS).index(item[1]["algorithm"]), item[0])  # noqa: E731  (SI, PPO, SHAC)
     for name, c in sorted(summary["configs"].items(), key=rank):
         ro = c["rollout"]
         for v, e in c["evaluations"].items() or {"-": None}.items():
-            cells = [str(e["n"])] + _evaluation_cells(e.get) if e else [str(len(c["seeds"]))] + ["-"] * 6
-            # the paper's numbers beside its own setting: the test episode, its selection rule and penalty
-            paper_s = _paper_cell(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" else ""
+            cells = ([e.get("prices", "-"), str(e["n"])] + _evaluation_cells(e.get) if e
+                     else ["-", str(len(c["seeds"]))] + ["-"] * 6)
+            on_synthetic = bool(e) and str(e.get("prices")).startswith("synthetic")
+            synthetic |= on_synthetic
+            # the paper's numbers beside its own setting: the test episode, its selection rule and penalty, real prices
+            paper_s = _paper_cell(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" and not on_synthetic else ""
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
     validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
@@ -194,6 +224,8 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
             lines.append(f"| {name} | {v['n']} | {_ms(v['iteration'], '.0f')} | {_ms(v['avg_reward'], '.4f')} "
                          f"| {_ms(v['economic_cost'], '.4f')} | {_ms(v['violation_rate'], '.2f', 100)} "
                          f"| {_ms(v['selected_iteration'], '.0f')} |")
+    if synthetic:
+        lines += ["", SYNTHETIC_NOTE]
     return "\n".join(lines) + "\n"
 
 

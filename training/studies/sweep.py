@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import functools
 import hashlib
 import io
 import itertools
@@ -211,12 +212,23 @@ def resolve(run: Run, sweep: Sweep, runs_root: pathlib.Path) -> tuple[Optional[R
 
 def identity(rc: Optional[RunConfig], cfg, sweep: Sweep, init_model: Optional[bytes]) -> dict:
     """What makes two runs the same computation: the config without where and how fast it runs (with the run's
-    price setting, which the records keep beside the algorithm's keys), the evaluation, and the initial model's
-    content."""
+    price setting, which the records keep beside the algorithm's keys), the prices that setting gives here, the
+    evaluation, and the initial model's content."""
     config = to_dict(cfg) if rc is None else {**to_dict(cfg), "prices": rc.prices}
-    return {"config": {k: v for k, v in config.items() if rc is not None or k not in SYSID_EXECUTION_KEYS},
+    prices = {} if rc is None else {"prices_used": price_provenance(rc.prices)}
+    return {"config": {k: v for k, v in config.items() if rc is not None or k not in SYSID_EXECUTION_KEYS}, **prices,
             "evaluate": dataclasses.asdict(sweep.evaluate),
             "init_model_sha256": hashlib.sha256(init_model).hexdigest() if init_model is not None else None}
+
+
+@functools.lru_cache(maxsize=8)
+def price_provenance(spec: Optional[str]) -> str:
+    """What a run's `prices` setting gives on this machine (sha256:<file hash> or synthetic(seed=0)); a file that
+    cannot be read is left to fail its runs, each with the reason in its log."""
+    try:
+        return resolve_prices(spec, "train", log=lambda *_: None).provenance
+    except (FileNotFoundError, ValueError) as e:  # (PriceDataError is a ValueError)
+        return f"unreadable ({e})"
 
 
 def differences(a: dict, b: dict, prefix: str = "", defaults: Optional[dict] = None) -> list[str]:
@@ -389,7 +401,13 @@ def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
         if not where.is_file():
             continue
         have = json.loads(where.read_text())
-        diff = differences({k: have[k] for k in want if k in have}, want, defaults=defaults)
+        # (records made before the prices' provenance was kept lack prices_used: nothing to compare there)
+        diff = differences({k: have[k] for k in want if k in have},
+                           {k: v for k, v in want.items() if k in have or k != "prices_used"}, defaults=defaults)
+        if diff and all(d.startswith("prices_used:") for d in diff):
+            raise ConfigError(f"run {run.name} of sweep {run.sweep} was made on other prices ({where}: "
+                              f"{diff[0]}): continue the sweep where the same price file is found "
+                              "(WARP_CSTR_PRICE_FILE), so that its runs are not mixed across price sources")
         if diff:
             raise ConfigError(f"run {run.name} of sweep {run.sweep} was made with another configuration "
                               f"({where}): {'; '.join(diff[:5])}{' ...' if len(diff) > 5 else ''}. Give the "
