@@ -257,14 +257,30 @@ def synthetic_prices(window: Window = "train", seed: int = 0) -> PriceSeries:
     return PriceSeries(prices=prices, start=start, n_hours=n_hours, source=f"synthetic(seed={seed})")
 
 
-DEFAULT_PRICE_FILE = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / "at_day_ahead_2015_2018.csv"
+PRICE_FILE_NAME = "at_day_ahead_2015_2018.csv"
+DEFAULT_PRICE_FILE = pathlib.Path(__file__).resolve().parents[2] / "shared" / "data" / PRICE_FILE_NAME
+
+
+def cache_dir() -> pathlib.Path:
+    """Where `python -m warp_cstr.fetch` puts the prices: $WARP_CSTR_CACHE_DIR, else $XDG_CACHE_HOME/warp-cstr,
+    else ~/.cache/warp-cstr."""
+    if os.environ.get("WARP_CSTR_CACHE_DIR"):
+        return pathlib.Path(os.environ["WARP_CSTR_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or pathlib.Path.home() / ".cache"
+    return pathlib.Path(base) / "warp-cstr"
+
+
+def cached_price_file() -> pathlib.Path:
+    return cache_dir() / PRICE_FILE_NAME
 
 
 def default_price_file() -> pathlib.Path | None:
-    """$WARP_CSTR_PRICE_FILE, else the shared data file beside the repository (../shared/data/), if it exists."""
+    """$WARP_CSTR_PRICE_FILE if set (and there), else the file `python -m warp_cstr.fetch` writes into the user
+    cache, else the shared data file beside the repository (../shared/data/); None if none is there."""
     env = os.environ.get("WARP_CSTR_PRICE_FILE")
-    path = pathlib.Path(env) if env else DEFAULT_PRICE_FILE
-    return path if path.is_file() else None
+    if env:
+        return pathlib.Path(env) if pathlib.Path(env).is_file() else None
+    return next((p for p in (cached_price_file(), DEFAULT_PRICE_FILE) if p.is_file()), None)
 
 
 def get_prices(path: Union[str, pathlib.Path, None] = None, window: Window = "train", seed: int = 0,
@@ -281,6 +297,7 @@ def resolve_prices(spec: Union[str, pathlib.Path, None], window: Window = "train
     if spec == "auto":
         path = default_price_file()
         if path is None:
-            log("prices: the shared price file was not found (set WARP_CSTR_PRICE_FILE); using synthetic prices")
+            log("prices: no price file found (get it with `python -m warp_cstr.fetch`, or set WARP_CSTR_PRICE_FILE); "
+                "using synthetic prices")
         return get_prices(path, window)
     return get_prices(spec, window)
