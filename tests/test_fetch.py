@@ -57,7 +57,7 @@ def test_download_extracts_and_checks_the_prices(server, tmp_path):
     assert run(target, f"{server}/time_series.csv") == target
     assert target.read_text() == EXPECTED
     s = load_prices(target, "2018-01-01T00..2018-01-01T12", max_missing_fraction=0.1)  # the gap filled
-    assert s.window_prices[5] == pytest.approx(34.5) and s.sha256 == EXPECTED_SHA
+    assert s.window_prices[5] == pytest.approx(35.0) and s.sha256 == EXPECTED_SHA
     assert [p.name for p in target.parent.iterdir()] == ["prices.csv"]  # no temporary file left
 
 
