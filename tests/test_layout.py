@@ -31,7 +31,8 @@ def test_console_commands_resolve_to_the_scripts_mains():
            if ep.name.startswith("warp-cstr-")}
     if not eps:
         pytest.skip("the project is not installed (pip install -e .)")
-    assert len(eps) == len(SCRIPTS) + 1  # and warp-cstr-simulate (python -m warp_cstr)
+    assert len(eps) == len(SCRIPTS) + 2  # and warp-cstr-simulate, warp-cstr-fetch-prices (warp_cstr)
+    assert {"warp-cstr-simulate", "warp-cstr-fetch-prices"} <= set(eps)
     for name in SCRIPTS:
         command = "warp-cstr-" + name.replace("_", "-")
         assert command in eps, command

@@ -121,6 +121,14 @@ def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_pa
     assert resumed.algo.num_timesteps == 64
     for (k, a), b in zip(full.policy.state_dict().items(), resumed.policy.state_dict().values()):
         assert torch.equal(a, b), k
+    # TensorBoard holds each update once, as the uninterrupted run does (the resume purged what it repeated)
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+
+    def steps(run_dir):
+        acc = EventAccumulator(str(run_dir), size_guidance={"scalars": 0}).Reload()
+        return sorted(e.step for e in acc.Scalars("charts/avg_reward"))
+
+    assert steps(tmp_path / "b" / "run") == steps(tmp_path / "a" / "run") and len(steps(tmp_path / "a" / "run")) == 4
 
 
 def test_cli_refuses_bad_input(init_model, tmp_path):

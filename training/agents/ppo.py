@@ -30,8 +30,9 @@ import torch
 import yaml
 from stable_baselines3 import PPO
 from stable_baselines3.common.callbacks import BaseCallback
-from stable_baselines3.common.logger import configure
+from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
 from stable_baselines3.common.policies import ActorCriticPolicy
+from torch.utils.tensorboard import SummaryWriter
 
 from training.agents.vec_env import CSTRVecEnv
 from training.common import run_cli
@@ -287,6 +288,16 @@ class PPOTrainer:
         self.save_checkpoint()
 
 
+def logger(run_dir: pathlib.Path, purge_step: Optional[int]) -> Logger:
+    """SB3's TensorBoard logger; after a resume its writer purges the steps logged after the checkpoint (SB3 logs
+    against environment steps), which the resumed run logs again."""
+    fmt = TensorBoardOutputFormat(str(run_dir))
+    if purge_step is not None:
+        fmt.writer.close()
+        fmt.writer = SummaryWriter(str(run_dir), purge_step=purge_step)
+    return Logger(folder=str(run_dir), output_formats=[fmt])
+
+
 def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None, resume: bool = False,
           log=print) -> PPOTrainer:
     run = run or RunConfig()
@@ -305,13 +316,14 @@ def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None
         trainer.load_state_dict(blob)
         log(f"resumed {run_dir} at update {trainer.updates} ({trainer.algo.num_timesteps} steps)")
     (run_dir / "config.yaml").write_text(yaml.safe_dump(run_dict(run, cfg), sort_keys=False))
-    trainer.algo.set_logger(configure(str(run_dir), ["tensorboard"]))
+    trainer.algo.set_logger(logger(run_dir, trainer.algo.num_timesteps + 1 if blob is not None else None))
     log(f"PPO: {cfg.num_envs} environments, {cfg.rollout_steps} transitions per update, "
         f"{cfg.total_timesteps} steps in all, run directory {run_dir}")
-    t0 = time.perf_counter()
+    t0, first = time.perf_counter(), trainer.algo.num_timesteps
     trainer.learn()
-    log(f"done: {trainer.algo.num_timesteps} steps ({trainer.updates} updates) after "
-        f"{time.perf_counter() - t0:.1f} s this session; best average reward {trainer.best_reward:.4f} (selected.pt)")
+    log(f"done: {trainer.algo.num_timesteps - first} steps this session in {time.perf_counter() - t0:.1f} s "
+        f"({trainer.algo.num_timesteps} steps, {trainer.updates} updates in all); best average reward "
+        f"{trainer.best_reward:.4f} (selected.pt)")
     return trainer
 
 
