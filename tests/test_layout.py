@@ -40,3 +40,28 @@ def test_console_commands_resolve_to_the_scripts_mains():
         module = eps[command].value.split(":")[0]
         assert f"from {module} import main" in thin, (command, module)
         assert callable(eps[command].load())
+
+
+def test_the_numeric_reference_ships_with_the_project_and_matches_the_code():
+    """docs/spec.md, not a file users lack, is what the code and the README point to; its numbers are the code's."""
+    from warp_cstr import constants as C
+    from warp_cstr.plant import DEFAULT_SUBSTEPS
+
+    tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split()
+    if not tracked:
+        pytest.skip("not a git checkout")
+    for name in tracked:
+        path = ROOT / name
+        if path.suffix in (".py", ".md", ".yaml", ".sh", ".toml") and path.is_file():
+            assert "shared/SPEC.md" not in path.read_text(errors="ignore"), name
+    spec = (ROOT / "docs" / "spec.md").read_text()
+    for text in (f"`V = {C.V:g}`", f"`k = {C.k:g} /h`", f"`N = {C.N:g}`", f"`T_f = {C.T_f:g}`", f"`T_c = {C.T_c:g}`",
+                 f"`alpha_c = {C.alpha_c:.2e}`".replace("e-04", "e-4"), f"`F_ss = {C.F_ss:g}`", "`M = 1e4`", f"{DEFAULT_SUBSTEPS} substeps",
+                 "cf7336a8b177a1f88f7a88b0656dcbb847172847150197d5c694fe6e1d0107d0", "| Koopman-SHAC | 0.90 | 0.0 | - |"):
+        assert text in spec, text
+
+
+def test_the_readme_says_how_to_install_the_cpu_and_the_cuda_torch_and_get_the_prices():
+    readme = (ROOT / "README.md").read_text()
+    assert "--index-url https://download.pytorch.org/whl/cpu" in readme and "CUDA build of torch" in readme
+    assert "python -m warp_cstr.fetch" in readme and "doi.org/10.25832/time_series/2020-10-06" in readme
