@@ -50,10 +50,11 @@ def test_the_numeric_reference_ships_with_the_project_and_matches_the_code():
     tracked = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True).stdout.split()
     if not tracked:
         pytest.skip("not a git checkout")
+    users_lack = "shared/" + "SPEC.md"  # (spelled apart: this file is tracked too)
     for name in tracked:
         path = ROOT / name
         if path.suffix in (".py", ".md", ".yaml", ".sh", ".toml") and path.is_file():
-            assert "shared/SPEC.md" not in path.read_text(errors="ignore"), name
+            assert users_lack not in path.read_text(errors="ignore"), name
     spec = (ROOT / "docs" / "spec.md").read_text()
     for text in (f"`V = {C.V:g}`", f"`k = {C.k:g} /h`", f"`N = {C.N:g}`", f"`T_f = {C.T_f:g}`", f"`T_c = {C.T_c:g}`",
                  f"`alpha_c = {C.alpha_c:.2e}`".replace("e-04", "e-4"), f"`F_ss = {C.F_ss:g}`", "`M = 1e4`", f"{DEFAULT_SUBSTEPS} substeps",
