@@ -49,3 +49,7 @@ def test_training_windows_replay_as_test_style_episodes_and_the_test_window_is_r
         replay_windows(run, [0.0], ["2018-03-26T00..2018-03-27T23"], "validated", "exact", "S", log=lambda *_: None)
     with pytest.raises(SystemExit, match="training prices only"):
         main([str(run), "--windows", "2018-04-01T00..2018-04-02T23"])
+    # inside the training window, but the look-ahead of its last hours would read test prices
+    with pytest.raises(ValueError, match="look-ahead of its last hours reaches the test window .* end it by "
+                                         "2018-03-25T14"):
+        replay_windows(run, [0.0], ["2018-03-20T00..2018-03-25T23"], "validated", "exact", "S", log=lambda *_: None)

@@ -27,8 +27,8 @@ def test_real_file_test_window(price_file):
 
 def test_real_file_train_window_fills_gaps(price_file):
     s = load_prices(price_file, "train")
-    assert s.n_hours == 26232 and np.isfinite(s.prices).all()
-    assert s.window_prices.mean() == pytest.approx(32.08, abs=0.01)
+    assert s.n_hours == 26232 - PRICE_HORIZON and np.isfinite(s.prices).all()  # (the look-ahead inside: below)
+    assert s.window_prices.mean() == pytest.approx(32.07, abs=0.01)
     assert s.window_prices.std() == pytest.approx(14.01, abs=0.01)
 
 
@@ -127,3 +127,19 @@ def test_a_series_knows_its_provenance(tmp_path):
 def test_real_file_hash(price_file):
     """The file of the README's fetch command and of the committed results."""
     assert load_prices(price_file, "test").sha256 == "cf7336a8b177a1f88f7a88b0656dcbb847172847150197d5c694fe6e1d0107d0"
+
+
+def test_no_test_price_reaches_the_training_series(tmp_path):
+    """The training series' last hour, look-ahead included, lies before the test window: its last 9 decision
+    hours are cut so that their forecast comes from the window itself (the file and the synthetic prices alike)."""
+    test_start = resolve_window("test")[0]
+    train_start, train_end = resolve_window("train")
+    n = int((test_start - train_start).astype(int)) + 24 * 7  # the file runs a week into the test window
+    path = write(tmp_path, hourly_csv(n=n, start=str(train_start), value=lambda i: str(40 + i % 24)))
+    for s in (load_prices(path, "train"), synthetic_prices("train")):
+        last_covered = s.start + np.timedelta64(len(s.prices) - 1, "h")
+        assert last_covered < test_start and last_covered == train_end
+        assert s.n_hours + PRICE_HORIZON == len(s.prices)
+    assert load_prices(path, "2018-03-26..2018-03-28").n_hours == 72  # a test-side window keeps its hours
+    inner = load_prices(path, "2017-01-01..2017-01-07")  # a window far from the test window keeps its look-ahead
+    assert inner.n_hours == 7 * 24

@@ -34,7 +34,8 @@ class PriceDataError(ValueError):
 
 @dataclasses.dataclass(frozen=True)
 class PriceSeries:
-    """Prices of a window [EUR/MWh] with the lookahead needed for the last hour's forecast."""
+    """Prices of a window [EUR/MWh] with the lookahead needed for the last hour's forecast (for the training
+    window taken from its own last hours: decision_end)."""
 
     prices: np.ndarray  # [n_hours + PRICE_HORIZON], float64
     start: np.datetime64  # first hour of the window (UTC, hour resolution)
@@ -111,6 +112,20 @@ def resolve_window(window: Window) -> tuple[np.datetime64, np.datetime64]:
     return start, end
 
 
+def decision_end(start: np.datetime64, end: np.datetime64) -> np.datetime64:
+    """The last hour a controller acts in on the window start..end. A window that ends before the test window but
+    within the look-ahead of it (the training window) stops PRICE_HORIZON hours early, so that its last
+    observation's look-ahead is its own last hours: no test price reaches training, validation or tuning."""
+    test_start = np.datetime64(WINDOWS["test"][0], "h")
+    horizon = np.timedelta64(PRICE_HORIZON, "h")
+    if end < test_start <= end + horizon:
+        end = test_start - horizon - np.timedelta64(1, "h")
+        if end < start:
+            raise PriceDataError(f"a window ending within {PRICE_HORIZON} h of the test window's start "
+                                 f"({test_start}) needs more than {PRICE_HORIZON} h")
+    return end
+
+
 def read_price_csv(path: Union[str, pathlib.Path], column: str | None = None) -> tuple[np.ndarray, np.ndarray]:
     """Read an OPSD-format CSV: hourly ``utc_timestamp`` and a price column; empty fields are missing (NaN).
 
@@ -177,6 +192,7 @@ def load_prices(path: Union[str, pathlib.Path], window: Window = "train", *, col
     start, end = resolve_window(window)
     if start < t[0] or end > t[-1]:
         raise PriceDataError(f"{path}: window {start} .. {end} lies outside the data ({t[0]} .. {t[-1]})")
+    end = decision_end(start, end)
     # A regular hourly grid over the window and its lookahead; rows absent from the file count as missing.
     grid = start + np.arange(int((end - start).astype(int)) + 1 + PRICE_HORIZON).astype("timedelta64[h]")
     in_data = grid <= t[-1]
@@ -237,7 +253,7 @@ SYNTH_AR = ((0.90, 6.0), (0.99, 10.0))  # (lag-1 coefficient per hour, stationar
 def synthetic_prices(window: Window = "train", seed: int = 0) -> PriceSeries:
     """Synthetic hourly prices for `window`: daily and weekly pattern of the training window plus AR noise."""
     start, end = resolve_window(window)
-    n_hours = int((end - start).astype(int)) + 1
+    n_hours = int((decision_end(start, end) - start).astype(int)) + 1
     hours = start + np.arange(n_hours + PRICE_HORIZON).astype("timedelta64[h]")
     hour_of_day = hours.astype(int) % 24
     weekday = (hours.astype("datetime64[D]").astype(int) + 3) % 7  # 0 = Monday (1970-01-01 was a Thursday)

@@ -27,6 +27,7 @@ import pathlib
 import statistics
 import sys
 
+import numpy as np
 import torch
 import yaml
 
@@ -36,6 +37,7 @@ from training.evaluation.validation import held_out_starts
 from training.mpc import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr.config import from_dict
+from warp_cstr.constants import PRICE_HORIZON
 from warp_cstr.prices import PriceDataError, resolve_prices, resolve_window
 
 BOUND_FIELDS = {"c": ("backoff_c",), "T": ("backoff_T",), "both": ("backoff_c", "backoff_T"), "S": ("backoff_S",)}
@@ -82,6 +84,7 @@ def replay_windows(run_dir: pathlib.Path, values: list[float], windows: list[str
     storage, the whole window: what the test episode is, on other prices) with each back-off."""
     path, run_cfg, env_cfg = run_files(run_dir, controller)
     train_start, train_end = resolve_window("train")
+    test_start = resolve_window("test")[0]
     algorithm = load_controller(path)[0].extra.get("algorithm")
     kind = algorithm if algorithm in ("shac", "ppo") else "si"  # evaluate's controller of that checkpoint
     out = []
@@ -90,6 +93,10 @@ def replay_windows(run_dir: pathlib.Path, values: list[float], windows: list[str
         if start < train_start or end > train_end:
             raise ValueError(f"window {window} is not inside the training window ({train_start} .. {train_end}): "
                              "a back-off is chosen on training prices only")
+        if end + np.timedelta64(PRICE_HORIZON, "h") >= test_start:
+            raise ValueError(f"window {window}: the {PRICE_HORIZON}-hour price look-ahead of its last hours reaches "
+                             f"the test window ({test_start} on); a back-off is chosen on training prices only, so "
+                             f"end it by {test_start - np.timedelta64(PRICE_HORIZON + 1, 'h')}")
         prices = resolve_prices(run_cfg.get("prices", "auto"), window)
         for value in values:
             overrides = {**(settings or {}), **{f: value for f in BOUND_FIELDS[variable]}}
