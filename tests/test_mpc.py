@@ -32,7 +32,7 @@ def instances(n, seed=0):
                      torch.where(torch.arange(n) % 3 == 1, torch.full((n,), 6.0, dtype=torch.float64),
                                  6 * torch.rand(n, generator=g, dtype=torch.float64)))
     series = synthetic_prices("train")
-    starts = torch.randint(0, series.n_hours - 9, (n,), generator=g)
+    starts = torch.randint(0, len(series.prices) - 9, (n,), generator=g)  # (the draws of before the look-ahead cut)
     prices = torch.as_tensor(series.prices)[starts[:, None] + torch.arange(9)]
     return x, S0, prices
 

@@ -254,7 +254,8 @@ def synthetic_prices(window: Window = "train", seed: int = 0) -> PriceSeries:
     """Synthetic hourly prices for `window`: daily and weekly pattern of the training window plus AR noise."""
     start, end = resolve_window(window)
     n_hours = int((decision_end(start, end) - start).astype(int)) + 1
-    hours = start + np.arange(n_hours + PRICE_HORIZON).astype("timedelta64[h]")
+    # made over the whole window and its look-ahead, then cut: an hour's price does not depend on the cut
+    hours = start + np.arange(int((end - start).astype(int)) + 1 + PRICE_HORIZON).astype("timedelta64[h]")
     hour_of_day = hours.astype(int) % 24
     weekday = (hours.astype("datetime64[D]").astype(int) + 3) % 7  # 0 = Monday (1970-01-01 was a Thursday)
     profile = np.where(weekday[:, None] == 5, SYNTH_PROFILE["saturday"],
@@ -269,7 +270,7 @@ def synthetic_prices(window: Window = "train", seed: int = 0) -> PriceSeries:
         for i in range(1, len(hours)):
             a[i] = phi * a[i - 1] + e[i]
         noise += a
-    prices = np.round(SYNTH_MEAN + pattern + noise, 2)
+    prices = np.round(SYNTH_MEAN + pattern + noise, 2)[: n_hours + PRICE_HORIZON]
     return PriceSeries(prices=prices, start=start, n_hours=n_hours, source=f"synthetic(seed={seed})")
 
 
