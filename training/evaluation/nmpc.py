@@ -51,7 +51,7 @@ class NMPCConfig:
 
 def _quarter_hour_model(substeps: int):
     """CasADi function (x~, u~) -> x~ after 15 minutes (scaled in and out), SPEC 1's ODE with RK4."""
-    import casadi as ca
+    import casadi as ca  # (lazy: only the NMPC reference needs CasADi)
 
     xs, us = ca.SX.sym("x", N_X), ca.SX.sym("u", N_U)
     lb_x, ub_x = ca.DM(C.X_LB), ca.DM(C.X_UB)

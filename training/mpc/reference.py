@@ -26,7 +26,7 @@ class ReferenceSolution:
 def solve_clarabel(qp: CondensedQP, u_reg: float | None = None, tol: float = 1e-12) -> ReferenceSolution:
     """Solve every instance with Clarabel at gap/feasibility tolerance `tol`; `u_reg` overrides the regulariser
     (0 gives the unregularised problem)."""
-    import clarabel
+    import clarabel  # (lazy: only the reference solves of tests and benchmarks need it)
 
     with torch.no_grad():
         Q, p, G, h = (t.detach().cpu().double().numpy() for t in dense(qp))
