@@ -114,16 +114,20 @@ def parse_yaml(text: str, where: str) -> Any:
         raise ConfigError(f"{where}: not valid YAML{at}: {problem}") from None
 
 
+def read_yaml(path: str | pathlib.Path | None) -> tuple[dict[str, Any], str]:
+    """A config file's mapping (empty without a file) and the name its errors should give."""
+    if path is None:
+        return {}, "config"
+    path = pathlib.Path(path)
+    if not path.is_file():
+        raise ConfigError(f"config file not found: {path}")
+    data = parse_yaml(path.read_text(), str(path)) or {}
+    if not isinstance(data, dict):
+        raise ConfigError(f"{path}: expected a mapping at the top level")
+    return data, str(path)
+
+
 def load_config(cls: type[T], path: str | pathlib.Path | None = None, overrides: Iterable[str] = ()) -> T:
     """Defaults of `cls`, updated by the YAML file at `path` (if any), then by `overrides`."""
-    data: dict[str, Any] = {}
-    where = "config"
-    if path is not None:
-        path = pathlib.Path(path)
-        if not path.is_file():
-            raise ConfigError(f"config file not found: {path}")
-        data = parse_yaml(path.read_text(), str(path)) or {}
-        if not isinstance(data, dict):
-            raise ConfigError(f"{path}: expected a mapping at the top level")
-        where = str(path)
+    data, where = read_yaml(path)
     return from_dict(cls, apply_overrides(data, overrides), where)

@@ -34,13 +34,13 @@ from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch.utils.tensorboard import SummaryWriter
 
+from training.agents.start import start_run
 from training.agents.vec_env import CSTRVecEnv
 from training.common import run_cli
 from training.common.artifacts import save_selected
-from training.common.checkpoint import atomic_save, load_checkpoint
+from training.common.checkpoint import atomic_save
 from training.common.run_config import RunConfig, run_dict, training_prices
 from training.evaluation.validation import ValidationConfig, Validator
-from training.identification.sysid import initial_model
 from training.models.critic import Critic
 from training.models.koopman import KoopmanModel
 from training.mpc import MPCConfig
@@ -300,16 +300,10 @@ def logger(run_dir: pathlib.Path, purge_step: Optional[int]) -> Logger:
 
 def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None, resume: bool = False,
           log=print) -> PPOTrainer:
-    run = run or RunConfig()
-    if run.threads:
-        torch.set_num_threads(run.threads)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    blob = load_checkpoint(run_dir / "checkpoint.pt", "ppo_checkpoint", "PPO checkpoint", log) if resume else None
+    run, blob, model = start_run(run, run_dir, "ppo_checkpoint", "PPO checkpoint", resume, log)
     if blob is not None and cfg.total_timesteps < blob["num_timesteps"]:
         raise ValueError(f"total_timesteps={cfg.total_timesteps} is fewer than the {blob['num_timesteps']} steps the "
                          f"run has done (a resume can only go on: total_timesteps >= {blob['num_timesteps']})")
-    model = KoopmanModel.load(run.init_model) if resume else initial_model(run.init_model, run.make_sysid_if_missing,
-                                                                            log)
     run, prices = training_prices(run, log)
     trainer = PPOTrainer(cfg, model, prices, run_dir, log)
     if blob is not None:

@@ -29,12 +29,12 @@ import torch
 import yaml
 from torch.utils.tensorboard import SummaryWriter
 
+from training.agents.start import start_run
 from training.common import run_cli
 from training.common.artifacts import save_selected
-from training.common.checkpoint import atomic_save, load_checkpoint
+from training.common.checkpoint import atomic_save
 from training.common.run_config import RunConfig, run_dict, training_prices
 from training.evaluation.validation import ValidationConfig, Validator
-from training.identification.sysid import initial_model
 from training.models.critic import Critic, td_lambda_targets
 from training.models.koopman import KoopmanModel
 from training.mpc import MPCConfig
@@ -336,17 +336,11 @@ def log_scalars(writer, stats: dict, step: int) -> None:
 
 def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None, resume: bool = False,
           log=print) -> SHAC:
-    run = run or RunConfig()
-    if run.threads:
-        torch.set_num_threads(run.threads)
-    run_dir.mkdir(parents=True, exist_ok=True)
     ckpt_path = run_dir / "checkpoint.pt"
-    blob = load_checkpoint(ckpt_path, "shac_checkpoint", "SHAC checkpoint", log) if resume else None
+    run, blob, model = start_run(run, run_dir, "shac_checkpoint", "SHAC checkpoint", resume, log)
     if blob is not None and cfg.iterations < blob["iteration"]:
         raise ValueError(f"iterations={cfg.iterations} is fewer than the {blob['iteration']} the run has done "
                          f"(a resume can only go on: iterations >= {blob['iteration']})")
-    model = KoopmanModel.load(run.init_model) if resume else initial_model(run.init_model, run.make_sysid_if_missing,
-                                                                            log)
     run, prices = training_prices(run, log)
     trainer = SHAC(cfg, model, prices, log)
     if blob is not None:

@@ -11,7 +11,7 @@ import dataclasses
 import pathlib
 from typing import Any, Iterable, Optional, TypeVar
 
-from warp_cstr.config import ConfigError, apply_overrides, from_dict, parse_yaml, to_dict
+from warp_cstr.config import ConfigError, apply_overrides, from_dict, read_yaml, to_dict
 from warp_cstr.prices import PriceSeries, resolve_prices
 
 T = TypeVar("T")
@@ -35,19 +35,6 @@ class RunConfig:
 
 
 RUN_KEYS = tuple(f.name for f in dataclasses.fields(RunConfig))
-
-
-def read_yaml(path: str | pathlib.Path | None) -> tuple[dict[str, Any], str]:
-    """A config file's mapping (empty without a file) and the name its errors should give."""
-    if path is None:
-        return {}, "config"
-    path = pathlib.Path(path)
-    if not path.is_file():
-        raise ConfigError(f"config file not found: {path}")
-    data = parse_yaml(path.read_text(), str(path)) or {}
-    if not isinstance(data, dict):
-        raise ConfigError(f"{path}: expected a mapping at the top level")
-    return data, str(path)
 
 
 def load_run(cls: type[T], path: str | pathlib.Path | None = None, overrides: Iterable[str] = (),
