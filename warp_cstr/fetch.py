@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import csv
-import hashlib
 import http.client
 import os
 import pathlib
@@ -29,7 +28,7 @@ import urllib.error
 import urllib.request
 
 from .prices import PRICE_FILE_NAME as FILE_NAME
-from .prices import cached_price_file
+from .prices import cached_price_file, file_sha256
 
 VERSION = "2020-10-06"
 DOI = "https://doi.org/10.25832/time_series/2020-10-06"
@@ -114,14 +113,6 @@ def _number(text: str) -> str:
     return str(int(value)) if value.is_integer() else repr(value)
 
 
-def sha256(path: pathlib.Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as f:
-        for block in iter(lambda: f.read(CHUNK), b""):
-            h.update(block)
-    return h.hexdigest()
-
-
 def fetch(target: pathlib.Path | None = None, url: str = URL, from_file: pathlib.Path | None = None,
           expected_sha256: str | None = SHA256, column: str = COLUMN, first: str = FIRST_HOUR, last: str = LAST_HOUR,
           timeout: float = 60.0, log=print) -> pathlib.Path:
@@ -141,7 +132,7 @@ def fetch(target: pathlib.Path | None = None, url: str = URL, from_file: pathlib
             raise FetchError(f"--from-file {raw}: no such file")
         part = pathlib.Path(tmp) / FILE_NAME
         found = extract(raw, part, column, first, last)
-        digest = sha256(part)
+        digest = file_sha256(part)
         if expected_sha256 and digest != expected_sha256:
             raise FetchError(f"the extracted prices have SHA-256 {digest}, not the expected {expected_sha256}: the "
                              f"source is not the OPSD time-series version {VERSION} (or it changed); nothing was "

@@ -81,7 +81,12 @@ def source_id(source: str | None, sha256: str | None = None) -> str:
 
 
 def file_sha256(path: Union[str, pathlib.Path]) -> str:
-    return hashlib.sha256(pathlib.Path(path).read_bytes()).hexdigest()
+    """The SHA-256 of a file's bytes, read in blocks (a downloaded OPSD file is about 130 MB)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            h.update(block)
+    return h.hexdigest()
 
 
 def resolve_window(window: Window) -> tuple[np.datetime64, np.datetime64]:
