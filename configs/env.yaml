@@ -9,3 +9,8 @@ substeps: 4              # RK4 substeps per 15 minutes (docs/plant.md: max rel. 
 plant: warp              # warp | torch (plain-PyTorch reference RK4)
 dtype: float64           # float64 | float32
 device: cpu              # cpu | cuda
+# Plant-model mismatch and measurement noise (docs/robustness.md; default: the nominal plant, exact measurements).
+# Keys of the two maps: V, k, N, T_f, T_c, alpha_c (SPEC 1).
+plant_factor: {}         # fixed factors on the nominal parameters, e.g. {k: 1.05}
+plant_spread: {}         # relative half-widths drawn per environment at each reset, e.g. {k: 0.1, T_f: 0.01}
+measurement_noise: 0.0   # std of the noise on the observed c and T, as a share of each one's range (e.g. 0.005)

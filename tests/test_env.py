@@ -306,3 +306,107 @@ def test_state_dict_restores_the_environments_exactly_and_refuses_another_batch(
     assert all(torch.equal(x, y) for x, y in zip(a.trace, b.trace))
     with pytest.raises(ValueError, match="holds 3 environments, not 4"):
         CSTREnv(4, prices, EnvConfig(episode_length=6), seed=0).load_state_dict(state)
+
+
+# --- plant-model mismatch and measurement noise (issue 26) ------------------------------------------------------
+def steps(env, n_steps=6, seed=0):
+    g = torch.Generator().manual_seed(seed)
+    return [env.step(2 * torch.rand(env.num_envs, 2, generator=g, dtype=torch.float64) - 1) for _ in range(n_steps)]
+
+
+def test_a_fixed_factor_gives_that_plant_and_nothing_else():
+    from warp_cstr import integrate
+    from warp_cstr.plant import nominal_parameters
+
+    nominal, faster = make_env(n=3, seed=2), make_env(n=3, seed=2, plant_factor={"k": 1.05})
+    assert faster.perturbed and not nominal.perturbed
+    params = nominal_parameters(3)
+    params[:, 1] *= 1.05
+    assert torch.equal(faster.plant_params, params)
+    x0, a = faster.x, torch.full((3, 2), 0.2, dtype=torch.float64)
+    _, _, _, info = faster.step(a)
+    assert torch.equal(info["x_quarters"], integrate(x0, info["u"], params=params))
+    assert not torch.allclose(info["x_quarters"], nominal.step(a)[3]["x_quarters"])
+    # the same start hours and storages as the nominal environment of the same seed
+    assert torch.equal(faster.t, nominal.t) and torch.equal(faster.S, nominal.S)
+
+
+def test_the_torch_plant_takes_the_same_parameters():
+    envs = [make_env(n=5, seed=1, plant=p, plant_factor={"k": 0.9, "T_f": 1.01}, plant_spread={"N": 0.02})
+            for p in ("warp", "torch")]
+    assert torch.equal(envs[0].plant_params, envs[1].plant_params)
+    for (o1, r1, _, _), (o2, r2, _, _) in zip(steps(envs[0]), steps(envs[1])):
+        assert torch.allclose(o1, o2, rtol=1e-12, atol=1e-12) and torch.allclose(r1, r2, rtol=1e-10, atol=1e-12)
+
+
+def test_spread_draws_a_plant_per_environment_at_each_reset_and_validation_draws_the_same():
+    env = make_env(n=200, seed=4, episode_length=3, plant_factor={"k": 1.1}, plant_spread={"k": 0.1, "T_f": 0.01})
+    p0 = env.plant_params.clone()
+    k, T_f = p0[:, 1] / C.k, p0[:, 3] / C.T_f
+    assert (k >= 1.1 * 0.9).all() and (k <= 1.1 * 1.1).all() and k.std() > 0.03
+    assert (abs(T_f - 1) <= 0.01).all() and T_f.std() > 0.003
+    others = p0[:, [0, 2, 4, 5]]
+    assert torch.equal(others, others.new_tensor([C.V, C.N, C.T_c, C.alpha_c]).expand_as(others))
+    steps(env, 3)  # an automatic reset: new plants
+    assert not torch.equal(env.plant_params, p0)
+    again = make_env(n=200, seed=4, episode_length=3, plant_factor={"k": 1.1}, plant_spread={"k": 0.1, "T_f": 0.01})
+    assert torch.equal(again.plant_params, p0)  # the same seed, the same plants
+    val = CSTREnv(4, PRICES, EnvConfig(episode_length=2, plant_spread={"k": 0.1}), mode="validate", seed=0,
+                  starts=[0, 5, 10, 15])
+    first = val.plant_params.clone()
+    steps(val, 2)
+    assert torch.equal(val.plant_params, first) and not torch.equal(first[0], first[1])
+
+
+def test_measurement_noise_reaches_the_observation_only():
+    exact, noisy = make_env(n=2000, seed=3), make_env(n=2000, seed=3, measurement_noise=0.01)
+    a = torch.full((2000, 2), 0.1, dtype=torch.float64, requires_grad=True)
+    (o1, r1, _, i1), (o2, r2, _, i2) = exact.step(a), noisy.step(a)
+    # plant, reward and violations stay true; only the observed c and T differ
+    assert torch.equal(r1, r2) and torch.equal(i1["violation"], i2["violation"])
+    assert torch.equal(i2["true_obs"], o1) and torch.equal(o1[:, 2:], o2[:, 2:])
+    # scaled units: the range is 2 wide, so the standard deviation is 2 * 0.01
+    assert abs((o2[:, :2] - o1[:, :2]).std().item() - 0.02) < 0.002
+    assert torch.equal(noisy.observation(), noisy.observation())  # one draw per state, not per call
+    o2[:, :2].sum().backward()  # differentiable through the noise
+    assert torch.isfinite(a.grad).all() and a.grad.abs().sum() > 0
+
+
+def test_perturbed_environments_resume_exactly():
+    prices = synthetic_prices("train")
+    config = EnvConfig(episode_length=4, plant_spread={"k": 0.1}, measurement_noise=0.005)
+    a = CSTREnv(3, prices, config, seed=1)
+    steps(a, 2)
+    state = a.state_dict()
+    b = CSTREnv(3, prices, config, seed=2)
+    b.load_state_dict(state)
+    ta, tb = steps(a, 7, seed=5), steps(b, 7, seed=5)  # automatic resets included
+    assert all(torch.equal(x[0], y[0]) and torch.equal(x[1], y[1]) for x, y in zip(ta, tb))
+    assert torch.equal(a.plant_params, b.plant_params)
+
+
+def test_cases_put_several_plants_in_one_batch():
+    env = CSTREnv(3, PRICES, EnvConfig(), mode="test", seed=0,
+                  plant_factors=[{}, {"k": 1.05}, {"T_f": 0.99}], measurement_noises=[0.0, 0.0, 0.01])
+    assert env.plant_params[0, 1] == C.k and env.plant_params[1, 1] == 1.05 * C.k
+    assert env.plant_params[2, 3] == 0.99 * C.T_f
+    obs = env.observation()
+    assert torch.equal(obs[0, :2], obs[1, :2]) and not torch.equal(obs[0, :2], obs[2, :2])
+    with pytest.raises(ValueError, match="one entry per environment"):
+        CSTREnv(3, PRICES, EnvConfig(), mode="test", plant_factors=[{}])
+
+
+@pytest.mark.parametrize("override, match", [
+    ("plant_factor={k: -1.0}", "plant_factor.k must be a factor > 0"),
+    ("plant_factor={k: 0}", "plant_factor.k must be a factor > 0"),
+    ("plant_factor={kk: 1.1}", "unknown plant parameter.*kk.*known: V, k, N"),
+    ("plant_factor={k: fast}", "plant_factor.k must be a finite number"),
+    ("plant_factor=1.05", "plant_factor must be a mapping"),
+    ("plant_spread={k: -0.1}", r"plant_spread.k must be a relative half-width in \[0, 1\)"),
+    ("plant_spread={T_f: 1.0}", r"plant_spread.T_f must be a relative half-width"),
+    ("measurement_noise=-0.01", "measurement_noise must be a share of the range"),
+    ("measurement_noise=2", "measurement_noise must be a share"),
+])
+def test_bad_perturbations_are_named(override, match):
+    with pytest.raises(ConfigError, match=match):
+        load_config(EnvConfig, None, [override])

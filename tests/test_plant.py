@@ -4,6 +4,7 @@ import torch
 
 from warp_cstr import DEFAULT_SUBSTEPS, integrate
 from warp_cstr import constants as C
+from warp_cstr.plant import nominal_parameters
 from warp_cstr.reference import integrate_scipy, integrate_torch
 
 
@@ -15,14 +16,33 @@ def random_batch(n, seed=0, margin=1.2, dtype=torch.float64):
     return x.to(dtype), u.to(dtype)
 
 
-def test_matches_solve_ivp_float64():
+def perturbed_parameters(n, seed=0, spread=0.1):
+    """Plant parameter rows with every parameter drawn within +-spread of its nominal value (mismatched plants)."""
+    g = torch.Generator().manual_seed(100 + seed)
+    return nominal_parameters(n) * (1 + spread * (2 * torch.rand(n, 6, generator=g, dtype=torch.float64) - 1))
+
+
+# the plant tests run on the nominal plant and on plants whose parameters differ per environment
+PLANTS = pytest.mark.parametrize("perturbed", [False, True], ids=["nominal", "perturbed"])
+
+
+def params_for(n, perturbed, seed=0):
+    return perturbed_parameters(n, seed) if perturbed else None
+
+
+@PLANTS
+def test_matches_solve_ivp_float64(perturbed):
     x, u = random_batch(120)
-    out = integrate(x, u)
+    p = params_for(120, perturbed)
+    out = integrate(x, u, params=p)
     assert out.shape == (120, 4, 2) and out.dtype == torch.float64
-    ref = integrate_scipy(x.numpy(), u.numpy(), rtol=1e-10)
+    ref = integrate_scipy(x.numpy(), u.numpy(), rtol=1e-10, params=None if p is None else p.numpy())
     rel = np.abs(out.numpy() - ref) / np.abs(ref)
-    assert rel[:, -1].max() < 1e-6
-    assert rel.max() < 1e-6  # every quarter-hour point, not only the last
+    # RK4's truncation error grows with the kinetics: a plant with N 9 % low and T 20 % above its bound reacts
+    # several times faster than the nominal one (measured: 6.0e-6 at worst of these 120, against 4e-7 nominal)
+    tol = 1e-5 if perturbed else 1e-6
+    assert rel[:, -1].max() < tol
+    assert rel.max() < tol  # every quarter-hour point, not only the last
 
 
 def test_float32_close_to_float64():
@@ -32,24 +52,32 @@ def test_float32_close_to_float64():
     assert torch.allclose(out32.double(), integrate(x, u), rtol=1e-5, atol=0)
 
 
-def test_matches_plain_torch_rk4():
+@PLANTS
+def test_matches_plain_torch_rk4(perturbed):
     x, u = random_batch(50, seed=2)
+    p = params_for(50, perturbed, seed=2)
     for substeps in (1, 3, DEFAULT_SUBSTEPS):  # 3: a step size that is not a power of two
-        assert torch.allclose(integrate(x, u, substeps), integrate_torch(x, u, substeps), rtol=1e-13, atol=0)
+        assert torch.allclose(integrate(x, u, substeps, params=p), integrate_torch(x, u, substeps, p), rtol=1e-13,
+                              atol=0)
 
 
-def test_gradcheck_float64():
+@PLANTS
+def test_gradcheck_float64(perturbed):
     x, u = random_batch(3, seed=3)
     x.requires_grad_()
     u.requires_grad_()
-    assert torch.autograd.gradcheck(lambda a, b: integrate(a, b, 2), (x, u), eps=1e-6, atol=1e-8, rtol=1e-6)
+    p = params_for(3, perturbed, seed=3)
+    assert torch.autograd.gradcheck(lambda a, b: integrate(a, b, 2, params=p), (x, u), eps=1e-6, atol=1e-8,
+                                    rtol=1e-6)
 
 
-def test_gradients_match_plain_torch_autograd():
+@PLANTS
+def test_gradients_match_plain_torch_autograd(perturbed):
     x, u = random_batch(17, seed=4)
     w = torch.randn(17, 4, 2, dtype=torch.float64)
+    p = params_for(17, perturbed, seed=4)
     grads = []
-    for f in (integrate, lambda a, b: integrate_torch(a, b, DEFAULT_SUBSTEPS)):
+    for f in (lambda a, b: integrate(a, b, params=p), lambda a, b: integrate_torch(a, b, DEFAULT_SUBSTEPS, p)):
         a, b = x.clone().requires_grad_(), u.clone().requires_grad_()
         (f(a, b) * w).sum().backward()
         grads.append((a.grad, b.grad))
@@ -105,6 +133,33 @@ def test_bad_inputs_raise_clear_errors(x, u, match):
         integrate(x, u)
 
 
+def test_nominal_parameter_rows_give_the_default_plant_exactly_and_others_differ():
+    x, u = random_batch(9, seed=8)
+    assert torch.equal(integrate(x, u, params=nominal_parameters(9)), integrate(x, u))
+    faster = nominal_parameters(9)
+    faster[:, 1] *= 1.05  # k
+    out = integrate(x, u, params=faster)
+    assert not torch.allclose(out, integrate(x, u))
+    assert torch.allclose(out, torch.as_tensor(integrate_scipy(x.numpy(), u.numpy(), params=faster.numpy())),
+                          rtol=1e-6, atol=0)
+    # one row per environment: environment 0 perturbed alone leaves the others as they were
+    one = nominal_parameters(9)
+    one[0, 3] *= 0.99  # T_f
+    out = integrate(x, u, params=one)
+    assert not torch.equal(out[0], integrate(x, u)[0]) and torch.equal(out[1:], integrate(x, u)[1:])
+
+
+@pytest.mark.parametrize("change, match", [
+    (lambda p: p[:, :5], r"params must have shape \[4, 6\]"),
+    (lambda p: p.index_fill(1, torch.tensor([1]), -300.0), "positive.*k"),
+    (lambda p: p.index_fill(1, torch.tensor([4]), float("nan")), "finite"),
+])
+def test_bad_parameter_rows_raise_clear_errors(change, match):
+    x, u = random_batch(4)
+    with pytest.raises(ValueError, match=match):
+        integrate(x, u, params=change(nominal_parameters(4)))
+
+
 def test_bad_substeps():
     x, u = random_batch(2)
     with pytest.raises(ValueError, match="substeps"):
@@ -115,15 +170,17 @@ def test_bad_substeps():
 
 @pytest.mark.cuda
 @pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
-def test_cuda_matches_cpu():
+@PLANTS
+def test_cuda_matches_cpu(perturbed):
+    p = params_for(256, perturbed, seed=6)
     for dtype, tol in ((torch.float64, 1e-12), (torch.float32, 1e-5)):
         x, u = random_batch(256, seed=6, dtype=dtype)
         xc, uc = x.cuda().requires_grad_(), u.cuda().requires_grad_()
-        out = integrate(xc, uc)
+        out = integrate(xc, uc, params=None if p is None else p.cuda())
         assert out.device.type == "cuda"
         out.sum().backward()
         xr, ur = x.clone().requires_grad_(), u.clone().requires_grad_()
-        ref = integrate(xr, ur)
+        ref = integrate(xr, ur, params=p)
         ref.sum().backward()
         assert torch.allclose(out.cpu(), ref, rtol=tol, atol=0)
         assert torch.allclose(xc.grad.cpu(), xr.grad, rtol=tol * 10, atol=tol)

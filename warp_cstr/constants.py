@@ -15,6 +15,10 @@ N = 5.0  # dimensionless activation energy
 T_f = 0.3947
 T_c = 0.3816
 alpha_c = 1.95e-4
+# The parameters a plant can hold per environment (warp_cstr.plant, EnvConfig.plant_factor / plant_spread), in the
+# order of the kernel's parameter rows.
+PLANT_PARAMETERS = ("V", "k", "N", "T_f", "T_c", "alpha_c")
+NOMINAL_PARAMETERS = (V, k, N, T_f, T_c, alpha_c)
 
 # --- steady state ----------------------------------------------------------------------------------------
 c_ss = 0.1367

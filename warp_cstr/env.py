@@ -6,16 +6,22 @@ controls ``u~`` in [-1, 1]^2 held for one hour; reward ``r_t = alpha * r_cost_t 
 ``w * sum of v^2`` (``squared``; v the violation over the variable's range), plus an optional linear term. The next
 observation and the reward are differentiable with respect to the action and the previous state; call
 :meth:`CSTREnv.detach` to cut the graph (between SHAC windows).
+
+Beyond the paper (issue 26): each environment can hold its own plant (SPEC 1's parameters times fixed factors,
+optionally drawn anew at each reset), and the observed c and T can carry Gaussian measurement noise. The reward,
+the violations and the state the plant integrates stay the true ones.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Optional
+import math
+from typing import Optional, Sequence
 
+import numpy as np
 import torch
 
 from . import constants as C
-from .plant import DEFAULT_SUBSTEPS, check_substeps, integrate_unchecked
+from .plant import DEFAULT_SUBSTEPS, check_substeps, integrate_unchecked, kernel_parameters
 from .prices import PriceSeries
 from .reference import integrate_torch
 
@@ -41,6 +47,16 @@ class EnvConfig:
     plant: str = "warp"  # "warp" (the Warp kernels) or "torch" (the plain-PyTorch reference RK4)
     dtype: str = "float64"
     device: str = "cpu"
+    # Plant-model mismatch and measurement noise (default: the nominal plant, exact measurements). Keys are SPEC 1's
+    # parameters (V, k, N, T_f, T_c, alpha_c).
+    # plant_factor: fixed factors on the nominal values, e.g. {k: 1.05} (a plant whose reaction is 5 % faster).
+    plant_factor: dict[str, float] = dataclasses.field(default_factory=dict)
+    # plant_spread: relative half-widths, drawn uniformly per environment at each reset, e.g. {k: 0.1}: k times
+    # U(0.9, 1.1) (times its plant_factor). In mode "validate" every reset draws the same plants.
+    plant_spread: dict[str, float] = dataclasses.field(default_factory=dict)
+    # measurement_noise: standard deviation of the Gaussian noise on the observed c and T, as a share of each one's
+    # range (X_UB - X_LB), drawn anew for every observation.
+    measurement_noise: float = 0.0
 
     def __post_init__(self):
         if self.penalty not in PENALTIES:
@@ -57,10 +73,51 @@ class EnvConfig:
         if min(self.alpha, self.constraint_weight, self.constraint_linear_weight) < 0:
             raise ValueError("alpha, constraint_weight and constraint_linear_weight must be >= 0")
         check_substeps(self.substeps)
+        self.plant_factor = check_parameter_map("plant_factor", self.plant_factor, low=0.0, high=math.inf)
+        self.plant_spread = check_parameter_map("plant_spread", self.plant_spread, low=0.0, high=1.0,
+                                                low_open=False)
+        check_noise(self.measurement_noise)
         try:
             torch.device(self.device)
         except RuntimeError:
             raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}") from None
+
+
+def check_parameter_map(name: str, mapping, low: float, high: float, low_open: bool = True) -> dict[str, float]:
+    """A {parameter: number} map of EnvConfig (plant_factor, plant_spread), checked key by key: known parameter
+    names, finite numbers within (low, high) (low included where not low_open)."""
+    if not isinstance(mapping, dict):
+        raise ValueError(f"{name} must be a mapping of plant parameters to numbers (e.g. {{k: 1.05}}), got "
+                         f"{mapping!r}")
+    unknown = sorted(set(mapping) - set(C.PLANT_PARAMETERS))
+    if unknown:
+        raise ValueError(f"{name}: unknown plant parameter(s) {', '.join(map(str, unknown))}; known: "
+                         f"{', '.join(C.PLANT_PARAMETERS)}")
+    out = {}
+    for key, value in mapping.items():
+        try:
+            value = float(value) if not isinstance(value, bool) else None
+        except (TypeError, ValueError):
+            value = None
+        if value is None or not math.isfinite(value):
+            raise ValueError(f"{name}.{key} must be a finite number, got {mapping[key]!r}")
+        too_low = value <= low if low_open else value < low
+        if too_low or value >= high:
+            what = {"plant_factor": "a factor > 0 (a factor <= 0 would flip the parameter's sign or zero it)",
+                    "plant_spread": "a relative half-width in [0, 1) (1 or more would let the parameter reach 0 "
+                                    "or change sign)"}.get(name, f"in ({low}, {high})")
+            raise ValueError(f"{name}.{key} must be {what}, got {value}")
+        out[key] = value
+    return out
+
+
+def check_noise(noise) -> None:
+    if isinstance(noise, bool) or not isinstance(noise, (int, float)) or not 0.0 <= noise <= 1.0:
+        raise ValueError(f"measurement_noise must be a share of the range in [0, 1] (e.g. 0.005), got {noise!r}")
+
+
+def _parameter_row(mapping: dict[str, float], default: float) -> list[float]:
+    return [mapping.get(name, default) for name in C.PLANT_PARAMETERS]
 
 
 class CSTREnv:
@@ -74,10 +131,13 @@ class CSTREnv:
     The environments run in lockstep (one episode length, no early termination), so they finish together; they
     are then reset automatically inside :meth:`step`, and ``info["terminal_obs"]`` keeps the observation reached
     before the reset.
+    `plant_factors` and `measurement_noises` (one per environment) replace the config's plant_factor and
+    measurement_noise environment by environment: several perturbed plants in one batch (evaluate.py's cases).
     """
 
     def __init__(self, num_envs: int, prices: PriceSeries, config: Optional[EnvConfig] = None,
-                 mode: str = "train", seed: Optional[int] = None, starts=None):
+                 mode: str = "train", seed: Optional[int] = None, starts=None,
+                 plant_factors: Optional[Sequence[dict]] = None, measurement_noises: Optional[Sequence[float]] = None):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if mode not in ("train", "validate", "test"):
@@ -105,15 +165,72 @@ class CSTREnv:
         self._generator = torch.Generator()
         if seed is None:
             self._generator.seed()
+        self._init_perturbations(plant_factors, measurement_noises, seed)
         self.x = self.S = self.t = None  # set by reset()
         self.steps = 0  # hours into the current episode; all environments step in lockstep
         self.reset(seed)
+
+    def _init_perturbations(self, plant_factors, measurement_noises, seed) -> None:
+        """The fixed part of each environment's plant and noise. Their draws come from a generator of their own, so
+        that a perturbed run draws the same start hours and storages as a nominal one of the same seed."""
+        n, config = self.num_envs, self.config
+        factors = [config.plant_factor] * n if plant_factors is None else list(plant_factors)
+        noises = [config.measurement_noise] * n if measurement_noises is None else list(measurement_noises)
+        for name, values in (("plant_factors", factors), ("measurement_noises", noises)):
+            if len(values) != n:
+                raise ValueError(f"{name} must hold one entry per environment ({n}), got {len(values)}")
+        rows = [_parameter_row(check_parameter_map("plant_factor", f, 0.0, math.inf), 1.0) for f in factors]
+        for noise in noises:
+            check_noise(noise)
+        nominal = torch.tensor(C.NOMINAL_PARAMETERS, dtype=torch.float64)
+        self._fixed_params = nominal * torch.tensor(rows, dtype=torch.float64)  # [n, 6], physical
+        self._spread = torch.tensor(_parameter_row(config.plant_spread, 0.0), dtype=torch.float64)
+        self._noise_std = None  # [n, 2] standard deviation of the measured (c, T), physical; None: exact
+        if any(noises):
+            share = torch.tensor(noises, dtype=self.dtype, device=self.device)[:, None]
+            self._noise_std = share * (self._x_ub - self._x_lb)
+        self._perturbation_seed = int(np.random.SeedSequence([0 if seed is None else seed, 26]).generate_state(1)[0])
+        self._perturbation_generator = torch.Generator()
+        if seed is None:
+            self._perturbation_generator.seed()
+        else:
+            self._perturbation_generator.manual_seed(self._perturbation_seed)
+        self._noise = None  # [n, 2] noise of the current measurement, or None
+        self._set_plants(self._fixed_params)
+
+    @property
+    def perturbed(self) -> bool:
+        """Whether any environment's plant or measurement differs from the nominal, exact one."""
+        return bool(self._noise_std is not None or (self._spread > 0).any()
+                    or not torch.equal(self._fixed_params, self._fixed_params.new_tensor(C.NOMINAL_PARAMETERS)
+                                       .expand_as(self._fixed_params)))
+
+    def _set_plants(self, params: torch.Tensor) -> None:
+        self.plant_params = params  # [n, 6] physical parameters of each environment's plant (float64, CPU)
+        self._kernel_params = kernel_parameters(params, self.dtype).to(self.device)
+        # the torch plant's nominal path keeps its Python-number constants (tensors would round differently)
+        nominal = torch.equal(params, params.new_tensor(C.NOMINAL_PARAMETERS).expand_as(params))
+        self._torch_params = None if nominal else params.to(self.device, self.dtype)
+
+    def _draw_plants(self) -> None:
+        if (self._spread > 0).any():
+            u = torch.rand(self._fixed_params.shape, generator=self._perturbation_generator, dtype=torch.float64)
+            self._set_plants(self._fixed_params * (1.0 + self._spread * (2.0 * u - 1.0)))
+
+    def _measure(self) -> None:
+        """Draw the noise of the observation of the current state (none without measurement noise)."""
+        if self._noise_std is not None:
+            eps = torch.randn((self.num_envs, 2), generator=self._perturbation_generator, dtype=self.dtype)
+            self._noise = self._noise_std * eps.to(self.device)
 
     # --- state ----------------------------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None) -> torch.Tensor:
         """Reset every environment; a `seed` restarts the draws (later resets and auto-resets continue them)."""
         if seed is not None:
             self._generator.manual_seed(seed)
+        if self.mode == "validate":  # the same plants and noise at every validation
+            self._perturbation_generator.manual_seed(self._perturbation_seed)
+        self._draw_plants()
         n = self.num_envs
         x = self._x_ss.expand(n, 2).clone()
         lo, hi = self.config.storage_init
@@ -133,6 +250,7 @@ class CSTREnv:
             S, t = S.to(self.device), t.to(self.device)
         self.x, self.S, self.t = x, S, t
         self.steps = 0
+        self._measure()
         return self.observation()
 
     def detach(self) -> None:
@@ -141,8 +259,13 @@ class CSTREnv:
 
     def state_dict(self) -> dict:
         """The environments' state (on the CPU) and their generator: what a checkpoint needs to go on exactly."""
-        return {"x": self.x.detach().cpu(), "S": self.S.detach().cpu(), "t": self.t.cpu(), "steps": self.steps,
-                "generator": self._generator.get_state()}
+        state = {"x": self.x.detach().cpu(), "S": self.S.detach().cpu(), "t": self.t.cpu(), "steps": self.steps,
+                 "generator": self._generator.get_state()}
+        if self.perturbed:
+            state.update(plant_params=self.plant_params.clone(),
+                         perturbation_generator=self._perturbation_generator.get_state(),
+                         noise=None if self._noise is None else self._noise.detach().cpu())
+        return state
 
     def load_state_dict(self, state: dict) -> None:
         """Restore a state_dict() (of a checkpoint); other keys of `state` are ignored."""
@@ -154,8 +277,22 @@ class CSTREnv:
         self.x, self.S = state["x"].to(self.device, self.dtype), state["S"].to(self.device, self.dtype)
         self.t, self.steps = state["t"].to(self.device), state["steps"]
         self._generator.set_state(state["generator"])
+        if "plant_params" in state:
+            if tuple(state["plant_params"].shape) != tuple(self._fixed_params.shape):
+                raise ValueError(f"environment state 'plant_params' has shape {list(state['plant_params'].shape)}, "
+                                 f"expected {list(self._fixed_params.shape)}")
+            self._set_plants(state["plant_params"].to(torch.float64))
+            self._perturbation_generator.set_state(state["perturbation_generator"])
+            noise = state.get("noise")
+            self._noise = None if noise is None else noise.to(self.device, self.dtype)
 
     def observation(self) -> torch.Tensor:
+        """What the controller sees: the measured state (with its noise, if any), the storage and the prices."""
+        x = self.x if self._noise is None else self.x + self._noise
+        return self._observe(x, self.S, self.t)
+
+    def true_observation(self) -> torch.Tensor:
+        """The observation without measurement noise (the same tensor values as observation() without noise)."""
         return self._observe(self.x, self.S, self.t)
 
     def _observe(self, x, S, t) -> torch.Tensor:
@@ -166,8 +303,8 @@ class CSTREnv:
     def simulate(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """One control step with the configured plant: physical x, u [N, 2] -> quarter-hour states [N, 4, 2]."""
         if self.config.plant == "warp":
-            return integrate_unchecked(x, u, self.config.substeps)
-        return integrate_torch(x, u, self.config.substeps)
+            return integrate_unchecked(x, u, self.config.substeps, self._kernel_params)
+        return integrate_torch(x, u, self.config.substeps, self._torch_params)
 
     def step(self, action: torch.Tensor):
         """Apply scaled controls `action` [N, 2] (clipped to [-1, 1]) for one hour.
@@ -175,7 +312,8 @@ class CSTREnv:
         Returns (obs [N, 12], reward [N], done [N] bool, info). info holds, per environment: ``cost`` (p F dt),
         ``steady_state_cost`` (p F_ss dt), ``r_cost``, ``r_con``, ``violation`` [N, 3] (distance outside the
         bounds of c, T, S over each variable's range), ``terminal_obs`` (the observation reached, before any
-        automatic reset), ``x_quarters`` [N, 4, 2] (physical states at the quarter hours), ``u`` (physical
+        automatic reset; measured, with noise if any), ``true_obs`` (the same without the noise),
+        ``x_quarters`` [N, 4, 2] (physical states at the quarter hours), ``u`` (physical
         controls applied), ``price`` and ``hour`` (index into the price window) of the step.
         """
         action = self._check_action(action)
@@ -196,7 +334,9 @@ class CSTREnv:
         hour = self.t
         self.x, self.S, self.t = x_next, S_next, self.t + 1
         self.steps += 1
+        self._measure()
         terminal_obs = obs = self.observation()
+        true_obs = terminal_obs if self._noise is None else self.true_observation()
         # Episodes start together and have one length, so they end together (no device sync needed).
         finished = self.steps >= self.episode_length
         done = torch.full((self.num_envs,), finished, dtype=torch.bool, device=self.device)
@@ -204,7 +344,7 @@ class CSTREnv:
             obs = self.reset()
         info = {
             "cost": cost, "steady_state_cost": steady_state_cost, "r_cost": r_cost, "r_con": r_con,
-            "violation": violation, "terminal_obs": terminal_obs, "x_quarters": x_quarters, "u": u,
+            "violation": violation, "terminal_obs": terminal_obs, "true_obs": true_obs, "x_quarters": x_quarters, "u": u,
             "price": price, "hour": hour,
         }
         return obs, reward, done, info

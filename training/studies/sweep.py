@@ -242,7 +242,7 @@ def differences(a: dict, b: dict, prefix: str = "", defaults: Optional[dict] = N
         default = (defaults or {}).get(k, _NO_DEFAULT)
         if isinstance(va, dict) and isinstance(vb, dict):
             out += differences(va, vb, f"{prefix}{k}.", default if isinstance(default, dict) else None)
-        elif k not in a and k in b and not isinstance(vb, dict) and default == vb:
+        elif k not in a and k in b and default == vb:
             continue
         elif va != vb:
             out.append(f"{prefix}{k}: {va!r} -> {vb!r}")
