@@ -2,7 +2,7 @@
 
     python training/evaluate.py --controller {steady,si,shac,ppo,nmpc} [--checkpoint PATH] [--prices PATH]
                                 [--window test] [--penalty quadratic|exact] [--mpc KEY=VALUE ...]
-                                [--label NAME] [--out DIR]
+                                [--plant PARAM=FACTOR ...] [--noise SHARE] [--label NAME] [--out DIR]
 
 Test episode: steady-state start, empty storage, the whole window as one episode, no exploration noise.
 --penalty replaces the slack penalty of the controller's MPC (M s^2 or M (s + s^2)); --mpc sets other fields of a
@@ -10,6 +10,10 @@ Koopman controller's MPCConfig (e.g. backoff_c=0.05: the predicted c kept 5 % of
 backend=warp: the one-kernel IPM, the fastest at batch 1); --label names the row in training/report.py (default:
 the controller, with "_exact" where its MPC uses the exact penalty and each --mpc setting that changes the
 controller, e.g. shac_exact_backoff_c-0.05).
+--plant and --noise evaluate on a perturbed plant (docs/robustness.md): e.g. --plant k=1.05 T_f=0.99 multiplies SPEC 1's
+k and T_f in the simulated plant (the controller keeps its model), --noise 0.005 adds Gaussian noise of 0.5 % of the
+range to the c and T the controller observes (cost and violations stay those of the true states); the label gets
+_plant-k1.05-T_f0.99_noise-0.005.
 Writes to --out (default runs/eval/<run>-<file>_<label>_<window>/, e.g. shac_seed0-selected_shac_exact_test; an
 existing evaluation is replaced only with --overwrite):
   metrics.json    economic_cost (total electricity cost over that of steady-state production), violation_pct
@@ -33,6 +37,7 @@ import argparse
 import csv
 import dataclasses
 import json
+import math
 import pathlib
 import sys
 import time
@@ -49,6 +54,7 @@ from training.mpc.policy import KoopmanMPC
 from training.mpc.problem import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr import constants as C
+from warp_cstr.env import check_noise, check_parameter_map
 from warp_cstr.prices import PriceDataError, PriceSeries, resolve_prices
 
 CONTROLLERS = ("steady", "si", "shac", "ppo", "nmpc")
@@ -140,44 +146,90 @@ class KoopmanController:
         return {f"mpc_{k}": v for k, v in self.policy.stats.items()}
 
 
+@dataclasses.dataclass(frozen=True)
+class PlantCase:
+    """A plant to evaluate on: factors on SPEC 1's parameters (EnvConfig.plant_factor) and measurement noise (a
+    share of the range of c and T); the default is the nominal plant with exact measurements."""
+
+    name: str = "nominal"
+    plant: dict = dataclasses.field(default_factory=dict)
+    noise: float = 0.0
+
+    @property
+    def nominal(self) -> bool:
+        return all(v == 1.0 for v in self.plant.values()) and self.noise == 0.0
+
+    def label(self) -> str:
+        """The label's suffix of a perturbed case, e.g. _plant-k1.05-T_f0.99_noise-0.01 ('' when nominal)."""
+        plant = "-".join(f"{k}{v:g}" for k, v in sorted(self.plant.items()) if v != 1.0)
+        return (f"_plant-{plant}" if plant else "") + (f"_noise-{self.noise:g}" if self.noise else "")
+
+
 def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None,
              penalty: str | None = None, label: str | None = None, progress: bool = False,
-             mpc_overrides: dict | None = None):
+             mpc_overrides: dict | None = None, case: PlantCase | None = None, noise_seed: int = 0):
     """Run the controller over the whole window; returns (metrics, trajectory rows). label names the row
     in training/report.py (default: the controller, with "_exact" where its MPC uses the exact penalty);
-    `progress` shows the hours done on stderr; mpc_overrides: see make_controller."""
-    env = CSTREnv(1, prices, env_config or EnvConfig(), mode="test")
+    `progress` shows the hours done on stderr; mpc_overrides: see make_controller; `case` the plant (default the
+    nominal one) and `noise_seed` the seed of its measurement noise."""
+    return evaluate_cases(kind, prices, [case or PlantCase()], checkpoint, env_config, penalty, [label], progress,
+                          mpc_overrides, noise_seed)[0]
+
+
+def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], checkpoint: str | None = None,
+                   env_config: EnvConfig | None = None, penalty: str | None = None, labels=None,
+                   progress: bool = False, mpc_overrides: dict | None = None, noise_seed: int = 0):
+    """:func:`evaluate` on several plants: [(metrics, rows)], one per case. The Koopman controllers and the
+    steady one run all cases as one batch (the per-step times and MPC counts are then those of the batch); the
+    NMPC, which solves one instance at a time, runs them one after the other."""
+    labels = list(labels or [None] * len(cases))
+    if kind == "nmpc" and len(cases) > 1:
+        return [evaluate_cases(kind, prices, [c], checkpoint, env_config, penalty, [lb], progress, mpc_overrides,
+                               noise_seed)[0] for c, lb in zip(cases, labels)]
+    env = CSTREnv(len(cases), prices, env_config or EnvConfig(), mode="test", seed=noise_seed,
+                  plant_factors=[c.plant for c in cases], measurement_noises=[c.noise for c in cases])
     controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)
     obs = env.observation()
-    rows, seconds = [], []
+    rows, seconds = [[] for _ in cases], []
     cost = ss_cost = 0.0
-    bar = Progress(env.episode_length, f"evaluate {label or kind}", "h", enabled=progress)
+    name = labels[0] or kind if len(cases) == 1 else f"{kind} on {len(cases)} plants"
+    bar = Progress(env.episode_length, f"evaluate {name}", "h", enabled=progress)
     for hour in range(env.episode_length):
         t0 = time.perf_counter()
         with torch.no_grad():
             action = controller(obs)
         seconds.append(time.perf_counter() - t0)
         obs, _, _, info = env.step(action)
-        end = info["terminal_obs"][0]
-        x = C.unscale_x(end[:2])
-        rows.append({"hour": hour, "utc_timestamp": str(prices.timestamps[hour]) + ":00Z",
-                     "price": float(info["price"][0]), "rho": float(info["u"][0, 0]), "F": float(info["u"][0, 1]),
-                     "c": float(x[0]), "T": float(x[1]), "S": float(end[2])})
+        end = info["true_obs"]  # the true state reached (the controller saw it with its measurement noise)
+        x = C.unscale_x(end[:, :2])
+        for i, r in enumerate(rows):
+            r.append({"hour": hour, "utc_timestamp": str(prices.timestamps[hour]) + ":00Z",
+                      "price": float(info["price"][i]), "rho": float(info["u"][i, 0]), "F": float(info["u"][i, 1]),
+                      "c": float(x[i, 0]), "T": float(x[i, 1]), "S": float(end[i, 2])})
         cost += float(info["cost"][0])
         ss_cost += float(info["steady_state_cost"][0])
-        bar.update(note=f"economic cost so far {cost / ss_cost:.4f}")
+        bar.update(note=f"economic cost so far {cost / ss_cost:.4f}" + (" (the first plant)" if len(cases) > 1
+                                                                          else ""))
     bar.close()
-    metrics = metrics_from_rows(rows)
-    metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
-                    "label": label or default_label(kind, mpc_penalty, mpc_overrides),
-                    "checkpoint": checkpoint, "prices": prices.source, "prices_sha256": prices.sha256,
-                    "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
-                    "time_per_step_p95_s": float(np.percentile(seconds, 95))})
-    if hasattr(controller, "statistics"):
-        metrics.update(controller.statistics())
-    if mpc_overrides:
-        metrics["mpc_overrides"] = dict(mpc_overrides)
-    return metrics, rows
+    out = []
+    for case, label, case_rows in zip(cases, labels, rows):
+        metrics = metrics_from_rows(case_rows)
+        metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
+                        "label": label or default_label(kind, mpc_penalty, mpc_overrides) + case.label(),
+                        "checkpoint": checkpoint, "prices": prices.source, "prices_sha256": prices.sha256,
+                        "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
+                        "time_per_step_p95_s": float(np.percentile(seconds, 95))})
+        if not case.nominal:
+            metrics.update({"case": case.name, "plant_factor": dict(case.plant), "measurement_noise": case.noise,
+                            "noise_seed": noise_seed if case.noise else None})
+        if len(cases) > 1:
+            metrics["batch_of_cases"] = len(cases)
+        if hasattr(controller, "statistics"):
+            metrics.update(controller.statistics())
+        if mpc_overrides:
+            metrics["mpc_overrides"] = dict(mpc_overrides)
+        out.append((metrics, case_rows))
+    return out
 
 
 def metrics_from_rows(rows: list[dict]) -> dict:
@@ -228,6 +280,19 @@ def parse_settings(items: list[str]) -> dict:
     return out
 
 
+def plant_case(items: list[str], noise: float, name: str = "cli") -> PlantCase:
+    """--plant k=1.05 T_f=0.99 and --noise as a PlantCase, checked as EnvConfig checks them (names, ranges)."""
+    plant = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key:
+            raise ValueError(f"--plant takes PARAM=FACTOR (e.g. k=1.05), got {item!r}")
+        plant[key] = yaml.safe_load(value)
+    plant = check_parameter_map("plant_factor", plant, low=0.0, high=math.inf)
+    check_noise(noise)
+    return PlantCase(name, plant, noise)
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controller", choices=CONTROLLERS, required=True)
@@ -241,22 +306,30 @@ def main(argv=None) -> None:
                                                  "_exact for the exact penalty and the --mpc settings that change it)")
     p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
                    help="other MPC settings of a Koopman controller, e.g. backoff_c=0.05 backend=warp")
+    p.add_argument("--plant", nargs="+", default=[], metavar="PARAM=FACTOR",
+                   help="evaluate on a mismatched plant: factors on SPEC 1's parameters (V, k, N, T_f, T_c, "
+                        "alpha_c), e.g. k=1.05 T_f=0.99; the controller keeps its own model")
+    p.add_argument("--noise", type=float, default=0.0,
+                   help="measurement noise on the observed c and T: standard deviation as a share of each one's "
+                        "range (e.g. 0.005)")
+    p.add_argument("--noise-seed", type=int, default=0, help="seed of the measurement noise (default 0)")
     p.add_argument("--out", type=pathlib.Path, default=None,
                    help="output folder (default: runs/eval/<run>-<file>_<label>_<window>)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing evaluation in the output folder")
     a = p.parse_args(argv)
     try:
         settings = parse_settings(a.mpc)
+        case = plant_case(a.plant, a.noise)
         # the controller (cheap to build) first: its penalty names the default label and output folder, which are
         # checked before the evaluation runs
         _, penalty = make_controller(a.controller, a.checkpoint, penalty=a.penalty, mpc_overrides=settings)
-        label = a.label or default_label(a.controller, penalty, settings)
+        label = a.label or default_label(a.controller, penalty, settings) + case.label()
         out = a.out or default_out({"checkpoint": a.checkpoint, "label": label}, a.window)
         if (out / "metrics.json").is_file() and not a.overwrite:
             sys.exit(f"evaluate: {out} already holds an evaluation; pass --overwrite to replace it, or --out DIR")
         prices = resolve_prices(a.prices, a.window)
         metrics, rows = evaluate(a.controller, prices, a.checkpoint, penalty=a.penalty, label=label,
-                                 progress=True, mpc_overrides=settings)
+                                 progress=True, mpc_overrides=settings, case=case, noise_seed=a.noise_seed)
     except (FileNotFoundError, ValueError, TypeError, PriceDataError) as e:
         sys.exit(f"evaluate: {e}")
     write_outputs(out, metrics, rows)

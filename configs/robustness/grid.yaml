@@ -1,0 +1,43 @@
+# The robustness grid (docs/robustness.md): Table 1's committed controllers, the SI controller and the true-model
+# NMPC (nominal model) on the test episode with a perturbed plant or noisy measurements.
+#
+#   python training/robustness.py configs/robustness/grid.yaml          # resumable: finished rows are kept
+#   python training/robustness.py configs/robustness/grid.yaml --report # the table and the figure only
+#
+# A case's plant multiplies SPEC 1's parameters (V, k, N, T_f, T_c, alpha_c) in the simulated plant; noise is the
+# standard deviation of the Gaussian noise on the observed c and T, as a share of each one's range. The controllers
+# keep their models. Every row evaluates all cases in one batch (the NMPC one after the other).
+name: robustness
+window: test
+noise_seed: 0
+cases:
+  - {name: nominal}
+  - {name: k+5%, plant: {k: 1.05}}
+  - {name: k-5%, plant: {k: 0.95}}
+  - {name: k+10%, plant: {k: 1.10}}
+  - {name: k-10%, plant: {k: 0.90}}
+  - {name: T_f+1%, plant: {T_f: 1.01}}
+  - {name: T_f-1%, plant: {T_f: 0.99}}
+  - {name: noise 0.5%, noise: 0.005}
+  - {name: noise 1%, noise: 0.01}
+  - {name: combined, plant: {k: 1.05, T_f: 1.01}, noise: 0.005}
+# groups of controllers: `checkpoints` are globs (one row per file); `mpc` as evaluate.py --mpc
+controllers:
+  - {group: nmpc_exact, controller: nmpc, penalty: exact}
+  - {group: si_exact, controller: si, penalty: exact, checkpoints: [results/table1/si_seed0/model.pt]}
+  - {group: shac_exact_margins, controller: shac, penalty: exact, checkpoints: [results/table1/shac_seed*/selected.pt],
+     mpc: {backoff_c: 0.05, backoff_S: 0.05, backend: warp}}
+  - {group: ppo_exact_margins, controller: ppo, penalty: exact, checkpoints: [results/table1/ppo_seed*/selected.pt],
+     mpc: {backoff_c: 0.1, backoff_S: 0.05, backend: warp}}
+  - {group: shac_exact, controller: shac, penalty: exact, checkpoints: [results/table1/shac_seed*/selected.pt],
+     mpc: {backend: warp}}
+  - {group: ppo_exact, controller: ppo, penalty: exact, checkpoints: [results/table1/ppo_seed*/selected.pt],
+     mpc: {backend: warp}}
+  - {group: shac_validated_exact_margins, controller: shac, penalty: exact,
+     checkpoints: [results/table1/shac_seed*/validated.pt], mpc: {backoff_c: 0.05, backoff_S: 0.05, backend: warp}}
+  - {group: ppo_validated_exact_margins, controller: ppo, penalty: exact,
+     checkpoints: [results/table1/ppo_seed*/validated.pt], mpc: {backoff_c: 0.1, backoff_S: 0.05, backend: warp}}
+  - {group: shac_validated_exact, controller: shac, penalty: exact,
+     checkpoints: [results/table1/shac_seed*/validated.pt], mpc: {backend: warp}}
+  - {group: ppo_validated_exact, controller: ppo, penalty: exact,
+     checkpoints: [results/table1/ppo_seed*/validated.pt], mpc: {backend: warp}}

@@ -1,0 +1,112 @@
+"""The robustness grid's table and figure (training/studies/robustness.py, docs/robustness.md)."""
+from __future__ import annotations
+
+import json
+import pathlib
+import statistics
+
+METRICS = (("economic_cost", "economic cost"), ("violation_pct", "violating hours [%]"),
+           ("violation_pct_gt_1e-3", "hours above 1e-3 [%]"))
+
+
+def summarise(case_names: list[str], groups: list[str], records: list[dict]) -> dict:
+    """{group: {case: {n, <metric>_mean, <metric>_sd, <metric>_max, clean (rows with no hour above 1e-3)}}}."""
+    out: dict = {}
+    for group in dict.fromkeys(groups):
+        rows = [r for r in records if r["group"] == group]
+        if not rows:
+            continue
+        out[group] = {}
+        for case in case_names:
+            ms = [r["cases"][case] for r in rows if case in r["cases"]]
+            s = {"n": len(ms), "clean": sum(m["violation_pct_gt_1e-3"] == 0 for m in ms)}
+            for key, _ in METRICS:
+                values = [m[key] for m in ms]
+                s[f"{key}_mean"] = statistics.fmean(values)
+                s[f"{key}_sd"] = statistics.stdev(values) if len(values) > 1 else 0.0
+                s[f"{key}_max"] = max(values)
+            out[group][case] = s
+    return out
+
+
+def table(summary: dict, case_names: list[str], name: str) -> str:
+    lines = [f"# {name}: the test episode on perturbed plants", "",
+             "Mean over each group's controllers (n rows; `clean`: rows with no hour above 1e-3 of the range). "
+             "Made by `python training/robustness.py configs/robustness/grid.yaml`.", ""]
+    for key, title in METRICS:
+        lines += [f"## {title}", "", "| group | n | " + " | ".join(case_names) + " |",
+                  "|---|---|" + "---|" * len(case_names)]
+        for group, cases in summary.items():
+            n = max(c["n"] for c in cases.values())
+            cells = []
+            for case in case_names:
+                c = cases.get(case)
+                if c is None:
+                    cells.append("-")
+                elif key == "economic_cost":
+                    cells.append(f"{c[key + '_mean']:.4f}" + (f" +- {c[key + '_sd']:.4f}" if c["n"] > 1 else ""))
+                else:
+                    cells.append(f"{c[key + '_mean']:.2f} (max {c[key + '_max']:.2f})" if c["n"] > 1
+                                 else f"{c[key + '_mean']:.2f}")
+            lines.append(f"| {group} | {n} | " + " | ".join(cells) + " |")
+        lines.append("")
+    lines += ["## rows with no hour above 1e-3", "", "| group | " + " | ".join(case_names) + " |",
+              "|---|" + "---|" * len(case_names)]
+    for group, cases in summary.items():
+        lines.append(f"| {group} | " + " | ".join(f"{cases[c]['clean']}/{cases[c]['n']}" if c in cases else "-"
+                                                  for c in case_names) + " |")
+    return "\n".join(lines) + "\n"
+
+
+def plot(records: list[dict], case_names: list[str], groups: list[str], path: pathlib.Path) -> None:
+    import matplotlib  # deferred: plotting is optional for the rest of the package
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cols = min(5, len(case_names))
+    nrows = -(-len(case_names) // cols)
+    fig, axes = plt.subplots(nrows, cols, figsize=(3.6 * cols, 3.2 * nrows), squeeze=False, sharey=True)
+    colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    order = list(dict.fromkeys(groups))
+    for ax, case in zip(axes.flat, case_names):
+        for j, group in enumerate(order):
+            ms = [r["cases"][case] for r in records if r["group"] == group and case in r["cases"]]
+            if not ms:
+                continue
+            nmpc = ms[0].get("controller") == "nmpc"
+            ax.scatter([m["violation_pct_gt_1e-3"] for m in ms], [m["economic_cost"] for m in ms],
+                       s=80 if nmpc else 18, marker="*" if nmpc else "o", color="k" if nmpc else colours[j % 10],
+                       label=group, alpha=0.8)
+        ax.set_xscale("symlog", linthresh=0.1)
+        ax.set_title(case, fontsize=10)
+        ax.grid(alpha=0.3)
+    for ax in axes[-1]:
+        ax.set_xlabel("hours above 1e-3 [%]")
+    for ax in axes[:, 0]:
+        ax.set_ylabel("economic cost")
+    for ax in list(axes.flat)[len(case_names):]:
+        ax.axis("off")
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=min(5, len(labels)), fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def write_report(name: str, case_names: list[str], groups: list[str], records: list[dict],
+                 results: pathlib.Path, figure: pathlib.Path | None) -> None:
+    """table.md and summary.json in `results`, and the figure (if `figure`); prints the table."""
+    if not records:
+        print("robustness: no rows evaluated yet; nothing to report")
+        return
+    summary = summarise(case_names, groups, records)
+    results.mkdir(parents=True, exist_ok=True)
+    (results / "summary.json").write_text(json.dumps(summary, indent=1))
+    text = table(summary, case_names, name)
+    (results / "table.md").write_text(text)
+    print(text)
+    if figure is not None:
+        plot(records, case_names, groups, figure)
+        print(f"wrote {results / 'table.md'}, {results / 'summary.json'} and {figure}")

@@ -1,0 +1,223 @@
+"""Controllers under plant-model mismatch and measurement noise: a grid of plants on the test episode (issue 26).
+
+    python training/robustness.py configs/robustness/grid.yaml [--results-dir results/robustness]
+        [--runs-dir runs/robustness] [--only GROUP ...] [--report] [--dry-run]
+
+The grid file names the cases (a plant's factors on SPEC 1's parameters and a measurement noise) and groups of
+controllers (a kind, checkpoint globs, the slack penalty and MPC settings as evaluate.py's --mpc). Each row, one
+controller file, is evaluated on every case in one batch (``evaluation.evaluate.evaluate_cases``); its metrics go to
+``<results-dir>/<group>/<run>.json`` (small, committed) as soon as the row is done, its trajectories (one CSV per
+case) to ``<runs-dir>/<group>/<run>/``. Started again, the grid skips the rows it has, after checking that each
+was made with the same cases and settings (a row of other settings is refused, naming the difference). At the end,
+and with --report alone, it writes the table (``table.md``, ``summary.json``) and the figure
+(``docs/figures/robustness.png`` by default: cost against hours above 1e-3, one panel per case).
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import glob
+import hashlib
+import json
+import os
+import pathlib
+import re
+import sys
+import time
+
+from training.evaluation.evaluate import COLUMNS, CONTROLLERS, PlantCase, evaluate_cases, with_settings
+from training.mpc.problem import MPCConfig
+from training.reporting.robustness import write_report
+from warp_cstr.config import ConfigError, read_yaml
+from warp_cstr.env import check_noise, check_parameter_map
+from warp_cstr.prices import PriceDataError, resolve_prices
+
+GRID_KEYS = {"name", "window", "noise_seed", "cases", "controllers"}
+CASE_KEYS = {"name", "plant", "noise"}
+GROUP_KEYS = {"group", "controller", "penalty", "checkpoints", "mpc"}
+
+
+@dataclasses.dataclass(frozen=True)
+class Row:
+    """One controller file of a group, evaluated on every case."""
+
+    group: str
+    run: str  # the checkpoint's run folder (e.g. shac_seed3), or the controller for the NMPC
+    controller: str
+    checkpoint: str | None
+    penalty: str | None
+    mpc: dict
+
+    @property
+    def name(self) -> str:
+        return f"{self.group}/{self.run}"
+
+
+@dataclasses.dataclass
+class Grid:
+    name: str
+    window: str
+    noise_seed: int
+    cases: list[PlantCase]
+    rows: list[Row]
+
+
+def _check_keys(where: str, data, known: set) -> dict:
+    if not isinstance(data, dict):
+        raise ConfigError(f"{where}: expected a mapping, got {data!r}")
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known keys: {', '.join(sorted(known))}")
+    return data
+
+
+def _seed_order(path: str):
+    """Natural order, so that shac_seed10 follows shac_seed9."""
+    return [int(t) if t.isdigit() else t for t in re.split(r"(\d+)", path)]
+
+
+def load_grid(path: str | pathlib.Path) -> Grid:
+    """The grid file, checked: known keys, valid cases (names unique, parameters and noise in range), known
+    controllers and MPC settings, and checkpoint globs that match files."""
+    data, where = read_yaml(path)
+    _check_keys(where, data, GRID_KEYS)
+    cases, names = [], set()
+    for i, c in enumerate(data.get("cases") or []):
+        c = _check_keys(f"{where}: cases[{i}]", c, CASE_KEYS)
+        name = str(c.get("name", ""))
+        if not name or name in names:
+            raise ConfigError(f"{where}: cases[{i}] needs a name of its own, got {name!r}")
+        names.add(name)
+        try:
+            plant = check_parameter_map("plant_factor", c.get("plant") or {}, low=0.0, high=float("inf"))
+            check_noise(c.get("noise", 0.0))
+        except ValueError as e:
+            raise ConfigError(f"{where}: case {name!r}: {e}") from None
+        cases.append(PlantCase(name, plant, float(c.get("noise", 0.0))))
+    if not cases:
+        raise ConfigError(f"{where}: no cases")
+    rows = []
+    for i, g in enumerate(data.get("controllers") or []):
+        g = _check_keys(f"{where}: controllers[{i}]", g, GROUP_KEYS)
+        group, kind = g.get("group"), g.get("controller")
+        if not group or kind not in CONTROLLERS:
+            raise ConfigError(f"{where}: controllers[{i}] needs a group name and a controller of "
+                              f"{', '.join(CONTROLLERS)}, got {group!r} / {kind!r}")
+        mpc = dict(g.get("mpc") or {})
+        try:
+            with_settings(MPCConfig(), mpc)
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"{where}: group {group}: {e}") from None
+        if kind in ("nmpc", "steady"):
+            rows.append(Row(group, kind, kind, None, g.get("penalty"), mpc))
+            continue
+        patterns = g.get("checkpoints") or []
+        files = sorted({f for p in patterns for f in glob.glob(str(p))}, key=_seed_order)
+        if not files:
+            raise ConfigError(f"{where}: group {group}: no checkpoint matches {patterns}")
+        rows += [Row(group, pathlib.Path(f).parent.name, kind, f, g.get("penalty"), mpc) for f in files]
+    return Grid(str(data.get("name", "robustness")), str(data.get("window", "test")), int(data.get("noise_seed", 0)),
+                cases, rows)
+
+
+def row_spec(grid: Grid, row: Row) -> dict:
+    """What makes a row's results what they are: its controller file's content, settings, the cases, the window,
+    the noise seed."""
+    sha = hashlib.sha256(pathlib.Path(row.checkpoint).read_bytes()).hexdigest() if row.checkpoint else None
+    return {"controller": row.controller, "checkpoint": row.checkpoint, "checkpoint_sha256": sha,
+            "penalty": row.penalty, "mpc": row.mpc, "window": grid.window, "noise_seed": grid.noise_seed,
+            "cases": [dataclasses.asdict(c) for c in grid.cases]}
+
+
+def _write_json(path: pathlib.Path, data: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_suffix(".json.tmp")
+    tmp.write_text(json.dumps(data, indent=1))
+    os.replace(tmp, path)  # atomic: a crash leaves the old file or none
+
+
+def done_rows(grid: Grid, results: pathlib.Path) -> dict[str, dict]:
+    """The rows already evaluated with these settings; a row made with others is refused by name."""
+    done = {}
+    for row in grid.rows:
+        path = results / row.group / f"{row.run}.json"
+        if not path.is_file():
+            continue
+        stored, wanted = json.loads(path.read_text()), row_spec(grid, row)
+        diff = [k for k in wanted if stored.get("spec", {}).get(k) != wanted[k]]
+        if diff:
+            raise SystemExit(f"robustness: {path} was made with other {', '.join(diff)}; remove it (or give another "
+                             f"--results-dir) to evaluate {row.name} anew")
+        done[row.name] = stored
+    return done
+
+
+def evaluate_row(grid: Grid, row: Row, prices, runs: pathlib.Path) -> dict:
+    results = evaluate_cases(row.controller, prices, grid.cases, row.checkpoint, penalty=row.penalty,
+                             mpc_overrides=row.mpc or None, noise_seed=grid.noise_seed, progress=True)
+    out = runs / row.group / row.run
+    out.mkdir(parents=True, exist_ok=True)
+    for case, (_, trajectory) in zip(grid.cases, results):
+        with open(out / f"{case_file(case.name)}.csv", "w", newline="") as f:
+            w = csv.DictWriter(f, fieldnames=COLUMNS)
+            w.writeheader()
+            w.writerows(trajectory)
+    return {case.name: metrics for case, (metrics, _) in zip(grid.cases, results)}
+
+
+def case_file(name: str) -> str:
+    return re.sub(r"[^A-Za-z0-9_.+-]+", "_", name)
+
+
+def main(argv=None) -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("grid_file")
+    p.add_argument("--prices", default="auto")
+    p.add_argument("--results-dir", type=pathlib.Path, default=None, help="default results/<grid name>")
+    p.add_argument("--runs-dir", type=pathlib.Path, default=None, help="default runs/<grid name> (trajectories)")
+    p.add_argument("--only", nargs="+", default=None, metavar="GROUP", help="evaluate only these groups")
+    p.add_argument("--report", action="store_true", help="write the table and the figure only")
+    p.add_argument("--figure", type=pathlib.Path, default=pathlib.Path("docs/figures/robustness.png"))
+    p.add_argument("--dry-run", action="store_true", help="list the rows and their state, evaluate nothing")
+    a = p.parse_args(argv)
+    try:
+        grid = load_grid(a.grid_file)
+    except (ConfigError, FileNotFoundError) as e:
+        sys.exit(f"robustness: {e}")
+    results = a.results_dir or pathlib.Path("results") / grid.name
+    runs = a.runs_dir or pathlib.Path("runs") / grid.name
+    if a.only:
+        unknown = sorted(set(a.only) - {r.group for r in grid.rows})
+        if unknown:
+            sys.exit(f"robustness: unknown group(s) {', '.join(unknown)}")
+    todo_rows = [r for r in grid.rows if not a.only or r.group in a.only]
+    done = done_rows(grid, results)
+    todo = [r for r in todo_rows if r.name not in done]
+    print(f"robustness: {len(grid.rows)} rows x {len(grid.cases)} cases; {len(done)} done, {len(todo)} to evaluate"
+          + (f" (groups {', '.join(a.only)})" if a.only else ""))
+    if a.dry_run:
+        for r in grid.rows:
+            print(f"  {r.name:45s} {'done' if r.name in done else 'to evaluate'}")
+        return
+    if not a.report:
+        try:
+            prices = resolve_prices(a.prices, grid.window)
+        except (FileNotFoundError, ValueError, PriceDataError) as e:
+            sys.exit(f"robustness: {e}")
+        for i, row in enumerate(todo, 1):
+            t0 = time.perf_counter()
+            try:
+                cases = evaluate_row(grid, row, prices, runs)
+            except (FileNotFoundError, ValueError, TypeError) as e:
+                sys.exit(f"robustness: {row.name}: {e}")
+            record = {"group": row.group, "run": row.run, "spec": row_spec(grid, row), "prices": prices.source,
+                      "prices_sha256": prices.sha256, "cases": cases}
+            _write_json(results / row.group / f"{row.run}.json", record)
+            done[row.name] = record
+            worst = max(cases.values(), key=lambda m: m["violation_pct_gt_1e-3"])
+            print(f"[{i}/{len(todo)}] {row.name}: {len(cases)} plants in {time.perf_counter() - t0:.0f} s; nominal "
+                  f"cost {cases[grid.cases[0].name]['economic_cost']:.4f}; most hours above 1e-3: "
+                  f"{worst['violation_pct_gt_1e-3']:.2f} % ({worst.get('case', grid.cases[0].name)})", flush=True)
+    write_report(grid.name, [c.name for c in grid.cases], [r.group for r in grid.rows],
+                 [done[r.name] for r in grid.rows if r.name in done], results, a.figure)
