@@ -3,6 +3,7 @@ import numpy as np
 import pytest
 import torch
 
+from training.models.koopman import KoopmanModel
 from training.mpc import MPCConfig, condense
 from training.mpc.backends import solve_cvxpylayers, solve_ipm, solve_qpth, subset
 from training.mpc.ipm import solve as ipm_solve
@@ -494,3 +495,59 @@ def test_storage_weight_prices_storage_slacks_alike_in_every_formulation(model):
         assert (res.s[:, 70:] / 10).sum() < plain.s[:, 70:].sum()
     with pytest.raises(ValueError, match="storage_weight must be positive"):
         MPCConfig(storage_weight=0.0)
+
+
+# --- offset-free MPC (issue 26) ---------------------------------------------------------------------------------
+def test_offset_free_disturbance_shifts_the_predicted_outputs_and_is_differentiable():
+    model = KoopmanModel(seed=0)
+    g = torch.Generator().manual_seed(1)
+    z0 = torch.randn(3, model.A.shape[0], generator=g, dtype=torch.float64)
+    S0, prices = torch.full((3,), 2.0, dtype=torch.float64), 50 + torch.rand(3, 9, generator=g, dtype=torch.float64)
+    d = torch.tensor([[0.1, -0.2], [0.0, 0.0], [-0.05, 0.3]], dtype=torch.float64, requires_grad=True)
+    plain, shifted = (condense(model.A, model.B, model.C, z0, S0, prices, MPCConfig(), dd) for dd in (None, d))
+    diff = (shifted.y0 - plain.y0).detach()
+    assert torch.allclose(diff[:, :70].reshape(3, 35, 2), d.detach()[:, None, :].expand(3, 35, 2))
+    assert torch.equal(diff[:, 70:], torch.zeros(3, 35, dtype=torch.float64))  # the storage rows: no disturbance
+    shifted.y0.sum().backward()
+    assert torch.allclose(d.grad, torch.full_like(d, 35.0))
+
+
+def test_offset_free_matches_cvxpylayers_with_the_disturbance(model):
+    """The IPM's answer with a disturbance against the independent, un-condensed cvxpylayers formulation (d a
+    parameter of its outputs y_k = C z_k + d)."""
+    x, S0, prices = instances(6, seed=7)
+    d = torch.tensor([[0.3, -0.1], [-0.4, 0.2], [0.0, 0.5], [0.2, 0.2], [-0.1, -0.3], [0.1, 0.0]],
+                     dtype=torch.float64)
+    cfg = MPCConfig(backend="ipm", penalty="exact")
+    with torch.no_grad():
+        z0 = model.encode(x)
+        res = ipm_solve(condense(model.A, model.B, model.C, z0, S0, prices, cfg, d))
+        v_cvx = solve_cvxpylayers(model.A, model.B, model.C, z0, S0, prices, cfg, d=d)[0]
+        v_plain = ipm_solve(build(model, x, S0, prices, cfg)).v
+    assert res.converged.all()
+    assert (v_cvx[:, :2] - res.v[:, :2]).abs().max() < 1e-4
+    assert (v_plain - res.v).abs().max() > 1e-3  # and the disturbance changes the plan
+
+
+def test_offset_free_policy_estimates_the_last_hours_prediction_error():
+    model = KoopmanModel(seed=4)
+    policy = KoopmanMPC(model, MPCConfig(backend="ipm", compile=False, offset_free=True, offset_free_gain=0.5))
+    obs = torch.cat([torch.zeros(2, 2, dtype=torch.float64), torch.full((2, 1), 2.0, dtype=torch.float64),
+                     torch.full((2, 9), 50.0, dtype=torch.float64)], 1)
+    with torch.no_grad():
+        u0, info = policy(obs)
+        assert torch.equal(info["offset"], torch.zeros(2, 2, dtype=torch.float64))  # nothing seen yet
+        z = model.encode(obs[:, :2])
+        for _ in range(4):
+            z = model.step(z, u0)
+        predicted = model.decode(z)
+        nxt = obs.clone()
+        nxt[:, :2] = predicted + torch.tensor([0.1, -0.2], dtype=torch.float64)  # the plant lands off the prediction
+        _, info = policy(nxt)
+    # d_1 = d_0 + g (e - d_0) with d_0 = 0, g = 0.5
+    assert torch.allclose(info["offset"], torch.tensor([[0.05, -0.1]] * 2, dtype=torch.float64), atol=1e-12)
+    policy.reset()
+    with torch.no_grad():
+        assert torch.equal(policy(nxt)[1]["offset"], torch.zeros(2, 2, dtype=torch.float64))
+    with pytest.raises(ValueError, match="offset_free_gain"):
+        MPCConfig(offset_free_gain=0.0)

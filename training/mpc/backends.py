@@ -58,7 +58,7 @@ def subset(qp: CondensedQP, index) -> CondensedQP:
 
 @functools.lru_cache(maxsize=8)
 def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[float, float, float] = (0.0, 0.0, 0.0),
-                 storage_weight: float = 1.0):
+                 storage_weight: float = 1.0, offset: bool = False):
     import cvxpy as cp  # (lazy: optional backend, slow to import)
     from cvxpylayers.torch import CvxpyLayer
 
@@ -75,7 +75,8 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[f
         j = hour_of(k)
         cons += [z[k + 1] == A @ z[k] + Bm @ v[j], S[k + 1] == S[k] + STORAGE_RATE * v[j, 0]]
         cost += p[j] * (v[j, 1] + 1)
-    y = [Cm @ z[k] for k in range(1, N_POINTS)]
+    d = cp.Parameter(2) if offset else None  # the output disturbance of offset-free MPC
+    y = [Cm @ z[k] + (d if offset else 0) for k in range(1, N_POINTS)]
     lower, upper = (b.numpy() for b in bounds(torch.float64, "cpu", *backoff))  # the condensed QP's bounds
     n_y = 2 * N_TRANSITIONS
     for k in range(N_TRANSITIONS):
@@ -89,7 +90,7 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[f
         cons += [s_x >= 0, s_S >= 0]
     prob = cp.Problem(cp.Minimize(cost), cons)
     assert prob.is_dpp()
-    return CvxpyLayer(prob, parameters=[A, Bm, Cm, z0, S0, p], variables=[v])
+    return CvxpyLayer(prob, parameters=[A, Bm, Cm, z0, S0, p] + ([d] if offset else []), variables=[v])
 
 
 # Clarabel (SCS is unusable on this scaling, docs/mpc.md) with tight tolerances, and diffcp's dense derivative:
@@ -97,13 +98,13 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[f
 CVXPYLAYERS_ARGS = {"solve_method": "Clarabel", "tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
 
 
-def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None):
+def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None, d=None):
     layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0],
                          (config.backoff_c, config.backoff_T, config.backoff_S),
-                         config.storage_weight)
+                         config.storage_weight, d is not None)
     Bsz = z0.shape[0]
     expand = lambda t: t.expand(Bsz, *t.shape)  # noqa: E731
-    params = (expand(A), expand(B), expand(C_out), z0, S0[:, None], prices)
+    params = (expand(A), expand(B), expand(C_out), z0, S0[:, None], prices) + (() if d is None else (d,))
     if solver_args is None:
         solver_args = dict(CVXPYLAYERS_ARGS)
         if torch.is_grad_enabled() and any(p.requires_grad for p in params):

@@ -11,6 +11,7 @@ from training.models.koopman import KoopmanModel
 from warp_cstr import constants as C
 
 from . import backends
+from .offset import OffsetEstimator
 from .problem import N_U, MPCConfig, condense
 
 log = logging.getLogger(__name__)
@@ -27,34 +28,51 @@ class KoopmanMPC(nn.Module):
     ``info["converged"]``. qpth reports no status, and on the degenerate instances where the IPM stalls it can
     return moves outside the hard bounds (measured with the exact penalty, docs/mpc.md): such answers are
     re-solved with cvxpylayers (Clarabel) and counted as ``fallback_rejected``.
+    With ``config.offset_free`` the policy is stateful (training/mpc/offset.py): each call estimates the output
+    disturbance from the previous call's prediction, assuming the move it returned was applied; call
+    :meth:`reset` at the start of every episode.
     """
 
     def __init__(self, model: KoopmanModel, config: MPCConfig | None = None):
         super().__init__()
         self.model, self.config = model, config or MPCConfig()
         self.stats = {"solves": 0, "not_converged": 0, "fallbacks": 0, "fallback_rejected": 0}
+        self.offset = OffsetEstimator(self.config.offset_free_gain) if self.config.offset_free else None
+
+    def reset(self) -> None:
+        """Forget the disturbance estimate (offset-free MPC) at the start of an episode."""
+        if self.offset is not None:
+            self.offset.reset()
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
         _check_obs(obs)
         x_scaled, S0, prices = obs[:, :2], obs[:, 2], obs[:, 3:3 + C.PRICE_HORIZON]
-        return self.solve(self.model.encode(x_scaled), S0, prices)
+        z0 = self.model.encode(x_scaled)
+        if self.offset is None:
+            return self.solve(z0, S0, prices)
+        d = self.offset.estimate(x_scaled)
+        u0, info = self.solve(z0, S0, prices, d)
+        self.offset.predict(self.model, z0, u0)
+        return u0, {**info, "offset": d}
 
-    def solve(self, z0: torch.Tensor, S0: torch.Tensor, prices: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        """The first move from the initial latent state z0 [B, nz], storage S0 [B] and hourly prices [B, 9]."""
+    def solve(self, z0: torch.Tensor, S0: torch.Tensor, prices: torch.Tensor,
+              d: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
+        """The first move from the initial latent state z0 [B, nz], storage S0 [B] and hourly prices [B, 9] (and
+        the output disturbance d [B, 2] of offset-free MPC)."""
         m, cfg = self.model, self.config
         if cfg.backend == "cvxpylayers":
-            v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg)
+            v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg, d=d)
         else:
-            qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg)
+            qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg, d)
             solve = backends.solve_qpth if cfg.backend == "qpth" else backends.solve_ipm  # "ipm", "warp", "auto"
             v, converged, iterations = solve(qp)
-            v = self._fallback(v, converged, qp, z0, S0, prices)
+            v = self._fallback(v, converged, qp, z0, S0, prices, d)
         n_bad = int((~converged).sum())
         self.stats["solves"] += z0.shape[0]
         self.stats["not_converged"] += n_bad
         return v[:, :N_U], {"converged": converged, "iterations": iterations, "not_converged": n_bad}
 
-    def _fallback(self, v, converged, qp, z0, S0, prices):
+    def _fallback(self, v, converged, qp, z0, S0, prices, d=None):
         bad = (~converged).nonzero().squeeze(1)
         if len(bad) == 0 or self.config.fallback == "none":
             if len(bad):
@@ -64,7 +82,8 @@ class KoopmanMPC(nn.Module):
         log.warning("MPC: %d of %d instances did not converge; re-solving them with %s", len(bad), len(v),
                     cfg.fallback)
         self.stats["fallbacks"] += len(bad)
-        cvx = lambda i: backends.solve_cvxpylayers(m.A, m.B, m.C, z0[i], S0[i], prices[i], cfg)[0]  # noqa: E731
+        cvx = lambda i: backends.solve_cvxpylayers(m.A, m.B, m.C, z0[i], S0[i], prices[i], cfg,  # noqa: E731
+                                                   d=None if d is None else d[i])[0]
         if cfg.fallback == "cvxpylayers":
             return v.index_copy(0, bad, cvx(bad))
         v_bad = backends.solve_qpth(backends.subset(qp, bad))[0]

@@ -64,6 +64,10 @@ class MPCConfig:
     backoff_T: float = 0.0  # likewise the predicted scaled T
     backoff_S: float = 0.0  # the planned storage kept this share of its half-range (3 h) inside [S_LB, S_UB]
     storage_weight: float = 1.0  # the storage slacks' penalty per hour relative to the (scaled) c and T slacks'
+    # Offset-free MPC (training/mpc/offset.py): the predicted c and T shifted by a disturbance estimated from the last
+    # hour's prediction error, filtered with this gain (1: the last error itself). Off by default.
+    offset_free: bool = False
+    offset_free_gain: float = 1.0
 
     def __post_init__(self):
         if self.penalty not in ("quadratic", "exact"):
@@ -74,6 +78,8 @@ class MPCConfig:
             raise ValueError(f"fallback must be 'cvxpylayers', 'qpth' or 'none', got {self.fallback!r}")
         if self.M <= 0 or self.u_reg <= 0 or self.storage_weight <= 0:
             raise ValueError("M, u_reg and storage_weight must be positive")
+        if not 0.0 < self.offset_free_gain <= 1.0:
+            raise ValueError(f"offset_free_gain must be in (0, 1], got {self.offset_free_gain!r}")
         for name in ("backoff_c", "backoff_T", "backoff_S"):
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be in [0, 1) (a share of the scaled half-range), got "
@@ -162,15 +168,18 @@ _MODEL_TERMS: dict = {}
 
 
 def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Tensor, S0: torch.Tensor,
-             prices: torch.Tensor, config: MPCConfig) -> CondensedQP:
-    """Build the condensed QP (differentiable in A, B, C, z0, S0 and the prices).
+             prices: torch.Tensor, config: MPCConfig, d: torch.Tensor | None = None) -> CondensedQP:
+    """Build the condensed QP (differentiable in A, B, C, z0, S0, the prices and d).
 
-    A [8, 8], B [8, 2], C_out [2, 8] (shared by the batch), z0 [B, 8], S0 [B], prices [B, 9] (EUR/MWh).
+    A [8, 8], B [8, 2], C_out [2, 8] (shared by the batch), z0 [B, 8], S0 [B], prices [B, 9] (EUR/MWh); d [B, 2]
+    an output disturbance added to the predicted scaled (c, T) at every k (offset-free MPC; None: none).
     """
     dtype, device = z0.dtype, z0.device
     CP, Phi = model_terms(A, B, C_out)
     # free response y_k = C A^k z0, k = 1..35, ordered (k, output)
     Y0 = (z0 @ CP[1:].reshape(-1, A.shape[0]).T)  # [B, 70]
+    if d is not None:
+        Y0 = Y0 + d.repeat(1, N_TRANSITIONS)  # (k, output) order: d_c, d_T, d_c, d_T, ...
     y0 = torch.cat([Y0, S0[:, None].expand(-1, N_TRANSITIONS)], 1)
     counts = torch.tensor(quarter_counts(), dtype=dtype, device=device)
     # only the coolant move u~1 costs: sum_k (u_k[1] + 1) p_k = sum_j counts_j p_j v_j[1] + const

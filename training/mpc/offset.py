@@ -1,0 +1,51 @@
+"""Offset-free MPC for the Koopman controllers (issue 26): an output disturbance estimated from the last hour's
+prediction error and carried through the horizon.
+
+Neither the Koopman model nor the NMPC corrects itself from what it observes, so a constant plant mismatch becomes a
+constant bias of the predicted c and T. The standard remedy models the mismatch as a disturbance d on the outputs,
+y_k = C z_k + d for k = 1..35, estimated from the prediction error of the hour just past:
+
+    e_t = x~_t - C z_(t|t-1),   d_t = d_(t-1) + g (e_t - d_(t-1))   (g = MPCConfig.offset_free_gain; d_0 = 0)
+
+with z_(t|t-1) the latent state the model predicted for hour t from the previous observation and the move applied.
+d enters the QP as a parameter (the outputs' free response, ``problem.condense``), so the controller stays
+differentiable in the model's parameters.
+"""
+from __future__ import annotations
+
+import torch
+
+from warp_cstr import constants as C
+
+
+class OffsetEstimator:
+    """The disturbance estimate of a batch of controllers, one row per environment; reset it between episodes."""
+
+    def __init__(self, gain: float):
+        self.gain = gain
+        self.reset()
+
+    def reset(self) -> None:
+        self.d = None  # [B, 2] estimate of the output disturbance (scaled c, T)
+        self._prediction = None  # [B, 2] C z_(t|t-1): the model's prediction of the next measurement
+
+    def estimate(self, x_scaled: torch.Tensor) -> torch.Tensor:
+        """d_t from the measurement x~_t [B, 2] (zero at the first step, or when the batch changes)."""
+        if self._prediction is None or self._prediction.shape != x_scaled.shape:
+            self.d = torch.zeros_like(x_scaled)
+        else:
+            error = x_scaled - self._prediction
+            self.d = error if self.d is None else self.d + self.gain * (error - self.d)
+        return self.d
+
+    def predict(self, model, z0: torch.Tensor, u0: torch.Tensor) -> None:
+        """Remember C z_(t+1|t): the model's state after the hour of move u0 [B, 2] from z0 [B, nz]."""
+        z = z0
+        for _ in range(C.N_QUARTERS):
+            z = model.step(z, u0)
+        self._prediction = model.decode(z)
+
+    def detach(self) -> None:
+        """Cut the graph through the estimate (between training windows)."""
+        self.d = None if self.d is None else self.d.detach()
+        self._prediction = None if self._prediction is None else self._prediction.detach()
