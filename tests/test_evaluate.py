@@ -233,3 +233,45 @@ def test_default_outputs_are_unique_labels_name_the_settings_and_nothing_is_repl
     main(base + ["--checkpoint", "a/selected.pt", "--overwrite"])
     with pytest.raises(SystemExit, match="is a SHAC controller, not a Koopman-SI model"):
         main(["--controller", "si", "--checkpoint", "a/selected.pt", "--window", WINDOW])
+
+
+# --- perturbed plants (issue 26) ---------------------------------------------------------------------------------
+def test_cases_in_one_batch_match_their_own_evaluations(prices, init_model):
+    from training.evaluation.evaluate import PlantCase, evaluate_cases
+
+    cases = [PlantCase(), PlantCase("k+5%", {"k": 1.05}), PlantCase("noise", {}, 0.01)]
+    batch = evaluate_cases("si", prices, cases, str(init_model), mpc_overrides={"backend": "ipm", "compile": False})
+    for case, (metrics, rows) in zip(cases[:2], batch):  # (the noise of a case depends on its batch)
+        alone, alone_rows = evaluate("si", prices, str(init_model), case=case,
+                                     mpc_overrides={"backend": "ipm", "compile": False})
+        assert metrics["economic_cost"] == pytest.approx(alone["economic_cost"], abs=1e-9)
+        assert metrics["label"] == alone["label"] and metrics["violation_pct"] == alone["violation_pct"]
+    assert batch[2][0]["economic_cost"] != batch[0][0]["economic_cost"]  # the noise reaches the controller
+    assert batch[1][0]["label"] == "si_plant-k1.05" and batch[1][0]["plant_factor"] == {"k": 1.05}
+    assert batch[2][0]["label"] == "si_noise-0.01" and batch[2][0]["noise_seed"] == 0
+    assert "plant_factor" not in batch[0][0]  # the nominal case's metrics are those of a plain evaluation
+    # the faster reaction moves the states: the recorded trajectory is the true one, replayed through that plant
+    rows = batch[1][1]
+    params = torch.tensor([[C.V, 1.05 * C.k, C.N, C.T_f, C.T_c, C.alpha_c]], dtype=torch.float64)
+    x = torch.tensor([[C.c_ss, C.T_ss]], dtype=torch.float64)
+    for r in rows[:5]:
+        u = torch.tensor([[r["rho"], r["F"]]], dtype=torch.float64)
+        x = integrate(x, u, params=params)[:, -1]
+        assert torch.allclose(x, torch.tensor([[r["c"], r["T"]]], dtype=torch.float64), rtol=1e-12, atol=0)
+
+
+def test_plant_and_noise_options_on_the_command_line(tmp_path):
+    out = tmp_path / "k"
+    main(["--controller", "steady", "--prices", "auto", "--window", "2018-03-26..2018-03-26",
+          "--plant", "k=1.05", "T_f=0.99", "--noise", "0.005", "--out", str(out)])
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["label"] == "steady_plant-T_f0.99-k1.05_noise-0.005"
+    assert metrics["plant_factor"] == {"k": 1.05, "T_f": 0.99} and metrics["measurement_noise"] == 0.005
+    assert metrics["economic_cost"] == pytest.approx(1.0, abs=1e-12)  # steady flow: the cost does not move
+    for args, match in ((["--plant", "k=-1"], "plant_factor.k must be a factor > 0"),
+                        (["--plant", "kk=1.1"], "unknown plant parameter.*kk"),
+                        (["--plant", "k"], "--plant takes PARAM=FACTOR"),
+                        (["--noise", "-0.1"], "measurement_noise must be a share")):
+        with pytest.raises(SystemExit, match=match):
+            main(["--controller", "steady", "--window", "2018-03-26..2018-03-26", "--out", str(tmp_path / "bad"),
+                  *args])

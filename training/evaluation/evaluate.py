@@ -179,16 +179,20 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
 def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], checkpoint: str | None = None,
                    env_config: EnvConfig | None = None, penalty: str | None = None, labels=None,
                    progress: bool = False, mpc_overrides: dict | None = None, noise_seed: int = 0):
-    """:func:`evaluate` on several plants: [(metrics, rows)], one per case. The Koopman controllers and the
-    steady one run all cases as one batch (the per-step times and MPC counts are then those of the batch); the
-    NMPC, which solves one instance at a time, runs them one after the other."""
+    """:func:`evaluate` on several plants: [(metrics, rows)], one per case, all of them one batch of environments
+    (the measurement noise of a case depends on the batch it is in: the same cases in the same order see the same
+    noise). The Koopman controllers and the steady one solve the batch at once (the per-step times and MPC counts
+    are then those of the batch); the NMPC, which solves one instance at a time, has one controller per case."""
     labels = list(labels or [None] * len(cases))
-    if kind == "nmpc" and len(cases) > 1:
-        return [evaluate_cases(kind, prices, [c], checkpoint, env_config, penalty, [lb], progress, mpc_overrides,
-                               noise_seed)[0] for c, lb in zip(cases, labels)]
     env = CSTREnv(len(cases), prices, env_config or EnvConfig(), mode="test", seed=noise_seed,
                   plant_factors=[c.plant for c in cases], measurement_noises=[c.noise for c in cases])
-    controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)
+    if kind == "nmpc":
+        per_case = [make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)[0] for _ in cases]
+        controller = lambda obs: torch.cat([c(obs[i:i + 1]) for i, c in enumerate(per_case)])  # noqa: E731
+        mpc_penalty = per_case[0].config.penalty
+    else:
+        controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)
+        per_case = [controller] * len(cases)
     obs = env.observation()
     rows, seconds = [[] for _ in cases], []
     cost = ss_cost = 0.0
@@ -212,7 +216,7 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
                                                                           else ""))
     bar.close()
     out = []
-    for case, label, case_rows in zip(cases, labels, rows):
+    for case, label, case_rows, case_controller in zip(cases, labels, rows, per_case):
         metrics = metrics_from_rows(case_rows)
         metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
                         "label": label or default_label(kind, mpc_penalty, mpc_overrides) + case.label(),
@@ -224,8 +228,8 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
                             "noise_seed": noise_seed if case.noise else None})
         if len(cases) > 1:
             metrics["batch_of_cases"] = len(cases)
-        if hasattr(controller, "statistics"):
-            metrics.update(controller.statistics())
+        if hasattr(case_controller, "statistics"):
+            metrics.update(case_controller.statistics())
         if mpc_overrides:
             metrics["mpc_overrides"] = dict(mpc_overrides)
         out.append((metrics, case_rows))
