@@ -41,3 +41,12 @@ controllers:
      checkpoints: [results/table1/shac_seed*/validated.pt], mpc: {backend: warp}}
   - {group: ppo_validated_exact, controller: ppo, penalty: exact,
      checkpoints: [results/table1/ppo_seed*/validated.pt], mpc: {backend: warp}}
+  # remedies: offset-free correction (gain chosen on training prices: configs/robustness/offset_gain.yaml)
+  - {group: shac_exact_margins_offset_free, controller: shac, penalty: exact,
+     checkpoints: [results/table1/shac_seed*/selected.pt],
+     mpc: {backoff_c: 0.05, backoff_S: 0.05, backend: warp, offset_free: true, offset_free_gain: 0.02}}
+  - {group: ppo_exact_margins_offset_free, controller: ppo, penalty: exact,
+     checkpoints: [results/table1/ppo_seed*/selected.pt],
+     mpc: {backoff_c: 0.1, backoff_S: 0.05, backend: warp, offset_free: true, offset_free_gain: 0.02}}
+  - {group: si_exact_offset_free, controller: si, penalty: exact, checkpoints: [results/table1/si_seed0/model.pt],
+     mpc: {offset_free: true, offset_free_gain: 0.02}}

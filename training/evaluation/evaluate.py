@@ -74,7 +74,7 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
         if penalty is not None:
             raise ValueError("a penalty applies to the MPC controllers (si, shac, ppo, nmpc), not to steady")
         u_ss = C.scale_u(torch.tensor([C.U_SS], dtype=dtype))
-        return (lambda obs: u_ss), None
+        return (lambda obs: u_ss.expand(obs.shape[0], 2)), None
     if kind == "nmpc":
         if checkpoint is not None:
             raise ValueError("--controller nmpc uses the mechanistic model and takes no --checkpoint")

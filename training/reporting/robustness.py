@@ -29,10 +29,11 @@ def summarise(case_names: list[str], groups: list[str], records: list[dict]) -> 
     return out
 
 
-def table(summary: dict, case_names: list[str], name: str) -> str:
-    lines = [f"# {name}: the test episode on perturbed plants", "",
-             "Mean over each group's controllers (n rows; `clean`: rows with no hour above 1e-3 of the range). "
-             "Made by `python training/robustness.py configs/robustness/grid.yaml`.", ""]
+def table(summary: dict, case_names: list[str], name: str, window: str = "test", source: str = "") -> str:
+    where = "the test episode" if window == "test" else f"the window {window} (one episode)"
+    lines = [f"# {name}: {where} on perturbed plants", "",
+             "Mean over each group's controllers (n rows; `clean`: rows with no hour above 1e-3 of the range)."
+             + (f" Made by `python training/robustness.py {source}`." if source else ""), ""]
     for key, title in METRICS:
         lines += [f"## {title}", "", "| group | n | " + " | ".join(case_names) + " |",
                   "|---|---|" + "---|" * len(case_names)]
@@ -96,7 +97,7 @@ def plot(records: list[dict], case_names: list[str], groups: list[str], path: pa
 
 
 def write_report(name: str, case_names: list[str], groups: list[str], records: list[dict],
-                 results: pathlib.Path, figure: pathlib.Path | None) -> None:
+                 results: pathlib.Path, figure: pathlib.Path | None, window: str = "test", source: str = "") -> None:
     """table.md and summary.json in `results`, and the figure (if `figure`); prints the table."""
     if not records:
         print("robustness: no rows evaluated yet; nothing to report")
@@ -104,7 +105,7 @@ def write_report(name: str, case_names: list[str], groups: list[str], records: l
     summary = summarise(case_names, groups, records)
     results.mkdir(parents=True, exist_ok=True)
     (results / "summary.json").write_text(json.dumps(summary, indent=1))
-    text = table(summary, case_names, name)
+    text = table(summary, case_names, name, window, source)
     (results / "table.md").write_text(text)
     print(text)
     if figure is not None:

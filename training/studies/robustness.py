@@ -220,4 +220,4 @@ def main(argv=None) -> None:
                   f"cost {cases[grid.cases[0].name]['economic_cost']:.4f}; most hours above 1e-3: "
                   f"{worst['violation_pct_gt_1e-3']:.2f} % ({worst.get('case', grid.cases[0].name)})", flush=True)
     write_report(grid.name, [c.name for c in grid.cases], [r.group for r in grid.rows],
-                 [done[r.name] for r in grid.rows if r.name in done], results, a.figure)
+                 [done[r.name] for r in grid.rows if r.name in done], results, a.figure, grid.window, a.grid_file)

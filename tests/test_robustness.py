@@ -1,0 +1,79 @@
+"""training/robustness.py: the grid file is checked, rows are evaluated on every case, written as they finish,
+skipped when found again with the same settings and refused with others; the report's numbers are the rows'."""
+import json
+
+import pytest
+
+from training.studies.robustness import load_grid, main
+from warp_cstr.config import ConfigError
+
+GRID = """
+name: tiny
+window: 2018-04-02..2018-04-02
+cases:
+  - {{name: nominal}}
+  - {{name: k+10%, plant: {{k: 1.1}}}}
+controllers:
+  - {{group: steady, controller: steady}}
+  - {{group: si, controller: si, checkpoints: ["{model}"], mpc: {{backend: ipm, compile: false}}}}
+"""
+
+
+@pytest.fixture
+def grid_file(tmp_path, init_model):
+    path = tmp_path / "grid.yaml"
+    path.write_text(GRID.format(model=init_model))
+    return path
+
+
+def run(grid_file, tmp_path, *extra):
+    main([str(grid_file), "--results-dir", str(tmp_path / "res"), "--runs-dir", str(tmp_path / "runs"),
+          "--figure", str(tmp_path / "fig.png"), *extra])
+
+
+def test_rows_are_evaluated_on_every_case_kept_and_reported(grid_file, tmp_path, capsys):
+    run(grid_file, tmp_path)
+    (row,) = (tmp_path / "res" / "si").glob("*.json")  # named after the checkpoint's folder
+    si = json.loads(row.read_text())
+    assert set(si["cases"]) == {"nominal", "k+10%"} and si["spec"]["cases"][1]["plant"] == {"k": 1.1}
+    nominal, faster = si["cases"]["nominal"], si["cases"]["k+10%"]
+    assert faster["plant_factor"] == {"k": 1.1} and faster["economic_cost"] != nominal["economic_cost"]
+    assert (tmp_path / "runs" / "si" / row.stem / "k+10_.csv").is_file() and (tmp_path / "fig.png").is_file()
+    summary = json.loads((tmp_path / "res" / "summary.json").read_text())
+    assert summary["si"]["k+10%"]["economic_cost_mean"] == faster["economic_cost"]
+    assert summary["steady"]["nominal"]["economic_cost_mean"] == pytest.approx(1.0, abs=1e-12)
+    assert "| si | 1 |" in (tmp_path / "res" / "table.md").read_text()
+    capsys.readouterr()
+    run(grid_file, tmp_path)  # again: nothing to evaluate
+    assert "2 done, 0 to evaluate" in capsys.readouterr().out
+    # the same rows with another case are refused, naming what changed
+    grid_file.write_text(grid_file.read_text().replace("k: 1.1", "k: 1.2"))
+    with pytest.raises(SystemExit, match="made with other cases"):
+        run(grid_file, tmp_path)
+
+
+@pytest.mark.parametrize("change, match", [
+    (("window:", "windw:"), "unknown key.*windw"),
+    (("{name: k+10%", "{name: nominal"), "needs a name of its own"),
+    (("k: 1.1", "k: -1.1"), "plant_factor.k must be a factor > 0"),
+    (("controller: steady", "controller: mpc"), "a controller of"),
+    (("backend: ipm", "backend: fast"), "backend must be one of"),
+    (("backend: ipm", "bakend: ipm"), "unknown MPC setting"),
+])
+def test_bad_grid_files_are_refused_by_name(grid_file, change, match):
+    grid_file.write_text(grid_file.read_text().replace(*change))
+    with pytest.raises(ConfigError, match=match):
+        load_grid(grid_file)
+
+
+def test_a_glob_without_files_is_refused(tmp_path):
+    path = tmp_path / "g.yaml"
+    path.write_text(GRID.format(model=tmp_path / "nowhere*.pt"))
+    with pytest.raises(ConfigError, match="no checkpoint matches"):
+        load_grid(path)
+
+
+def test_the_committed_grids_load():
+    for name in ("grid", "offset_gain"):
+        grid = load_grid(f"configs/robustness/{name}.yaml")
+        assert grid.cases[0].nominal and len(grid.rows) > 10
