@@ -410,3 +410,10 @@ def test_cases_put_several_plants_in_one_batch():
 def test_bad_perturbations_are_named(override, match):
     with pytest.raises(ConfigError, match=match):
         load_config(EnvConfig, None, [override])
+
+
+def test_a_reset_with_a_seed_restarts_the_plant_and_noise_draws():
+    env = make_env(n=4, seed=9, episode_length=2, plant_spread={"k": 0.1}, measurement_noise=0.01)
+    first_params, first_obs = env.plant_params.clone(), env.observation()
+    steps(env, 3)
+    assert torch.equal(env.reset(seed=9), first_obs) and torch.equal(env.plant_params, first_params)

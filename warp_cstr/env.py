@@ -116,6 +116,11 @@ def check_noise(noise) -> None:
         raise ValueError(f"measurement_noise must be a share of the range in [0, 1] (e.g. 0.005), got {noise!r}")
 
 
+def _perturbation_seed(seed: int) -> int:
+    """The seed of an environment's plant and noise draws, derived from (not equal to) its seed."""
+    return int(np.random.SeedSequence([seed, 26]).generate_state(1)[0])
+
+
 def _parameter_row(mapping: dict[str, float], default: float) -> list[float]:
     return [mapping.get(name, default) for name in C.PLANT_PARAMETERS]
 
@@ -189,12 +194,10 @@ class CSTREnv:
         if any(noises):
             share = torch.tensor(noises, dtype=self.dtype, device=self.device)[:, None]
             self._noise_std = share * (self._x_ub - self._x_lb)
-        self._perturbation_seed = int(np.random.SeedSequence([0 if seed is None else seed, 26]).generate_state(1)[0])
+        self._perturbation_seed = _perturbation_seed(0 if seed is None else seed)  # (seeded again by reset(seed))
         self._perturbation_generator = torch.Generator()
         if seed is None:
             self._perturbation_generator.seed()
-        else:
-            self._perturbation_generator.manual_seed(self._perturbation_seed)
         self._noise = None  # [n, 2] noise of the current measurement, or None
         self._set_plants(self._fixed_params)
 
@@ -228,6 +231,8 @@ class CSTREnv:
         """Reset every environment; a `seed` restarts the draws (later resets and auto-resets continue them)."""
         if seed is not None:
             self._generator.manual_seed(seed)
+            self._perturbation_seed = _perturbation_seed(seed)
+            self._perturbation_generator.manual_seed(self._perturbation_seed)
         if self.mode == "validate":  # the same plants and noise at every validation
             self._perturbation_generator.manual_seed(self._perturbation_seed)
         self._draw_plants()

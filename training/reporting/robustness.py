@@ -34,6 +34,7 @@ def table(summary: dict, case_names: list[str], name: str, window: str = "test",
     lines = [f"# {name}: {where} on perturbed plants", "",
              "Mean over each group's controllers (n rows; `clean`: rows with no hour above 1e-3 of the range)."
              + (f" Made by `python training/robustness.py {source}`." if source else ""), ""]
+    lines += ["## economic cost / hours above 1e-3 [%] (means)", "", compact_table(summary, case_names), ""]
     for key, title in METRICS:
         lines += [f"## {title}", "", "| group | n | " + " | ".join(case_names) + " |",
                   "|---|---|" + "---|" * len(case_names)]
@@ -57,6 +58,17 @@ def table(summary: dict, case_names: list[str], name: str, window: str = "test",
         lines.append(f"| {group} | " + " | ".join(f"{cases[c]['clean']}/{cases[c]['n']}" if c in cases else "-"
                                                   for c in case_names) + " |")
     return "\n".join(lines) + "\n"
+
+
+def compact_table(summary: dict, case_names: list[str]) -> str:
+    """One cell per group and case: mean economic cost / mean share of hours above 1e-3 (docs/robustness.md)."""
+    lines = ["| group (n) | " + " | ".join(case_names) + " |", "|---|" + "---|" * len(case_names)]
+    for group, cases in summary.items():
+        n = max(c["n"] for c in cases.values())
+        cells = [f"{cases[c]['economic_cost_mean']:.3f} / {cases[c]['violation_pct_gt_1e-3_mean']:.2f}"
+                 if c in cases else "-" for c in case_names]
+        lines.append(f"| {group} ({n}) | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
 
 
 def plot(records: list[dict], case_names: list[str], groups: list[str], path: pathlib.Path) -> None:
