@@ -551,3 +551,12 @@ def test_offset_free_policy_estimates_the_last_hours_prediction_error():
         assert torch.equal(policy(nxt)[1]["offset"], torch.zeros(2, 2, dtype=torch.float64))
     with pytest.raises(ValueError, match="offset_free_gain"):
         MPCConfig(offset_free_gain=0.0)
+
+
+def test_the_trainers_refuse_offset_free_mpc():
+    from training.agents.ppo import PPOConfig
+    from training.agents.shac import SHACConfig
+
+    for cls in (SHACConfig, PPOConfig):
+        with pytest.raises(ValueError, match="mpc.offset_free is an evaluation option"):
+            cls(mpc=MPCConfig(offset_free=True))

@@ -77,9 +77,7 @@ class PPOConfig:
     validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
 
     def __post_init__(self):
-        if self.mpc.offset_free:
-            raise ValueError("mpc.offset_free is an evaluation option for now (training does not carry its estimate "
-                             "across steps and resets); evaluate a trained controller with --mpc offset_free=true")
+        self.mpc.check_trainable()
         for key in ("num_envs", "rollout_steps", "batch_size", "n_epochs", "total_timesteps", "checkpoint_every"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")

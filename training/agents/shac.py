@@ -73,9 +73,7 @@ class SHACConfig:
     validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
 
     def __post_init__(self):
-        if self.mpc.offset_free:
-            raise ValueError("mpc.offset_free is an evaluation option for now (training does not carry its estimate "
-                             "across steps and resets); evaluate a trained controller with --mpc offset_free=true")
+        self.mpc.check_trainable()
         for key in ("num_envs", "horizon", "iterations", "critic_iterations", "critic_minibatches",
                     "checkpoint_every", "max_nonfinite"):
             if getattr(self, key) < 1:

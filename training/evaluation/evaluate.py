@@ -273,25 +273,20 @@ def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
                       f"{metrics['economic_cost']:.3f}, violations {metrics['violation_pct']:.1f} %", 0, PLOT_HOURS)
 
 
-def parse_settings(items: list[str]) -> dict:
+def parse_settings(items: list[str], flag: str = "--mpc", example: str = "KEY=VALUE") -> dict:
     """["key=value", ...] -> {key: value}, the values read as YAML scalars (numbers, booleans, strings)."""
     out = {}
     for item in items:
         key, sep, value = item.partition("=")
         if not sep or not key:
-            raise ValueError(f"--mpc takes KEY=VALUE, got {item!r}")
+            raise ValueError(f"{flag} takes {example}, got {item!r}")
         out[key] = yaml.safe_load(value)
     return out
 
 
 def plant_case(items: list[str], noise: float, name: str = "cli") -> PlantCase:
     """--plant k=1.05 T_f=0.99 and --noise as a PlantCase, checked as EnvConfig checks them (names, ranges)."""
-    plant = {}
-    for item in items:
-        key, sep, value = item.partition("=")
-        if not sep or not key:
-            raise ValueError(f"--plant takes PARAM=FACTOR (e.g. k=1.05), got {item!r}")
-        plant[key] = yaml.safe_load(value)
+    plant = parse_settings(items, "--plant", "PARAM=FACTOR (e.g. k=1.05)")
     plant = check_parameter_map("plant_factor", plant, low=0.0, high=math.inf)
     check_noise(noise)
     return PlantCase(name, plant, noise)

@@ -86,6 +86,13 @@ class MPCConfig:
                                  f"{getattr(self, name)!r}")
 
 
+    def check_trainable(self) -> None:
+        """Refuse the settings the trainers cannot train through (yet)."""
+        if self.offset_free:
+            raise ValueError("mpc.offset_free is an evaluation option for now (training does not carry its estimate "
+                             "across steps and resets); evaluate a trained controller with --mpc offset_free=true")
+
+
 @dataclasses.dataclass
 class CondensedQP:
     """A batch of condensed QPs. Phi may be shared by the batch (leading dimension 1)."""
