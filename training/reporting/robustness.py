@@ -92,6 +92,7 @@ def plot(records: list[dict], case_names: list[str], groups: list[str], path: pa
                        s=80 if nmpc else 18, marker="*" if nmpc else "o", color="k" if nmpc else colours[j % 10],
                        label=group, alpha=0.8)
         ax.set_xscale("symlog", linthresh=0.1)
+        ax.set_xlim(-0.02, 100)  # one scale for every panel: 0, 0.1 .. 100 % of hours
         ax.set_title(case, fontsize=10)
         ax.grid(alpha=0.3)
     for ax in axes[-1]:
