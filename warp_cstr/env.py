@@ -73,9 +73,8 @@ class EnvConfig:
         if min(self.alpha, self.constraint_weight, self.constraint_linear_weight) < 0:
             raise ValueError("alpha, constraint_weight and constraint_linear_weight must be >= 0")
         check_substeps(self.substeps)
-        self.plant_factor = check_parameter_map("plant_factor", self.plant_factor, low=0.0, high=math.inf)
-        self.plant_spread = check_parameter_map("plant_spread", self.plant_spread, low=0.0, high=1.0,
-                                                low_open=False)
+        self.plant_factor = check_plant_factor(self.plant_factor)
+        self.plant_spread = check_plant_spread(self.plant_spread)
         check_noise(self.measurement_noise)
         try:
             torch.device(self.device)
@@ -83,9 +82,21 @@ class EnvConfig:
             raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}") from None
 
 
-def check_parameter_map(name: str, mapping, low: float, high: float, low_open: bool = True) -> dict[str, float]:
-    """A {parameter: number} map of EnvConfig (plant_factor, plant_spread), checked key by key: known parameter
-    names, finite numbers within (low, high) (low included where not low_open)."""
+def check_plant_factor(mapping) -> dict[str, float]:
+    """EnvConfig.plant_factor checked: known parameters, finite factors > 0."""
+    return _check_parameter_map("plant_factor", mapping, lambda v: v > 0.0,
+                                "a factor > 0 (a factor <= 0 would flip the parameter's sign or zero it)")
+
+
+def check_plant_spread(mapping) -> dict[str, float]:
+    """EnvConfig.plant_spread checked: known parameters, finite relative half-widths in [0, 1)."""
+    return _check_parameter_map("plant_spread", mapping, lambda v: 0.0 <= v < 1.0,
+                                "a relative half-width in [0, 1) (1 or more would let the parameter reach 0 or change "
+                                "sign)")
+
+
+def _check_parameter_map(name: str, mapping, valid, what: str) -> dict[str, float]:
+    """A {parameter: number} map checked key by key: known parameter names, finite numbers for which valid() holds."""
     if not isinstance(mapping, dict):
         raise ValueError(f"{name} must be a mapping of plant parameters to numbers (e.g. {{k: 1.05}}), got "
                          f"{mapping!r}")
@@ -101,11 +112,7 @@ def check_parameter_map(name: str, mapping, low: float, high: float, low_open: b
             value = None
         if value is None or not math.isfinite(value):
             raise ValueError(f"{name}.{key} must be a finite number, got {mapping[key]!r}")
-        too_low = value <= low if low_open else value < low
-        if too_low or value >= high:
-            what = {"plant_factor": "a factor > 0 (a factor <= 0 would flip the parameter's sign or zero it)",
-                    "plant_spread": "a relative half-width in [0, 1) (1 or more would let the parameter reach 0 "
-                                    "or change sign)"}.get(name, f"in ({low}, {high})")
+        if not valid(value):
             raise ValueError(f"{name}.{key} must be {what}, got {value}")
         out[key] = value
     return out
@@ -119,6 +126,11 @@ def check_noise(noise) -> None:
 def _perturbation_seed(seed: int) -> int:
     """The seed of an environment's plant and noise draws, derived from (not equal to) its seed."""
     return int(np.random.SeedSequence([seed, 26]).generate_state(1)[0])
+
+
+def _is_nominal(params: torch.Tensor) -> bool:
+    """Whether every row of `params` [n, 6] holds SPEC 1's nominal parameters exactly."""
+    return torch.equal(params, params.new_tensor(C.NOMINAL_PARAMETERS).expand_as(params))
 
 
 def _parameter_row(mapping: dict[str, float], default: float) -> list[float]:
@@ -184,7 +196,7 @@ class CSTREnv:
         for name, values in (("plant_factors", factors), ("measurement_noises", noises)):
             if len(values) != n:
                 raise ValueError(f"{name} must hold one entry per environment ({n}), got {len(values)}")
-        rows = [_parameter_row(check_parameter_map("plant_factor", f, 0.0, math.inf), 1.0) for f in factors]
+        rows = [_parameter_row(check_plant_factor(f), 1.0) for f in factors]
         for noise in noises:
             check_noise(noise)
         nominal = torch.tensor(C.NOMINAL_PARAMETERS, dtype=torch.float64)
@@ -204,16 +216,13 @@ class CSTREnv:
     @property
     def perturbed(self) -> bool:
         """Whether any environment's plant or measurement differs from the nominal, exact one."""
-        return bool(self._noise_std is not None or (self._spread > 0).any()
-                    or not torch.equal(self._fixed_params, self._fixed_params.new_tensor(C.NOMINAL_PARAMETERS)
-                                       .expand_as(self._fixed_params)))
+        return bool(self._noise_std is not None or (self._spread > 0).any() or not _is_nominal(self._fixed_params))
 
     def _set_plants(self, params: torch.Tensor) -> None:
         self.plant_params = params  # [n, 6] physical parameters of each environment's plant (float64, CPU)
         self._kernel_params = kernel_parameters(params, self.dtype).to(self.device)
         # the torch plant's nominal path keeps its Python-number constants (tensors would round differently)
-        nominal = torch.equal(params, params.new_tensor(C.NOMINAL_PARAMETERS).expand_as(params))
-        self._torch_params = None if nominal else params.to(self.device, self.dtype)
+        self._torch_params = None if _is_nominal(params) else params.to(self.device, self.dtype)
 
     def _draw_plants(self) -> None:
         if (self._spread > 0).any():

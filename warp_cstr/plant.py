@@ -88,6 +88,13 @@ def nominal_parameters(n: int, dtype=torch.float64, device="cpu") -> torch.Tenso
     return torch.tensor(C.NOMINAL_PARAMETERS, dtype=dtype, device=device).expand(n, N_PARAMETERS).clone()
 
 
+@functools.lru_cache(maxsize=16)
+def _nominal_kernel_parameters(n: int, dtype: torch.dtype, device: torch.device) -> torch.Tensor:
+    """The kernel's nominal rows, made once per batch size, dtype and device (the kernel only reads them): no new
+    tensor, and on a GPU no host-to-device copy, per call."""
+    return kernel_parameters(nominal_parameters(n, device=device), dtype)
+
+
 def check_parameters(params: torch.Tensor, n: int) -> None:
     """Parameter rows must be a finite, positive [n, 6] tensor (every parameter of SPEC 1 is positive)."""
     if not isinstance(params, torch.Tensor):
@@ -197,7 +204,7 @@ def integrate_unchecked(x: torch.Tensor, u: torch.Tensor, substeps: int,
     `kernel_params` are rows of :func:`kernel_parameters` on x's device (None: nominal)."""
     init()
     if kernel_params is None:
-        kernel_params = kernel_parameters(nominal_parameters(x.shape[0], device=x.device), x.dtype)
+        kernel_params = _nominal_kernel_parameters(x.shape[0], x.dtype, x.device)
     return IntegrateFunction.apply(x, u, substeps, kernel_params)
 
 

@@ -37,7 +37,6 @@ import argparse
 import csv
 import dataclasses
 import json
-import math
 import pathlib
 import sys
 import time
@@ -54,7 +53,7 @@ from training.mpc.policy import KoopmanMPC
 from training.mpc.problem import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr import constants as C
-from warp_cstr.env import check_noise, check_parameter_map
+from warp_cstr.env import check_noise, check_plant_factor
 from warp_cstr.prices import PriceDataError, PriceSeries, resolve_prices
 
 CONTROLLERS = ("steady", "si", "shac", "ppo", "nmpc")
@@ -287,7 +286,7 @@ def parse_settings(items: list[str], flag: str = "--mpc", example: str = "KEY=VA
 def plant_case(items: list[str], noise: float, name: str = "cli") -> PlantCase:
     """--plant k=1.05 T_f=0.99 and --noise as a PlantCase, checked as EnvConfig checks them (names, ranges)."""
     plant = parse_settings(items, "--plant", "PARAM=FACTOR (e.g. k=1.05)")
-    plant = check_parameter_map("plant_factor", plant, low=0.0, high=math.inf)
+    plant = check_plant_factor(plant)
     check_noise(noise)
     return PlantCase(name, plant, noise)
 

@@ -34,8 +34,7 @@ class OffsetEstimator:
         if self._prediction is None or self._prediction.shape != x_scaled.shape:
             self.d = torch.zeros_like(x_scaled)
         else:
-            error = x_scaled - self._prediction
-            self.d = error if self.d is None else self.d + self.gain * (error - self.d)
+            self.d = self.d + self.gain * (x_scaled - self._prediction - self.d)
         return self.d
 
     def predict(self, model, z0: torch.Tensor, u0: torch.Tensor) -> None:
@@ -44,8 +43,3 @@ class OffsetEstimator:
         for _ in range(C.N_QUARTERS):
             z = model.step(z, u0)
         self._prediction = model.decode(z)
-
-    def detach(self) -> None:
-        """Cut the graph through the estimate (between training windows)."""
-        self.d = None if self.d is None else self.d.detach()
-        self._prediction = None if self._prediction is None else self._prediction.detach()

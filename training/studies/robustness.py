@@ -30,7 +30,7 @@ from training.evaluation.evaluate import COLUMNS, CONTROLLERS, PlantCase, evalua
 from training.mpc.problem import MPCConfig
 from training.reporting.robustness import write_report
 from warp_cstr.config import ConfigError, read_yaml
-from warp_cstr.env import check_noise, check_parameter_map
+from warp_cstr.env import check_noise, check_plant_factor
 from warp_cstr.prices import PriceDataError, resolve_prices
 
 GRID_KEYS = {"name", "window", "noise_seed", "cases", "controllers"}
@@ -90,7 +90,7 @@ def load_grid(path: str | pathlib.Path) -> Grid:
             raise ConfigError(f"{where}: cases[{i}] needs a name of its own, got {name!r}")
         names.add(name)
         try:
-            plant = check_parameter_map("plant_factor", c.get("plant") or {}, low=0.0, high=float("inf"))
+            plant = check_plant_factor(c.get("plant") or {})
             check_noise(c.get("noise", 0.0))
         except ValueError as e:
             raise ConfigError(f"{where}: case {name!r}: {e}") from None
