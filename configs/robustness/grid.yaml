@@ -50,8 +50,8 @@ controllers:
      mpc: {backoff_c: 0.1, backoff_S: 0.05, backend: warp, offset_free: true, offset_free_gain: 0.02}}
   - {group: si_exact_offset_free, controller: si, penalty: exact, checkpoints: [results/table1/si_seed0/model.pt],
      mpc: {offset_free: true, offset_free_gain: 0.02}}
-# robust SHAC (configs/sweeps/robust_shac.yaml: trained with k +-10 %, T_f +-1 %, noise 0.5 %), with SHAC's margins
-# and without, and with the offset-free correction beside the margins
+# robust SHAC (configs/sweeps/robust_shac.yaml: trained with k +-10 %, T_f +-1 %, noise 0.5 %): selected.pt with SHAC's
+# margins, without them, and with the offset-free correction beside them; validated.pt with the margins
   - {group: robust_shac_exact_margins, controller: shac, penalty: exact,
      checkpoints: [results/robust_shac/shac_seed*/selected.pt], mpc: {backoff_c: 0.05, backoff_S: 0.05, backend: warp}}
   - {group: robust_shac_exact, controller: shac, penalty: exact,
