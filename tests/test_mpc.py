@@ -553,10 +553,34 @@ def test_offset_free_policy_estimates_the_last_hours_prediction_error():
         MPCConfig(offset_free_gain=0.0)
 
 
-def test_the_trainers_refuse_offset_free_mpc():
+def test_ppo_refuses_offset_free_mpc_and_shac_takes_it():
     from training.agents.ppo import PPOConfig
     from training.agents.shac import SHACConfig
 
-    for cls in (SHACConfig, PPOConfig):
-        with pytest.raises(ValueError, match="mpc.offset_free is an evaluation option"):
-            cls(mpc=MPCConfig(offset_free=True))
+    with pytest.raises(ValueError, match="mpc.offset_free cannot be trained with ppo"):
+        PPOConfig(mpc=MPCConfig(offset_free=True))
+    assert SHACConfig(mpc=MPCConfig(offset_free=True)).mpc.offset_free
+
+
+def test_offset_free_policy_predicts_from_the_applied_move():
+    """A trainer's exploration noise changes the move the plant gets; the next estimate must be the error of the
+    prediction from that move, not from the one the MPC returned."""
+    model = KoopmanModel(seed=4)
+    policy = KoopmanMPC(model, MPCConfig(backend="ipm", compile=False, offset_free=True, offset_free_gain=1.0))
+    obs = torch.cat([torch.zeros(2, 2, dtype=torch.float64), torch.full((2, 1), 2.0, dtype=torch.float64),
+                     torch.full((2, 9), 50.0, dtype=torch.float64)], 1)
+    with torch.no_grad():
+        u0, _ = policy(obs)
+        u = (u0 + 0.3).clamp(-1, 1)
+        policy.applied(u)
+        z = model.encode(obs[:, :2])
+        for _ in range(4):
+            z = model.step(z, u)
+        nxt = obs.clone()
+        nxt[:, :2] = model.decode(z)  # the plant did exactly what the model predicts for the applied move
+        _, info = policy(nxt)
+    assert info["offset"].abs().max() < 1e-12
+    state = policy.offset.state_dict()
+    policy.offset.reset()
+    policy.offset.load_state_dict(state)
+    assert torch.equal(policy.offset.d, info["offset"])

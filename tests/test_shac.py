@@ -71,14 +71,19 @@ class Killed(Exception):
     pass
 
 
-def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_path):
-    full = tiny_train(init_model, tmp_path / "a", "iterations=4", run_dir=tmp_path / "a" / "run", log=quiet)
+# offset-free MPC in training (issue 26): the estimate lives across windows, so the checkpoint must carry it
+OFFSET_FREE = ("mpc.offset_free=true", "mpc.offset_free_gain=0.5")
+
+
+@pytest.mark.parametrize("extra", [(), OFFSET_FREE], ids=["plain", "offset_free"])
+def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_path, extra):
+    full = tiny_train(init_model, tmp_path / "a", "iterations=4", *extra, run_dir=tmp_path / "a" / "run", log=quiet)
 
     def kill_after_iteration_3(line):
         if line.startswith("[    3/"):
             raise Killed  # after iteration 3; the last checkpoint is that of iteration 2
 
-    run, cfg_b = tiny_config(init_model, tmp_path / "b", "iterations=4")
+    run, cfg_b = tiny_config(init_model, tmp_path / "b", "iterations=4", *extra)
     with pytest.raises(Killed):
         train(cfg_b, tmp_path / "b" / "run", run=run, log=kill_after_iteration_3)
     assert torch.load(tmp_path / "b" / "run" / "checkpoint.pt", weights_only=False)["iteration"] == 2
@@ -88,6 +93,8 @@ def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_pa
         assert torch.equal(a, b), k
     for a, b in zip(full.critic.state_dict().values(), resumed.critic.state_dict().values()):
         assert torch.equal(a, b)
+    if extra:
+        assert torch.equal(full.policy.offset.d, resumed.policy.offset.d)
 
 
 def test_a_corrupt_checkpoint_falls_back_to_the_previous_one(init_model, tmp_path, capsys):
@@ -198,12 +205,20 @@ def _trainable_copy(model):
     return m
 
 
-def test_actor_gradient_matches_finite_differences(tiny_si_model, tmp_path):
+@pytest.mark.parametrize("extra", [("noise_std=0", "horizon=4", "env.episode_length=3"),
+                                   ("noise_std=0.02", "horizon=3", "env.episode_length=4") + OFFSET_FREE],
+                         ids=["plain", "offset_free"])
+def test_actor_gradient_matches_finite_differences(tiny_si_model, tmp_path, extra):
     """d(actor loss of one window)/d(parameters) along a random direction, against central differences of the
-    same window (same start states, no exploration noise); the window crosses an episode end."""
+    same window (same start states and exploration noise); the window crosses an episode end. With offset-free
+    MPC the window starts from the estimate of the window before, and the estimate's chain is differentiated."""
     import copy
-    cfg = load_config(SHACConfig, None, ["num_envs=2", "horizon=4", "noise_std=0", "env.episode_length=3"])
+    cfg = load_config(SHACConfig, None, ["num_envs=2", *extra])
     trainer = SHAC(cfg, _trainable_copy(tiny_si_model), resolve_prices("auto", log=quiet), log=quiet)
+    if cfg.mpc.offset_free:
+        with torch.no_grad():
+            trainer.rollout(dict.fromkeys(("qp_forward", "simulation"), 0.0))  # 3 of 4 steps: an estimate to carry
+        assert trainer.policy.offset.d is not None and trainer.policy.offset.d.abs().max() > 0
     snapshot = copy.deepcopy(trainer.state_dict())
     params = list(trainer.model.parameters())
     g = torch.Generator().manual_seed(3)

@@ -77,7 +77,7 @@ class PPOConfig:
     validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
 
     def __post_init__(self):
-        self.mpc.check_trainable()
+        self.mpc.check_trainable("ppo")
         for key in ("num_envs", "rollout_steps", "batch_size", "n_epochs", "total_timesteps", "checkpoint_every"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")

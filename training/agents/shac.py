@@ -73,7 +73,7 @@ class SHACConfig:
     validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
 
     def __post_init__(self):
-        self.mpc.check_trainable()
+        self.mpc.check_trainable("shac")
         for key in ("num_envs", "horizon", "iterations", "critic_iterations", "critic_minibatches",
                     "checkpoint_every", "max_nonfinite"):
             if getattr(self, key) < 1:
@@ -152,6 +152,8 @@ class SHAC:
         cfg, env = self.cfg, self.env
         h, n = cfg.horizon, cfg.num_envs
         env.detach()
+        if self.policy.offset is not None:
+            self.policy.offset.detach()  # offset-free MPC: the estimate goes on, its graph does not
         obs = self.obs.detach()
         dtype, device = obs.dtype, obs.device
         rew_acc = torch.zeros(n, dtype=dtype, device=device)
@@ -165,13 +167,18 @@ class SHAC:
             u, _ = self.policy(obs)
             t1 = time.perf_counter()
             noise = torch.randn(u.shape, generator=self.noise_gen, dtype=dtype, device=device)
-            obs, reward, done, info = env.step(u + cfg.noise_std * noise)
+            action = u + cfg.noise_std * noise
+            obs, reward, done, info = env.step(action)
             t2 = time.perf_counter()
+            if self.policy.offset is not None:
+                self.policy.applied(action.clamp(-1.0, 1.0))  # what the plant got, as the env clips it
             timers["qp_forward"] += t1 - t0
             timers["simulation"] += t2 - t1
             rew_acc = rew_acc + discount * reward
             discount = discount * cfg.gamma
             ended = bool(done[0])  # lockstep: every environment ends its episode at the same step
+            if ended:
+                self.policy.reset()  # offset-free MPC: a new episode (a new plant) starts without an estimate
             closes = ended or i == h - 1  # the discounted sum closes with V' of the state reached
             with torch.set_grad_enabled(closes and torch.is_grad_enabled()):
                 value = self.target_critic(info["terminal_obs"])  # == obs unless the episode ended
@@ -301,6 +308,7 @@ class SHAC:
             "rng": {"noise": self.noise_gen.get_state(), "batch": self.batch_gen.get_state(),
                     "torch": torch.get_rng_state()},
             "policy_stats": dict(self.policy.stats),
+            **({"offset": self.policy.offset.state_dict()} if self.policy.offset is not None else {}),
         }
 
     def load_state_dict(self, blob: dict) -> None:
@@ -322,6 +330,9 @@ class SHAC:
         self.batch_gen.set_state(blob["rng"]["batch"])
         torch.set_rng_state(blob["rng"]["torch"])
         self.policy.stats.update(blob["policy_stats"])
+        if self.policy.offset is not None:
+            self.policy.offset.load_state_dict({k: None if v is None else v.to(device)
+                                                for k, v in blob["offset"].items()})
 
 
 # --- the run ---------------------------------------------------------------------------------------------------

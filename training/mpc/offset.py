@@ -9,7 +9,8 @@ y_k = C z_k + d for k = 1..35, estimated from the prediction error of the hour j
 
 with z_(t|t-1) the latent state the model predicted for hour t from the previous observation and the move applied.
 d enters the QP as a parameter (the outputs' free response, ``problem.condense``), so the controller stays
-differentiable in the model's parameters.
+differentiable in the model's parameters. SHAC trains through it: the estimate is carried across the steps of a
+window (and its gradient with it), detached between windows, reset with the episodes and kept in the checkpoint.
 """
 from __future__ import annotations
 
@@ -37,9 +38,24 @@ class OffsetEstimator:
             self.d = self.d + self.gain * (x_scaled - self._prediction - self.d)
         return self.d
 
+    def detach(self) -> None:
+        """Cut the estimate's graph (SHAC, between windows); its value goes on."""
+        self.d, self._prediction = (None if t is None else t.detach() for t in (self.d, self._prediction))
+
+    def state_dict(self) -> dict:
+        """The estimate and the pending prediction (None before the first step of an episode), detached."""
+        return {"d": _detached(self.d), "prediction": _detached(self._prediction)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.d, self._prediction = state["d"], state["prediction"]
+
     def predict(self, model, z0: torch.Tensor, u0: torch.Tensor) -> None:
         """Remember C z_(t+1|t): the model's state after the hour of move u0 [B, 2] from z0 [B, nz]."""
         z = z0
         for _ in range(C.N_QUARTERS):
             z = model.step(z, u0)
         self._prediction = model.decode(z)
+
+
+def _detached(t):
+    return None if t is None else t.detach().clone()

@@ -29,8 +29,8 @@ class KoopmanMPC(nn.Module):
     return moves outside the hard bounds (measured with the exact penalty, docs/mpc.md): such answers are
     re-solved with cvxpylayers (Clarabel) and counted as ``fallback_rejected``.
     With ``config.offset_free`` the policy is stateful (training/mpc/offset.py): each call estimates the output
-    disturbance from the previous call's prediction, assuming the move it returned was applied; call
-    :meth:`reset` at the start of every episode.
+    disturbance from the previous call's prediction, assuming the move it returned was applied (a trainer that
+    perturbs the move tells it with :meth:`applied`); call :meth:`reset` at the start of every episode.
     """
 
     def __init__(self, model: KoopmanModel, config: MPCConfig | None = None):
@@ -38,11 +38,18 @@ class KoopmanMPC(nn.Module):
         self.model, self.config = model, config or MPCConfig()
         self.stats = {"solves": 0, "not_converged": 0, "fallbacks": 0, "fallback_rejected": 0}
         self.offset = OffsetEstimator(self.config.offset_free_gain) if self.config.offset_free else None
+        self._z0 = None  # the last call's latent state (offset-free MPC: predict() from it with the applied move)
 
     def reset(self) -> None:
         """Forget the disturbance estimate (offset-free MPC) at the start of an episode."""
         if self.offset is not None:
             self.offset.reset()
+
+    def applied(self, u: torch.Tensor) -> None:
+        """The move [B, 2] the plant got after the last call (exploration noise, clipping): the disturbance
+        estimate predicts from it instead of from the returned move."""
+        if self.offset is not None:
+            self.offset.predict(self.model, self._z0, u)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
         _check_obs(obs)
@@ -52,6 +59,7 @@ class KoopmanMPC(nn.Module):
             return self.solve(z0, S0, prices)
         d = self.offset.estimate(x_scaled)
         u0, info = self.solve(z0, S0, prices, d)
+        self._z0 = z0
         self.offset.predict(self.model, z0, u0)
         return u0, {**info, "offset": d}
 

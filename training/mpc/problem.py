@@ -86,11 +86,12 @@ class MPCConfig:
                                  f"{getattr(self, name)!r}")
 
 
-    def check_trainable(self) -> None:
-        """Refuse the settings the trainers cannot train through (yet)."""
-        if self.offset_free:
-            raise ValueError("mpc.offset_free is an evaluation option for now (training does not carry its estimate "
-                             "across steps and resets); evaluate a trained controller with --mpc offset_free=true")
+    def check_trainable(self, algorithm: str) -> None:
+        """Refuse the settings `algorithm`'s trainer cannot train through (yet)."""
+        if self.offset_free and algorithm != "shac":
+            raise ValueError(f"mpc.offset_free cannot be trained with {algorithm} (its rollouts do not carry the "
+                             "disturbance estimate across steps and resets; SHAC's do); evaluate a trained controller "
+                             "with --mpc offset_free=true")
 
 
 @dataclasses.dataclass
