@@ -529,18 +529,24 @@ def test_offset_free_matches_cvxpylayers_with_the_disturbance(model):
     assert (v_plain - res.v).abs().max() > 1e-3  # and the disturbance changes the plan
 
 
+def _offset_obs_and_prediction(model, u):
+    """Two equal observations at the steady state and the model's prediction of the next c, T for move u."""
+    obs = torch.cat([torch.zeros(2, 2, dtype=torch.float64), torch.full((2, 1), 2.0, dtype=torch.float64),
+                     torch.full((2, 9), 50.0, dtype=torch.float64)], 1)
+    z = model.encode(obs[:, :2])
+    for _ in range(4):
+        z = model.step(z, u)
+    return obs, model.decode(z)
+
+
 def test_offset_free_policy_estimates_the_last_hours_prediction_error():
     model = KoopmanModel(seed=4)
     policy = KoopmanMPC(model, MPCConfig(backend="ipm", compile=False, offset_free=True, offset_free_gain=0.5))
-    obs = torch.cat([torch.zeros(2, 2, dtype=torch.float64), torch.full((2, 1), 2.0, dtype=torch.float64),
-                     torch.full((2, 9), 50.0, dtype=torch.float64)], 1)
     with torch.no_grad():
+        obs, _ = _offset_obs_and_prediction(model, torch.zeros(2, 2, dtype=torch.float64))
         u0, info = policy(obs)
         assert torch.equal(info["offset"], torch.zeros(2, 2, dtype=torch.float64))  # nothing seen yet
-        z = model.encode(obs[:, :2])
-        for _ in range(4):
-            z = model.step(z, u0)
-        predicted = model.decode(z)
+        _, predicted = _offset_obs_and_prediction(model, u0)
         nxt = obs.clone()
         nxt[:, :2] = predicted + torch.tensor([0.1, -0.2], dtype=torch.float64)  # the plant lands off the prediction
         _, info = policy(nxt)
@@ -567,17 +573,13 @@ def test_offset_free_policy_predicts_from_the_applied_move():
     prediction from that move, not from the one the MPC returned."""
     model = KoopmanModel(seed=4)
     policy = KoopmanMPC(model, MPCConfig(backend="ipm", compile=False, offset_free=True, offset_free_gain=1.0))
-    obs = torch.cat([torch.zeros(2, 2, dtype=torch.float64), torch.full((2, 1), 2.0, dtype=torch.float64),
-                     torch.full((2, 9), 50.0, dtype=torch.float64)], 1)
     with torch.no_grad():
+        obs, _ = _offset_obs_and_prediction(model, torch.zeros(2, 2, dtype=torch.float64))
         u0, _ = policy(obs)
         u = (u0 + 0.3).clamp(-1, 1)
         policy.applied(u)
-        z = model.encode(obs[:, :2])
-        for _ in range(4):
-            z = model.step(z, u)
         nxt = obs.clone()
-        nxt[:, :2] = model.decode(z)  # the plant did exactly what the model predicts for the applied move
+        nxt[:, :2] = _offset_obs_and_prediction(model, u)[1]  # the plant did what the model predicts for u
         _, info = policy(nxt)
     assert info["offset"].abs().max() < 1e-12
     state = policy.offset.state_dict()
