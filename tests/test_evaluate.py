@@ -172,9 +172,10 @@ def test_violation_shares_above_thresholds_by_hand():
 def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_path):
     from training.evaluation.trajectories import main as plot_main
 
-    for name, flow in (("a", C.F_ss), ("b", 2 * C.F_ss)):
-        rows = [{"hour": h, "utc_timestamp": f"2018-03-26T{h:02d}", "price": 40.0 + h, "rho": 1.0, "F": flow,
-                 "c": C.X_SS[0], "T": C.X_SS[1], "S": 0.1 * h} for h in range(24)]
+    for name, flow in (("a", C.F_ss), ("b", 2 * C.F_ss)):  # b: full flow in the 12 cheaper hours, then half
+        rows = [{"hour": h, "utc_timestamp": f"2018-03-26T{h:02d}", "price": 40.0 + h, "rho": 1.0,
+                 "F": flow if name == "a" or h < 12 else C.F_ss, "c": C.X_SS[0], "T": C.X_SS[1], "S": 0.1 * h}
+                for h in range(24)]
         write_outputs(tmp_path / name, {**metrics_from_rows(rows), "label": name}, rows)
     out = tmp_path / "fig" / "both.png"
     plot_main([str(tmp_path / "a"), str(tmp_path / "b"), "--start", "6", "--hours", "12", "--out", str(out)])
@@ -184,6 +185,13 @@ def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_p
     assert list(blob["series"])[0].startswith("a: 1.000, 0.0 %")  # named by its metrics.json
     whole = blob["whole_trajectory"][list(blob["series"])[0]]  # over all 24 hours, not only the 12 shown
     assert whole["hours"] == 24 and whole["S_final"] == pytest.approx(2.3) and whole["S_mean"] == pytest.approx(1.15)
+    assert whole["c_scaled_mean"] == pytest.approx(0.0, abs=1e-12) and whole["F_cheap_minus_dear"] == 0.0
+    plot_main([str(tmp_path / "b" / "trajectory.csv"), "--out", str(out)])  # a CSV file instead of its folder
+    blob = json.loads(out.with_suffix(".json").read_text())
+    (label, whole), = blob["whole_trajectory"].items()
+    assert label.startswith("b: ") and whole["F_cheap_minus_dear"] == pytest.approx(C.F_ss)
+    with pytest.raises(SystemExit, match="no such file"):
+        plot_main([str(tmp_path / "b" / "missing.csv"), "--out", str(out)])
     with pytest.raises(SystemExit, match="no trajectory.csv"):
         plot_main([str(tmp_path / "fig"), "--out", str(out)])
     with pytest.raises(SystemExit, match="no hours in"):

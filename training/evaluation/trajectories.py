@@ -5,8 +5,11 @@ with their bounds, over a chosen stretch of hours (evaluate.py's trajectory.csv 
                                          --out docs/figures/NAME.png
 
 Each EVAL_DIR holds a trajectory.csv (and a metrics.json, whose label, economic cost and violation share name the
-curve unless --labels is given). Writes the figure and, beside it, a .json with the plotted numbers, and prints
-per controller the storage it keeps and how often the coolant flow sits at a bound over its whole trajectory.
+curve unless --labels is given); a CSV file may be given instead of its folder (the robustness grid's
+runs/robustness/<group>/<run>/<case>.csv). Writes the figure and, beside it, a .json with the plotted numbers, and
+prints per controller, over its whole trajectory, the storage it keeps, how often the coolant flow sits at a bound,
+where it keeps c (scaled: -1 and 1 at the bounds) and how far it shifts F and rho between the cheaper and the dearer
+half of the hours (split at the median price).
 """
 from __future__ import annotations
 
@@ -24,27 +27,34 @@ BOUNDS = {"c": (C.X_LB[0], C.X_UB[0]), "T": (C.X_LB[1], C.X_UB[1]), "S": (C.S_LB
 
 
 def read_trajectory(folder: pathlib.Path) -> tuple[list[dict], dict]:
-    """trajectory.csv as rows of floats (utc_timestamp kept as text) and metrics.json ({} if missing)."""
-    path = folder / "trajectory.csv"
+    """trajectory.csv (or `folder` itself, a CSV file) as rows of floats (utc_timestamp kept as text) and
+    metrics.json ({} if missing)."""
+    path = folder if folder.suffix == ".csv" else folder / "trajectory.csv"
     if not path.is_file():
-        raise FileNotFoundError(f"no trajectory.csv in {folder} (written by training/evaluate.py)")
+        raise FileNotFoundError(f"no trajectory.csv in {folder} (written by training/evaluate.py)"
+                                if path != folder else f"no such file: {folder}")
     with open(path, newline="") as f:
         rows = [{k: (v if k == "utc_timestamp" else float(v)) for k, v in r.items()} for r in csv.DictReader(f)]
     if not rows:
         raise ValueError(f"{path} has no rows")
-    metrics_path = folder / "metrics.json"
+    metrics_path = path.parent / "metrics.json"
     return rows, json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
 
 
 def trajectory_stats(rows: list[dict]) -> dict:
     """How a controller runs the plant over a whole trajectory: the storage it keeps and how often the coolant flow
     sits at a bound."""
-    S = np.array([r["S"] for r in rows])
-    F = np.array([r["F"] for r in rows])
+    get = lambda k: np.array([r[k] for r in rows])  # noqa: E731
+    S, F, rho, price = get("S"), get("F"), get("rho"), get("price")
+    c_scaled = C.to_scaled(get("c"), BOUNDS["c"][0], BOUNDS["c"][1])
     span = C.U_UB[1] - C.U_LB[1]
+    dear = price > np.median(price)
     return {"hours": len(rows), "S_mean": float(S.mean()), "S_p95": float(np.percentile(S, 95)),
             "S_final": float(S[-1]), "F_at_lower_pct": float(100 * np.mean(F <= C.U_LB[1] + 1e-3 * span)),
-            "F_at_upper_pct": float(100 * np.mean(F >= C.U_UB[1] - 1e-3 * span))}
+            "F_at_upper_pct": float(100 * np.mean(F >= C.U_UB[1] - 1e-3 * span)),
+            "c_scaled_mean": float(c_scaled.mean()), "c_scaled_p5": float(np.percentile(c_scaled, 5)),
+            "F_cheap_minus_dear": float(F[~dear].mean() - F[dear].mean()),
+            "rho_cheap_minus_dear": float(rho[~dear].mean() - rho[dear].mean())}
 
 
 def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], title: str = "", start: int = 0,
@@ -114,10 +124,11 @@ def main(argv=None) -> None:
         sys.exit(f"plot_trajectories: {e}")
     a.out.with_suffix(".json").write_text(json.dumps(blob))
     print(f"{'whole trajectory':<40} {'hours':>6} {'mean S':>7} {'p95 S':>6} {'final S':>8} {'F at 0 [%]':>11} "
-          f"{'F at max [%]':>13}")
+          f"{'F at max [%]':>13} {'mean c~':>8} {'p5 c~':>6} {'F shift':>8} {'rho shift':>10}")
     for label, st in blob["whole_trajectory"].items():
         print(f"{label[:40]:<40} {st['hours']:>6} {st['S_mean']:>7.2f} {st['S_p95']:>6.2f} {st['S_final']:>8.2f} "
-              f"{st['F_at_lower_pct']:>11.1f} {st['F_at_upper_pct']:>13.1f}")
+              f"{st['F_at_lower_pct']:>11.1f} {st['F_at_upper_pct']:>13.1f} {st['c_scaled_mean']:>8.3f} "
+              f"{st['c_scaled_p5']:>6.3f} {st['F_cheap_minus_dear']:>8.1f} {st['rho_cheap_minus_dear']:>10.3f}")
     print(f"wrote {a.out} and {a.out.with_suffix('.json')}")
 
 
