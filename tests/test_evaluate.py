@@ -192,6 +192,8 @@ def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_p
     assert label.startswith("b: ") and whole["F_cheap_minus_dear"] == pytest.approx(C.F_ss)
     with pytest.raises(SystemExit, match="no such file"):
         plot_main([str(tmp_path / "b" / "missing.csv"), "--out", str(out)])
+    with pytest.raises(SystemExit, match="two curves are named 'same'"):
+        plot_main([str(tmp_path / "a"), str(tmp_path / "b"), "--labels", "same", "same", "--out", str(out)])
     with pytest.raises(SystemExit, match="no trajectory.csv"):
         plot_main([str(tmp_path / "fig"), "--out", str(out)])
     with pytest.raises(SystemExit, match="no hours in"):

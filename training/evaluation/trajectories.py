@@ -118,6 +118,8 @@ def main(argv=None) -> None:
             label = a.labels[i] if a.labels else (
                 f"{m.get('label', folder.name)}: {m['economic_cost']:.3f}, {m['violation_pct']:.1f} %"
                 if "economic_cost" in m else folder.name)
+            if label in (name for name, _ in series):
+                raise ValueError(f"two curves are named {label!r}; name them with --labels")
             series.append((label, rows))
         blob = plot_trajectories(a.out, series, a.title, a.start, a.hours)
     except (FileNotFoundError, ValueError) as e:
