@@ -42,8 +42,9 @@ def read_trajectory(folder: pathlib.Path) -> tuple[list[dict], dict]:
 
 
 def trajectory_stats(rows: list[dict]) -> dict:
-    """How a controller runs the plant over a whole trajectory: the storage it keeps and how often the coolant flow
-    sits at a bound."""
+    """How a controller runs the plant over a whole trajectory: the storage it keeps, how often the coolant flow
+    sits at a bound, where it keeps the scaled c (mean, 5th percentile) and how far F and rho differ between the
+    hours above and at or below the median price."""
     get = lambda k: np.array([r[k] for r in rows])  # noqa: E731
     S, F, rho, price = get("S"), get("F"), get("rho"), get("price")
     c_scaled = C.to_scaled(get("c"), BOUNDS["c"][0], BOUNDS["c"][1])
