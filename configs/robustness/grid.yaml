@@ -61,3 +61,11 @@ controllers:
   - {group: robust_shac_exact_margins_offset_free, controller: shac, penalty: exact,
      checkpoints: [results/robust_shac/shac_seed*/selected.pt],
      mpc: {backoff_c: 0.05, backoff_S: 0.05, backend: warp, offset_free: true, offset_free_gain: 0.02}}
+# robust SHAC trained with the offset-free correction inside (configs/sweeps/robust_offset_shac.yaml): evaluated with
+# it, as trained, with SHAC's margins and without them
+  - {group: robust_offset_shac_exact_margins, controller: shac, penalty: exact,
+     checkpoints: [results/robust_offset_shac/shac_seed*/selected.pt],
+     mpc: {backoff_c: 0.05, backoff_S: 0.05, backend: warp, offset_free: true, offset_free_gain: 0.02}}
+  - {group: robust_offset_shac_exact, controller: shac, penalty: exact,
+     checkpoints: [results/robust_offset_shac/shac_seed*/selected.pt],
+     mpc: {backend: warp, offset_free: true, offset_free_gain: 0.02}}
