@@ -260,6 +260,8 @@ def test_cases_in_one_batch_match_their_own_evaluations(prices, init_model):
     assert batch[1][0]["label"] == "si_plant-k1.05" and batch[1][0]["plant_factor"] == {"k": 1.05}
     assert batch[2][0]["label"] == "si_noise-0.01" and batch[2][0]["noise_seed"] == 0
     assert "plant_factor" not in batch[0][0]  # the nominal case's metrics are those of a plain evaluation
+    with pytest.raises(ValueError, match="only must name cases by index in 0..2"):
+        evaluate_cases("si", prices, cases, str(init_model), only=[3])
     # the faster reaction moves the states: the recorded trajectory is the true one, replayed through that plant
     rows = batch[1][1]
     params = torch.tensor([[C.V, 1.05 * C.k, C.N, C.T_f, C.T_c, C.alpha_c]], dtype=torch.float64)

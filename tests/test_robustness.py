@@ -77,3 +77,51 @@ def test_the_committed_grids_load():
     for name in ("grid", "offset_gain"):
         grid = load_grid(f"configs/robustness/{name}.yaml")
         assert grid.cases[0].nominal and len(grid.rows) > 10
+
+
+NMPC_GRID = """
+name: tiny_nmpc
+window: 2018-04-02..2018-04-02
+cases:
+  - {name: nominal}
+  - {name: noisy, plant: {k: 1.05}, noise: 0.01}
+controllers:
+  - {group: nmpc, controller: nmpc, penalty: exact}
+"""
+
+
+def test_the_nmpc_row_goes_case_by_case_and_resumes_from_its_last_case(tmp_path, monkeypatch, capsys):
+    """An interrupted NMPC row keeps its finished cases and evaluates only the rest; the row is the one of the
+    whole batch at once (each case sees the noise of the batch it belongs to)."""
+    import training.studies.robustness as robustness
+    from training.evaluation.evaluate import evaluate_cases
+
+    grid_file = tmp_path / "nmpc.yaml"
+    grid_file.write_text(NMPC_GRID)
+    calls, real = [], robustness.evaluate_cases
+
+    def interrupted(*args, **kwargs):
+        calls.append(kwargs.get("only"))
+        if len(calls) == 2:
+            raise KeyboardInterrupt  # a session's end in the middle of the second case
+        return real(*args, **kwargs)
+
+    monkeypatch.setattr(robustness, "evaluate_cases", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        run(grid_file, tmp_path)
+    kept = tmp_path / "res" / "nmpc" / "nmpc.cases"
+    assert [p.name for p in kept.iterdir()] == ["nominal.json"] and not (tmp_path / "res" / "nmpc" / "nmpc.json").exists()
+    run(grid_file, tmp_path, "--dry-run")
+    assert "1 of 2 cases done" in capsys.readouterr().out
+    calls.clear()
+    monkeypatch.setattr(robustness, "evaluate_cases", lambda *a, **k: (calls.append(k.get("only")), real(*a, **k))[1])
+    run(grid_file, tmp_path)
+    assert calls == [[1]] and not kept.exists()  # only the missing case; the row holds both now
+    row = json.loads((tmp_path / "res" / "nmpc" / "nmpc.json").read_text())["cases"]
+    grid = load_grid(grid_file)
+    from warp_cstr.prices import resolve_prices
+    whole = evaluate_cases("nmpc", resolve_prices("auto", grid.window), grid.cases, penalty="exact")
+    for case, (metrics, _) in zip(grid.cases, whole):
+        for key in ("economic_cost", "violation_pct", "violation_pct_gt_1e-3", "avg_violation_size"):
+            assert row[case.name][key] == metrics[key], (case.name, key)
+    assert row["noisy"]["economic_cost"] != row["nominal"]["economic_cost"]

@@ -40,6 +40,7 @@ import json
 import pathlib
 import sys
 import time
+from collections.abc import Sequence
 
 import numpy as np
 import torch
@@ -177,25 +178,36 @@ def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_
 
 def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], checkpoint: str | None = None,
                    env_config: EnvConfig | None = None, penalty: str | None = None, labels=None,
-                   progress: bool = False, mpc_overrides: dict | None = None, noise_seed: int = 0):
+                   progress: bool = False, mpc_overrides: dict | None = None, noise_seed: int = 0,
+                   only: Sequence[int] | None = None):
     """:func:`evaluate` on several plants: [(metrics, rows)], one per case, all of them one batch of environments
     (the measurement noise of a case depends on the batch it is in: the same cases in the same order see the same
     noise). The Koopman controllers and the steady one solve the batch at once (the per-step times and MPC counts
-    are then those of the batch); the NMPC, which solves one instance at a time, has one controller per case."""
+    are then those of the batch); the NMPC, which solves one instance at a time, has one controller per case.
+    `only` (indices of `cases`) returns those cases alone; the others still ride in the batch, so that each case
+    sees the noise it sees in the whole batch (the noise is drawn for all environments, whatever their states), and
+    the NMPC controls only those cases (the others run at the steady-state action): one case of an NMPC row at a
+    time, with the same results as the whole row."""
     labels = list(labels or [None] * len(cases))
+    chosen = list(range(len(cases))) if only is None else sorted(set(only))
+    if not chosen or not all(isinstance(i, int) and 0 <= i < len(cases) for i in chosen):
+        raise ValueError(f"only must name cases by index in 0..{len(cases) - 1}, got {only!r}")
     env = CSTREnv(len(cases), prices, env_config or EnvConfig(), mode="test", seed=noise_seed,
                   plant_factors=[c.plant for c in cases], measurement_noises=[c.noise for c in cases])
     if kind == "nmpc":
-        per_case = [make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)[0] for _ in cases]
+        steady = make_controller("steady", None, env.dtype)[0]
+        per_case = [make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)[0] if i in chosen
+                    else steady for i in range(len(cases))]
         controller = lambda obs: torch.cat([c(obs[i:i + 1]) for i, c in enumerate(per_case)])  # noqa: E731
-        mpc_penalty = per_case[0].config.penalty
+        mpc_penalty = per_case[chosen[0]].config.penalty
     else:
         controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)
         per_case = [controller] * len(cases)
     obs = env.observation()
     rows, seconds = [[] for _ in cases], []
     cost = ss_cost = 0.0
-    name = labels[0] or kind if len(cases) == 1 else f"{kind} on {len(cases)} plants"
+    name = (labels[0] or kind if len(cases) == 1 else f"{kind} on {len(cases)} plants" if only is None
+            else f"{kind} on {', '.join(cases[i].name for i in chosen)} (of {len(cases)} plants)")
     bar = Progress(env.episode_length, f"evaluate {name}", "h", enabled=progress)
     for hour in range(env.episode_length):
         t0 = time.perf_counter()
@@ -209,13 +221,14 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
             r.append({"hour": hour, "utc_timestamp": str(prices.timestamps[hour]) + ":00Z",
                       "price": float(info["price"][i]), "rho": float(info["u"][i, 0]), "F": float(info["u"][i, 1]),
                       "c": float(x[i, 0]), "T": float(x[i, 1]), "S": float(end[i, 2])})
-        cost += float(info["cost"][0])
-        ss_cost += float(info["steady_state_cost"][0])
-        bar.update(note=f"economic cost so far {cost / ss_cost:.4f}" + (" (the first plant)" if len(cases) > 1
+        cost += float(info["cost"][chosen[0]])
+        ss_cost += float(info["steady_state_cost"][chosen[0]])
+        bar.update(note=f"economic cost so far {cost / ss_cost:.4f}" + (" (the first plant)" if len(chosen) > 1
                                                                           else ""))
     bar.close()
     out = []
-    for case, label, case_rows, case_controller in zip(cases, labels, rows, per_case):
+    for i in chosen:
+        case, label, case_rows, case_controller = cases[i], labels[i], rows[i], per_case[i]
         metrics = metrics_from_rows(case_rows)
         metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
                         "label": label or default_label(kind, mpc_penalty, mpc_overrides) + case.label(),

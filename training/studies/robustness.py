@@ -8,7 +8,9 @@ controllers (a kind, checkpoint globs, the slack penalty and MPC settings as eva
 controller file, is evaluated on every case in one batch (``evaluation.evaluate.evaluate_cases``); its metrics go to
 ``<results-dir>/<group>/<run>.json`` (small, committed) as soon as the row is done, its trajectories (one CSV per
 case) to ``<runs-dir>/<group>/<run>/``. Started again, the grid skips the rows it has, after checking that each
-was made with the same cases and settings (a row of other settings is refused, naming the difference). At the end,
+was made with the same cases and settings (a row of other settings is refused, naming the difference). The NMPC's
+row (one IPOPT solve per case and hour, hours of work) goes case by case instead, each finished case kept in
+``<results-dir>/<group>/<run>.cases/`` until the row is whole, so an interrupted row goes on from there. At the end,
 and with --report alone, it writes the table (``table.md``, ``summary.json``) and the figure
 (``docs/figures/robustness.png`` by default: cost against hours above 1e-3, one panel per case).
 """
@@ -23,6 +25,7 @@ import json
 import os
 import pathlib
 import re
+import shutil
 import sys
 import time
 
@@ -153,17 +156,62 @@ def done_rows(grid: Grid, results: pathlib.Path) -> dict[str, dict]:
     return done
 
 
-def evaluate_row(grid: Grid, row: Row, prices, runs: pathlib.Path) -> dict:
-    results = evaluate_cases(row.controller, prices, grid.cases, row.checkpoint, penalty=row.penalty,
-                             mpc_overrides=row.mpc or None, noise_seed=grid.noise_seed, progress=True)
+# controllers slow enough (one IPOPT solve per case and hour) to be evaluated, and kept, one case at a time
+CASE_BY_CASE = ("nmpc",)
+
+
+def cases_dir(results: pathlib.Path, row: Row) -> pathlib.Path:
+    """Where a row evaluated case by case keeps its finished cases until the row is whole."""
+    return results / row.group / f"{row.run}.cases"
+
+
+def done_cases(grid: Grid, row: Row, results: pathlib.Path) -> dict[str, dict]:
+    """The finished cases of a row evaluated case by case; one made with other settings is refused by name."""
+    done, wanted = {}, row_spec(grid, row)
+    for case in grid.cases:
+        path = cases_dir(results, row) / f"{case_file(case.name)}.json"
+        if path.is_file():
+            stored = json.loads(path.read_text())
+            if stored.get("spec") != wanted:
+                raise SystemExit(f"robustness: {path} was made with other settings; remove it (or give another "
+                                 f"--results-dir) to evaluate {row.name} anew")
+            done[case.name] = stored["metrics"]
+    return done
+
+
+def _write_trajectory(path: pathlib.Path, trajectory: list[dict]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    with open(path, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w.writeheader()
+        w.writerows(trajectory)
+
+
+def evaluate_row(grid: Grid, row: Row, prices, runs: pathlib.Path, results: pathlib.Path) -> dict:
+    """{case: metrics} of a row: all cases in one batch, or (CASE_BY_CASE) one case after the other, each kept as
+    it finishes, so that an interrupted row goes on from its last finished case."""
     out = runs / row.group / row.run
-    out.mkdir(parents=True, exist_ok=True)
-    for case, (_, trajectory) in zip(grid.cases, results):
-        with open(out / f"{case_file(case.name)}.csv", "w", newline="") as f:
-            w = csv.DictWriter(f, fieldnames=COLUMNS)
-            w.writeheader()
-            w.writerows(trajectory)
-    return {case.name: metrics for case, (metrics, _) in zip(grid.cases, results)}
+    settings = dict(penalty=row.penalty, mpc_overrides=row.mpc or None, noise_seed=grid.noise_seed, progress=True)
+    if row.controller not in CASE_BY_CASE:
+        batch = evaluate_cases(row.controller, prices, grid.cases, row.checkpoint, **settings)
+        for case, (_, trajectory) in zip(grid.cases, batch):
+            _write_trajectory(out / f"{case_file(case.name)}.csv", trajectory)
+        return {case.name: metrics for case, (metrics, _) in zip(grid.cases, batch)}
+    done = done_cases(grid, row, results)
+    for i, case in enumerate(grid.cases):
+        if case.name in done:
+            continue
+        t0 = time.perf_counter()
+        ((metrics, trajectory),) = evaluate_cases(row.controller, prices, grid.cases, row.checkpoint, only=[i],
+                                                  **settings)
+        _write_trajectory(out / f"{case_file(case.name)}.csv", trajectory)
+        _write_json(cases_dir(results, row) / f"{case_file(case.name)}.json",
+                    {"spec": row_spec(grid, row), "case": case.name, "metrics": metrics})
+        done[case.name] = metrics
+        print(f"  {row.name}, case {case.name}: {len(done)} of {len(grid.cases)} cases in "
+              f"{time.perf_counter() - t0:.0f} s; cost {metrics['economic_cost']:.4f}, hours above 1e-3 "
+              f"{metrics['violation_pct_gt_1e-3']:.2f} %", flush=True)
+    return {case.name: done[case.name] for case in grid.cases}
 
 
 def case_file(name: str) -> str:
@@ -198,7 +246,10 @@ def main(argv=None) -> None:
           + (f" (groups {', '.join(a.only)})" if a.only else ""))
     if a.dry_run:
         for r in grid.rows:
-            print(f"  {r.name:45s} {'done' if r.name in done else 'to evaluate'}")
+            partial = len(done_cases(grid, r, results)) if r.controller in CASE_BY_CASE and r.name not in done else 0
+            state = "done" if r.name in done else "to evaluate" + (
+                f" ({partial} of {len(grid.cases)} cases done)" if partial else "")
+            print(f"  {r.name:45s} {state}")
         return
     if not a.report:
         try:
@@ -208,12 +259,13 @@ def main(argv=None) -> None:
         for i, row in enumerate(todo, 1):
             t0 = time.perf_counter()
             try:
-                cases = evaluate_row(grid, row, prices, runs)
+                cases = evaluate_row(grid, row, prices, runs, results)
             except (FileNotFoundError, ValueError, TypeError) as e:
                 sys.exit(f"robustness: {row.name}: {e}")
             record = {"group": row.group, "run": row.run, "spec": row_spec(grid, row), "prices": prices.source,
                       "prices_sha256": prices.sha256, "cases": cases}
             _write_json(results / row.group / f"{row.run}.json", record)
+            shutil.rmtree(cases_dir(results, row), ignore_errors=True)  # the row holds its cases now
             done[row.name] = record
             worst = max(cases.values(), key=lambda m: m["violation_pct_gt_1e-3"])
             print(f"[{i}/{len(todo)}] {row.name}: {len(cases)} plants in {time.perf_counter() - t0:.0f} s; nominal "
