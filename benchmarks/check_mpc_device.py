@@ -30,14 +30,18 @@ def main() -> None:
     p.add_argument("--device", default="cuda")
     p.add_argument("--batch", type=int, default=256)
     p.add_argument("--model", default="runs/sysid/default/model.pt")
+    p.add_argument("--rows", nargs="+", default=["ipm", "ipm-compiled", "ipm-graphs", "warp"],
+                   choices=["ipm", "ipm-compiled", "ipm-graphs", "warp"],
+                   help="which rows (a failed CUDA-graph capture can spoil the CUDA context for later rows)")
     a = p.parse_args()
     path = pathlib.Path(a.model)
     model = KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)
     obs = instances(a.batch, torch.device("cpu"))
     u_ref, g_ref, _ = first_moves_and_grads(model, obs, False)
     dev = torch.device(a.device)
-    for backend, compile_, graphs in (("ipm", False, False), ("ipm", True, False), ("ipm", True, True),
-                                      ("warp", False, False)):
+    rows = {"ipm": ("ipm", False, False), "ipm-compiled": ("ipm", True, False), "ipm-graphs": ("ipm", True, True),
+            "warp": ("warp", False, False)}
+    for backend, compile_, graphs in (rows[r] for r in a.rows):
         u, g, info = first_moves_and_grads(model.to(dev), obs.to(dev), compile_, graphs and dev.type == "cuda",
                                            backend)
         model.to("cpu")

@@ -33,12 +33,18 @@ step() {  # step NAME LIMIT_S COMMAND...: one measurement, its log in $OUT/NAME.
 nvidia-smi --query-gpu=name,driver_version,memory.total --format=csv | tee "$OUT/gpu.txt"
 python -c "import torch, warp as wp; wp.init(); print('torch', torch.__version__, 'warp', wp.__version__)" \
     2>&1 | tail -2 | tee -a "$OUT/gpu.txt"
-# first moves and gradients on the GPU against the CPU's torch IPM
-step check_mpc_device 150 python benchmarks/check_mpc_device.py --device cuda --batch 512
-# the QP layer: torch IPM (compiled, with CUDA graphs of 8 steps, eager) and the Warp kernel ('auto' is the
-# compiled torch IPM on CUDA)
+# first moves and gradients on the GPU against the CPU's torch IPM, each row in a process of its own (a failed
+# CUDA-graph capture can spoil the context for what follows it; the suite's CUDA tests need cvxpy and clarabel,
+# which the lent machine lacks)
+for row in warp ipm ipm-compiled ipm-graphs; do
+    step check_mpc_device_$row 120 python benchmarks/check_mpc_device.py --device cuda --batch 512 --rows $row
+done
+# the QP layer: torch IPM (compiled, eager) and the Warp kernel ('auto' is the compiled torch IPM on CUDA); the
+# CUDA graphs in a run of their own, last
 step bench_mpc_cuda 200 python benchmarks/bench_mpc.py --device cuda --batches 1 512 4096 16384 \
-    --backends ipm ipm-graphs ipm-eager warp --json "$OUT/bench_mpc_cuda.json"
+    --backends ipm ipm-eager warp --json "$OUT/bench_mpc_cuda.json"
+step bench_mpc_cuda_graphs 100 python benchmarks/bench_mpc.py --device cuda --batches 1 64 512 4096 \
+    --backends ipm-graphs --json "$OUT/bench_mpc_cuda_graphs.json"
 # where the time of one forward+backward at 4,096 goes (launches against kernels)
 step profile_mpc_cuda 60 python benchmarks/profile_mpc.py --device cuda --batch 4096 --rows 30
 # SHAC iterations by phase (no qpth there: fallback none)
