@@ -18,6 +18,7 @@ from __future__ import annotations
 import concurrent.futures
 import functools
 import sys
+import warnings
 
 import torch
 import warp as wp
@@ -370,6 +371,12 @@ def row_widths(Phi: torch.Tensor) -> torch.Tensor:
     return torch.where(nonzero.any(-1), N_V - nonzero.int().argmax(-1), 0).to(torch.int32)
 
 
+# The one check on a GPU so far (H100, 2026-12-17) disagreed with the CPU, in a process whose earlier CUDA-graph
+# capture had failed (docs/mpc.md, GPU section); until a clean check agrees, say so wherever it runs on CUDA.
+CUDA_UNVERIFIED = ("the Warp IPM on CUDA is not verified: its one check on a GPU disagreed with the CPU "
+                   "(docs/mpc.md); prefer backend 'ipm' (auto's choice on CUDA), or run "
+                   "benchmarks/check_mpc_device.py --rows warp first")
+
 MIN_CHUNK = 8  # instances per CPU thread: below this, a thread costs more than it saves
 
 
@@ -389,6 +396,8 @@ def solve(qp: CondensedQP, threads: int | None = None, instance_minor: bool | No
         raise ValueError(f"the Warp IPM is built for Phi [B, {N_Y}, {N_V}], got {list(qp.Phi.shape)}")
     warp_init()
     B, device = qp.batch, qp.y0.device
+    if device.type == "cuda":
+        warnings.warn(CUDA_UNVERIFIED, RuntimeWarning, stacklevel=2)
     wp_device = wp.device_from_torch(device)
     n_r = 3 if cfg.penalty == "exact" else 2
     if instance_minor is None:
