@@ -61,6 +61,13 @@ controllers:
   - {group: robust_shac_exact_margins_offset_free, controller: shac, penalty: exact,
      checkpoints: [results/robust_shac/shac_seed*/selected.pt],
      mpc: {backoff_c: 0.05, backoff_S: 0.05, backend: warp, offset_free: true, offset_free_gain: 0.02}}
+# robust SHAC with the margin training/backoff.py chose for it on its own training distribution (backoff_c 0.2 for
+# each seed: results/robust_shac/backoff_c_seedN.json), alone and with offset-free correction
+  - {group: robust_shac_exact_own_margins, controller: shac, penalty: exact,
+     checkpoints: [results/robust_shac/shac_seed*/selected.pt], mpc: {backoff_c: 0.2, backoff_S: 0.05, backend: warp}}
+  - {group: robust_shac_exact_own_margins_offset_free, controller: shac, penalty: exact,
+     checkpoints: [results/robust_shac/shac_seed*/selected.pt],
+     mpc: {backoff_c: 0.2, backoff_S: 0.05, backend: warp, offset_free: true, offset_free_gain: 0.02}}
 # robust SHAC trained with the offset-free correction inside (configs/sweeps/robust_offset_shac.yaml): evaluated with
 # it, as trained, with SHAC's margins and without them
   - {group: robust_offset_shac_exact_margins, controller: shac, penalty: exact,
