@@ -366,6 +366,12 @@ def test_warp_ipm_threads_and_per_instance_models_give_the_same_answer(model, pr
     assert torch.equal(one.v, own.v)
     minor = ipm_warp.solve(qp, threads=2, instance_minor=True)  # the GPU's scratch layout, here on the CPU
     assert torch.equal(one.v, minor.v) and torch.equal(one.lam, minor.lam)
+    # the kernel reads no scratch word it has not written: a GPU's allocator hands back old values, not zeros
+    n_r = 3 if qp.config.penalty == "exact" else 2
+    for layout in (False, True):
+        for array in ipm_warp._scratch(qp.batch, n_r, "cpu", layout)[0]:
+            array.fill_(float("nan") if array.dtype == torch.float64 else -7)
+        assert torch.equal(one.v, ipm_warp.solve(qp, threads=1, instance_minor=layout).v)
 
 
 def test_warp_backend_gradients_match_the_torch_ipm(model):
