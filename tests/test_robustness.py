@@ -125,3 +125,5 @@ def test_the_nmpc_row_goes_case_by_case_and_resumes_from_its_last_case(tmp_path,
         for key in ("economic_cost", "violation_pct", "violation_pct_gt_1e-3", "avg_violation_size"):
             assert row[case.name][key] == metrics[key], (case.name, key)
     assert row["noisy"]["economic_cost"] != row["nominal"]["economic_cost"]
+    report = (tmp_path / "res" / "table.md").read_text()  # the NMPC is the yardstick of the cost differences
+    assert "## economic cost minus nmpc's on the same plant" in report and "| nmpc | +0.0000 | +0.0000 |" in report

@@ -29,12 +29,22 @@ def summarise(case_names: list[str], groups: list[str], records: list[dict]) -> 
     return out
 
 
-def table(summary: dict, case_names: list[str], name: str, window: str = "test", source: str = "") -> str:
+def table(summary: dict, case_names: list[str], name: str, window: str = "test", source: str = "",
+          reference: str | None = None) -> str:
     where = "the test episode" if window == "test" else f"the window {window} (one episode)"
     lines = [f"# {name}: {where} on perturbed plants", "",
              "Mean over each group's controllers (n rows; `clean`: rows with no hour above 1e-3 of the range)."
              + (f" Made by `python training/robustness.py {source}`." if source else ""), ""]
     lines += ["## economic cost / hours above 1e-3 [%] (means)", "", compact_table(summary, case_names), ""]
+    if reference in summary:  # the issue's yardstick: cheaper than the true-model NMPC on the same plant?
+        ref = summary[reference]
+        lines += [f"## economic cost minus {reference}'s on the same plant (means; negative: cheaper)", "",
+                  "| group | " + " | ".join(case_names) + " |", "|---|" + "---|" * len(case_names)]
+        for group, cases in summary.items():
+            cells = [f"{cases[c]['economic_cost_mean'] - ref[c]['economic_cost_mean']:+.4f}"
+                     if c in cases and c in ref else "-" for c in case_names]
+            lines.append(f"| {group} | " + " | ".join(cells) + " |")
+        lines.append("")
     for key, title in METRICS:
         lines += [f"## {title}", "", "| group | n | " + " | ".join(case_names) + " |",
                   "|---|---|" + "---|" * len(case_names)]
@@ -118,7 +128,8 @@ def write_report(name: str, case_names: list[str], groups: list[str], records: l
     summary = summarise(case_names, groups, records)
     results.mkdir(parents=True, exist_ok=True)
     (results / "summary.json").write_text(json.dumps(summary, indent=1))
-    text = table(summary, case_names, name, window, source)
+    nmpc = [r["group"] for r in records if r.get("spec", {}).get("controller") == "nmpc"]
+    text = table(summary, case_names, name, window, source, reference=nmpc[0] if nmpc else None)
     (results / "table.md").write_text(text)
     print(text)
     if figure is not None:
