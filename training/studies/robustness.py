@@ -140,19 +140,24 @@ def _write_json(path: pathlib.Path, data: dict) -> None:
     os.replace(tmp, path)  # atomic: a crash leaves the old file or none
 
 
+def _read_matching(path: pathlib.Path, wanted: dict, row: Row) -> dict:
+    """A stored row or case file; one made with other settings than `wanted` is refused, naming what differs."""
+    stored = json.loads(path.read_text())
+    spec = stored.get("spec", {})
+    diff = [k for k in wanted if spec.get(k) != wanted[k]] + sorted(set(spec) - set(wanted))
+    if diff:
+        raise SystemExit(f"robustness: {path} was made with other {', '.join(diff)}; remove it (or give another "
+                         f"--results-dir) to evaluate {row.name} anew")
+    return stored
+
+
 def done_rows(grid: Grid, results: pathlib.Path) -> dict[str, dict]:
     """The rows already evaluated with these settings; a row made with others is refused by name."""
     done = {}
     for row in grid.rows:
         path = results / row.group / f"{row.run}.json"
-        if not path.is_file():
-            continue
-        stored, wanted = json.loads(path.read_text()), row_spec(grid, row)
-        diff = [k for k in wanted if stored.get("spec", {}).get(k) != wanted[k]]
-        if diff:
-            raise SystemExit(f"robustness: {path} was made with other {', '.join(diff)}; remove it (or give another "
-                             f"--results-dir) to evaluate {row.name} anew")
-        done[row.name] = stored
+        if path.is_file():
+            done[row.name] = _read_matching(path, row_spec(grid, row), row)
     return done
 
 
@@ -171,11 +176,7 @@ def done_cases(grid: Grid, row: Row, results: pathlib.Path) -> dict[str, dict]:
     for case in grid.cases:
         path = cases_dir(results, row) / f"{case_file(case.name)}.json"
         if path.is_file():
-            stored = json.loads(path.read_text())
-            if stored.get("spec") != wanted:
-                raise SystemExit(f"robustness: {path} was made with other settings; remove it (or give another "
-                                 f"--results-dir) to evaluate {row.name} anew")
-            done[case.name] = stored["metrics"]
+            done[case.name] = _read_matching(path, wanted, row)["metrics"]
     return done
 
 
@@ -197,7 +198,7 @@ def evaluate_row(grid: Grid, row: Row, prices, runs: pathlib.Path, results: path
         for case, (_, trajectory) in zip(grid.cases, batch):
             _write_trajectory(out / f"{case_file(case.name)}.csv", trajectory)
         return {case.name: metrics for case, (metrics, _) in zip(grid.cases, batch)}
-    done = done_cases(grid, row, results)
+    done, spec = done_cases(grid, row, results), row_spec(grid, row)
     for i, case in enumerate(grid.cases):
         if case.name in done:
             continue
@@ -206,7 +207,7 @@ def evaluate_row(grid: Grid, row: Row, prices, runs: pathlib.Path, results: path
                                                   **settings)
         _write_trajectory(out / f"{case_file(case.name)}.csv", trajectory)
         _write_json(cases_dir(results, row) / f"{case_file(case.name)}.json",
-                    {"spec": row_spec(grid, row), "case": case.name, "metrics": metrics})
+                    {"spec": spec, "case": case.name, "metrics": metrics})
         done[case.name] = metrics
         print(f"  {row.name}, case {case.name}: {len(done)} of {len(grid.cases)} cases in "
               f"{time.perf_counter() - t0:.0f} s; cost {metrics['economic_cost']:.4f}, hours above 1e-3 "
