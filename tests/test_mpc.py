@@ -442,6 +442,33 @@ def test_backoff_tightens_the_predicted_c_and_T_bounds_in_every_formulation(mode
         MPCConfig(backoff_c=1.0)
 
 
+def test_lower_c_margin_moves_only_c_lower_bound_in_every_formulation(model):
+    from training.mpc.problem import bounds
+
+    lower, upper = bounds(torch.float64, "cpu", backoff_c=0.05, backoff_T=0.1, backoff_c_lower_extra=0.25)
+    plain_lower, plain_upper = bounds(torch.float64, "cpu", backoff_c=0.05, backoff_T=0.1)
+    assert torch.allclose(lower[:70:2], torch.tensor(-0.7, dtype=torch.float64))  # c: -(1 - 0.05 - 0.25)
+    assert torch.equal(lower[1:70:2], plain_lower[1:70:2])  # T's bounds, c's upper and the storage's as they were
+    assert torch.equal(upper, plain_upper) and torch.equal(lower[70:], plain_lower[70:])
+    x, S0, prices = instances(6, seed=5)
+    cfg = MPCConfig(backoff_c=0.05, backoff_c_lower_extra=0.25, penalty="exact")
+    with torch.no_grad():
+        qp = build(model, x, S0, prices, cfg)
+        res = ipm_solve(qp)
+        v_cvx = solve_cvxpylayers(model.A, model.B, model.C, model.encode(x), S0, prices, cfg)[0]
+        v_sym = ipm_solve(build(model, x, S0, prices, MPCConfig(backoff_c=0.05, penalty="exact"))).v
+    assert res.converged.all()
+    y = res.v @ qp.Phi[0].T + qp.y0
+    assert (y[:, :70:2] >= -0.7 - res.s[:, :70:2] - 1e-6).all()
+    assert (v_cvx[:, :2] - res.v[:, :2]).abs().max() < 1e-4  # the uncondensed formulation moves the same bound
+    assert (v_sym - res.v).abs().max() > 1e-3  # and the margin changes the plan
+    assert MPCConfig().backoff_c_lower_extra == 0.0  # off by default: the bounds as before
+    with pytest.raises(ValueError, match="backoff_c_lower_extra must be in"):
+        MPCConfig(backoff_c=0.5, backoff_c_lower_extra=0.5)  # c's lower margin would reach the bound's middle
+    with pytest.raises(ValueError, match="backoff_c_lower_extra must be in"):
+        MPCConfig(backoff_c_lower_extra=-0.1)
+
+
 def test_storage_backoff_narrows_the_planned_storage_in_every_formulation(model):
     from training.mpc.problem import N_TRANSITIONS, TERMINAL_STORAGE, bounds
 

@@ -57,7 +57,7 @@ def subset(qp: CondensedQP, index) -> CondensedQP:
 
 
 @functools.lru_cache(maxsize=8)
-def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[float, float, float] = (0.0, 0.0, 0.0),
+def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0),
                  storage_weight: float = 1.0, offset: bool = False):
     import cvxpy as cp  # (lazy: optional backend, slow to import)
     from cvxpylayers.torch import CvxpyLayer
@@ -100,7 +100,7 @@ CVXPYLAYERS_ARGS = {"solve_method": "Clarabel", "tol_gap_abs": 1e-12, "tol_gap_r
 
 def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None, d=None):
     layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0],
-                         (config.backoff_c, config.backoff_T, config.backoff_S),
+                         (config.backoff_c, config.backoff_T, config.backoff_S, config.backoff_c_lower_extra),
                          config.storage_weight, d is not None)
     Bsz = z0.shape[0]
     expand = lambda t: t.expand(Bsz, *t.shape)  # noqa: E731

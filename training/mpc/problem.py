@@ -63,6 +63,9 @@ class MPCConfig:
     backoff_c: float = 0.0  # the predicted scaled c is kept within +-(1 - backoff_c) (a margin for model error)
     backoff_T: float = 0.0  # likewise the predicted scaled T
     backoff_S: float = 0.0  # the planned storage kept this share of its half-range (3 h) inside [S_LB, S_UB]
+    # a further margin at c's lower bound only (-(1 - backoff_c - backoff_c_lower_extra)): a faster plant than the
+    # model's pushes c through its lower bound, a slower one through the upper (docs/robustness.md)
+    backoff_c_lower_extra: float = 0.0
     storage_weight: float = 1.0  # the storage slacks' penalty per hour relative to the (scaled) c and T slacks'
     # Offset-free MPC (training/mpc/offset.py): the predicted c and T shifted by a disturbance estimated from the last
     # hour's prediction error, filtered with this gain (1: the last error itself). Off by default.
@@ -84,6 +87,10 @@ class MPCConfig:
             if not 0.0 <= getattr(self, name) < 1.0:
                 raise ValueError(f"{name} must be in [0, 1) (a share of the scaled half-range), got "
                                  f"{getattr(self, name)!r}")
+        if not 0.0 <= self.backoff_c_lower_extra < 1.0 - self.backoff_c:
+            raise ValueError(f"backoff_c_lower_extra must be in [0, 1 - backoff_c) = [0, {1.0 - self.backoff_c:g}) "
+                             f"(c's lower margin, backoff_c plus it, must stay below 1), got "
+                             f"{self.backoff_c_lower_extra!r}")
 
 
     def check_trainable(self, algorithm: str) -> None:
@@ -192,7 +199,8 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     counts = torch.tensor(quarter_counts(), dtype=dtype, device=device)
     # only the coolant move u~1 costs: sum_k (u_k[1] + 1) p_k = sum_j counts_j p_j v_j[1] + const
     c = torch.stack([torch.zeros_like(prices), prices * counts], -1).reshape(-1, N_V)
-    lower, upper = bounds(dtype, device, config.backoff_c, config.backoff_T, config.backoff_S)
+    lower, upper = bounds(dtype, device, config.backoff_c, config.backoff_T, config.backoff_S,
+                          config.backoff_c_lower_extra)
     if config.storage_weight != 1.0:
         # the storage rows in units of 1 / storage_weight: their slacks cost storage_weight^2 (and, with the exact
         # penalty, storage_weight) times as much per hour of storage
@@ -202,13 +210,16 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     return CondensedQP(Phi, y0, c, lower, upper, config)
 
 
-def bounds(dtype, device, backoff_c: float = 0.0, backoff_T: float = 0.0,
-           backoff_S: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
-    """The soft bounds of the 105 outputs: scaled (c, T) at k = 1..35 within +-(1 - backoff), then the storage
-    within [S_LB, S_UB] narrowed by backoff_S of its half-range (the terminal storage bound stays, unless tighter)."""
+def bounds(dtype, device, backoff_c: float = 0.0, backoff_T: float = 0.0, backoff_S: float = 0.0,
+           backoff_c_lower_extra: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
+    """The soft bounds of the 105 outputs: scaled (c, T) at k = 1..35 within +-(1 - backoff) (c's lower bound by
+    backoff_c_lower_extra further in), then the storage within [S_LB, S_UB] narrowed by backoff_S of its half-range
+    (the terminal storage bound stays, unless tighter)."""
     margin = torch.tensor([backoff_c, backoff_T]).repeat(N_TRANSITIONS)  # (k, output) order: c, T, c, T, ...
+    margin_lower = margin + torch.tensor([backoff_c_lower_extra, 0.0]).repeat(N_TRANSITIONS)
     margin_S = backoff_S * (C.S_UB - C.S_LB) / 2
-    lower = torch.cat([margin - 1.0, torch.full((N_TRANSITIONS,), C.S_LB + margin_S)]).to(dtype=dtype, device=device)
+    lower = torch.cat([margin_lower - 1.0, torch.full((N_TRANSITIONS,), C.S_LB + margin_S)]).to(dtype=dtype,
+                                                                                                 device=device)
     lower[-1] = max(TERMINAL_STORAGE, C.S_LB + margin_S)
     upper = torch.cat([1.0 - margin, torch.full((N_TRANSITIONS,), C.S_UB - margin_S)]).to(dtype=dtype, device=device)
     return lower, upper

@@ -40,7 +40,8 @@ from warp_cstr.config import from_dict
 from warp_cstr.constants import PRICE_HORIZON
 from warp_cstr.prices import PriceDataError, resolve_prices, resolve_window
 
-BOUND_FIELDS = {"c": ("backoff_c",), "T": ("backoff_T",), "both": ("backoff_c", "backoff_T"), "S": ("backoff_S",)}
+BOUND_FIELDS = {"c": ("backoff_c",), "T": ("backoff_T",), "both": ("backoff_c", "backoff_T"), "S": ("backoff_S",),
+                "c_lower": ("backoff_c_lower_extra",)}
 
 
 def run_files(run_dir: pathlib.Path, controller: str) -> tuple[pathlib.Path, dict, EnvConfig]:
