@@ -43,6 +43,14 @@ def test_rows_are_evaluated_on_every_case_kept_and_reported(grid_file, tmp_path,
     assert summary["si"]["k+10%"]["economic_cost_mean"] == faster["economic_cost"]
     assert summary["steady"]["nominal"]["economic_cost_mean"] == pytest.approx(1.0, abs=1e-12)
     assert "| si | 1 |" in (tmp_path / "res" / "table.md").read_text()
+    # the figure goes beside the table unless the grid file or --figure names a place (only grid.yaml names the docs')
+    dirs = ["--results-dir", str(tmp_path / "res"), "--runs-dir", str(tmp_path / "runs"), "--report"]
+    main([str(grid_file), *dirs])
+    assert (tmp_path / "res" / "figure.png").is_file()
+    named = tmp_path / "named.yaml"
+    named.write_text(f"figure: {tmp_path / 'docs_fig.png'}\n" + grid_file.read_text())
+    main([str(named), *dirs])
+    assert (tmp_path / "docs_fig.png").is_file()
     capsys.readouterr()
     run(grid_file, tmp_path)  # again: nothing to evaluate
     assert "2 done, 0 to evaluate" in capsys.readouterr().out

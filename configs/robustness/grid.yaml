@@ -8,6 +8,7 @@
 # standard deviation of the Gaussian noise on the observed c and T, as a share of each one's range. The controllers
 # keep their models. Every row evaluates all cases in one batch (the NMPC one after the other).
 name: robustness
+figure: docs/figures/robustness.png  # the figure of docs/robustness.md (other grid files: beside their table)
 window: test
 noise_seed: 0
 cases:
@@ -50,6 +51,11 @@ controllers:
      mpc: {backoff_c: 0.1, backoff_S: 0.05, backend: warp, offset_free: true, offset_free_gain: 0.02}}
   - {group: si_exact_offset_free, controller: si, penalty: exact, checkpoints: [results/table1/si_seed0/model.pt],
      mpc: {offset_free: true, offset_free_gain: 0.02}}
+  # and a further margin at c's lower bound (chosen on training prices: configs/robustness/lower_margin_train.yaml)
+  - {group: shac_exact_margins_lower_offset_free, controller: shac, penalty: exact,
+     checkpoints: [results/table1/shac_seed*/selected.pt],
+     mpc: {backoff_c: 0.05, backoff_S: 0.05, backoff_c_lower_extra: 0.3, backend: warp, offset_free: true,
+           offset_free_gain: 0.02}}
 # robust SHAC (configs/sweeps/robust_shac.yaml: trained with k +-10 %, T_f +-1 %, noise 0.5 %): selected.pt with SHAC's
 # margins, without them, and with the offset-free correction beside them; validated.pt with the margins
   - {group: robust_shac_exact_margins, controller: shac, penalty: exact,

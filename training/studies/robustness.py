@@ -12,7 +12,8 @@ was made with the same cases and settings (a row of other settings is refused, n
 row (one IPOPT solve per case and hour, hours of work) goes case by case instead, each finished case kept in
 ``<results-dir>/<group>/<run>.cases/`` until the row is whole, so an interrupted row goes on from there. At the end,
 and with --report alone, it writes the table (``table.md``, ``summary.json``) and the figure
-(``docs/figures/robustness.png`` by default: cost against hours above 1e-3, one panel per case).
+(cost against hours above 1e-3, one panel per case) to the grid file's ``figure`` (grid.yaml: the docs' figure),
+else ``<results-dir>/figure.png``; --figure overrides both.
 """
 from __future__ import annotations
 
@@ -36,7 +37,7 @@ from warp_cstr.config import ConfigError, read_yaml
 from warp_cstr.env import check_noise, check_plant_factor
 from warp_cstr.prices import PriceDataError, resolve_prices
 
-GRID_KEYS = {"name", "window", "noise_seed", "cases", "controllers"}
+GRID_KEYS = {"name", "window", "noise_seed", "figure", "cases", "controllers"}
 CASE_KEYS = {"name", "plant", "noise"}
 GROUP_KEYS = {"group", "controller", "penalty", "checkpoints", "mpc"}
 
@@ -64,6 +65,7 @@ class Grid:
     noise_seed: int
     cases: list[PlantCase]
     rows: list[Row]
+    figure: str | None = None  # where the report's figure goes (default: beside the table)
 
 
 def _check_keys(where: str, data, known: set) -> dict:
@@ -121,7 +123,7 @@ def load_grid(path: str | pathlib.Path) -> Grid:
             raise ConfigError(f"{where}: group {group}: no checkpoint matches {patterns}")
         rows += [Row(group, pathlib.Path(f).parent.name, kind, f, g.get("penalty"), mpc) for f in files]
     return Grid(str(data.get("name", "robustness")), str(data.get("window", "test")), int(data.get("noise_seed", 0)),
-                cases, rows)
+                cases, rows, str(data["figure"]) if data.get("figure") else None)
 
 
 def row_spec(grid: Grid, row: Row) -> dict:
@@ -227,7 +229,8 @@ def main(argv=None) -> None:
     p.add_argument("--runs-dir", type=pathlib.Path, default=None, help="default runs/<grid name> (trajectories)")
     p.add_argument("--only", nargs="+", default=None, metavar="GROUP", help="evaluate only these groups")
     p.add_argument("--report", action="store_true", help="write the table and the figure only")
-    p.add_argument("--figure", type=pathlib.Path, default=pathlib.Path("docs/figures/robustness.png"))
+    p.add_argument("--figure", type=pathlib.Path, default=None,
+                   help="default: the grid file's figure, else <results-dir>/figure.png")
     p.add_argument("--dry-run", action="store_true", help="list the rows and their state, evaluate nothing")
     a = p.parse_args(argv)
     try:
@@ -273,4 +276,6 @@ def main(argv=None) -> None:
                   f"cost {cases[grid.cases[0].name]['economic_cost']:.4f}; most hours above 1e-3: "
                   f"{worst['violation_pct_gt_1e-3']:.2f} % ({worst.get('case', grid.cases[0].name)})", flush=True)
     write_report(grid.name, [c.name for c in grid.cases], [r.group for r in grid.rows],
-                 [done[r.name] for r in grid.rows if r.name in done], results, a.figure, grid.window, a.grid_file)
+                 [done[r.name] for r in grid.rows if r.name in done], results,
+                 a.figure or (pathlib.Path(grid.figure) if grid.figure else results / "figure.png"), grid.window,
+                 a.grid_file)
