@@ -407,6 +407,23 @@ def test_warp_ipm_on_cuda_matches_the_cpu(model, problem):
     gpu = ipm_warp.solve(type(qp)(dev(qp.Phi), dev(qp.y0), dev(qp.c), dev(qp.lower), dev(qp.upper), qp.config))
     assert gpu.converged.all()
     assert (gpu.v.cpu() - cpu.v).abs().max() < 1e-8
+    side = torch.cuda.Stream()  # torch on a side stream: the kernel must run in its order, not Warp's stream's
+    with torch.cuda.stream(side):
+        qp_side = type(qp)(dev(qp.Phi), dev(qp.y0), dev(qp.c), dev(qp.lower), dev(qp.upper), qp.config)
+        on_side = ipm_warp.solve(qp_side).v.cpu()
+    assert (on_side - cpu.v).abs().max() < 1e-8
+
+
+@pytest.mark.cuda
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="no CUDA device")
+def test_a_failed_cuda_graph_capture_leaves_torch_on_its_stream():
+    from training.mpc.ipm import _capture
+
+    before = torch.cuda.current_stream()
+    x = torch.ones(4, device="cuda")
+    with pytest.raises(RuntimeError):
+        _capture(lambda a: (a * float(a.sum()),), (x,))  # a host sync: not capturable
+    assert torch.cuda.current_stream() == before
 
 
 def test_model_terms_are_reused_only_while_the_model_is_unchanged():

@@ -308,8 +308,15 @@ def _capture(fn, args):
             fn(*static_in)
     torch.cuda.current_stream().wait_stream(side)
     g = torch.cuda.CUDAGraph()
-    with torch.cuda.graph(g):
-        static_out = fn(*static_in)
+    current = torch.cuda.current_stream()
+    try:
+        with torch.cuda.graph(g):
+            static_out = fn(*static_in)
+    finally:
+        # a capture that fails leaves torch on the graph's side stream (torch.cuda.graph's __exit__ raises in
+        # capture_end before it restores the stream); everything after it, the Warp IPM's inputs and outputs
+        # included, would then run out of order with the default stream
+        torch.cuda.set_stream(current)
     return static_in, static_out, g
 
 

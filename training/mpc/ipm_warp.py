@@ -372,7 +372,8 @@ def row_widths(Phi: torch.Tensor) -> torch.Tensor:
 
 
 # The one check on a GPU so far (H100, 2026-12-17) disagreed with the CPU, in a process whose earlier CUDA-graph
-# capture had failed (docs/mpc.md, GPU section); until a clean check agrees, say so wherever it runs on CUDA.
+# capture had failed and left torch on a side stream (docs/mpc.md, GPU section; both fixed since, unverified there);
+# until a check on a GPU agrees, say so wherever it runs on CUDA.
 CUDA_UNVERIFIED = ("the Warp IPM on CUDA is not verified: its one check on a GPU disagreed with the CPU "
                    "(docs/mpc.md); prefer backend 'ipm' (auto's choice on CUDA), or run "
                    "benchmarks/check_mpc_device.py --rows warp first")
@@ -403,6 +404,10 @@ def solve(qp: CondensedQP, threads: int | None = None, instance_minor: bool | No
     if instance_minor is None:
         instance_minor = device.type == "cuda"
     scratch, scratch_whole = _scratch(B, n_r, str(device), instance_minor)
+    # on a GPU, launch on torch's current stream: Warp's own stream is ordered only against the legacy default
+    # stream, so under torch.cuda.stream(s) (a side stream) the kernel could read inputs not yet written, or torch
+    # read the results before the kernel has finished
+    stream = wp.stream_from_torch(torch.cuda.current_stream(device)) if device.type == "cuda" else None
     with torch.no_grad():
         phi, width, y0, c = (x.detach().contiguous() for x in (qp.Phi, row_widths(qp.Phi), qp.y0, qp.c))
         shared = phi.shape[0] == 1
@@ -412,7 +417,7 @@ def solve(qp: CondensedQP, threads: int | None = None, instance_minor: bool | No
         def launch(lo: int, hi: int):
             part = slice(lo, hi)
             per = (phi, width) if shared else (phi[part], width[part])
-            wp.launch(ipm_kernel, dim=hi - lo, device=wp_device,
+            wp.launch(ipm_kernel, dim=hi - lo, device=wp_device, stream=stream,
                       inputs=[*(wp.from_torch(x, return_ctype=True) for x in (*per, y0[part], c[part])), lower,
                               upper, *params],
                       outputs=scratch_whole if hi - lo == B else [wp.from_torch(x[part], return_ctype=True)
