@@ -39,7 +39,7 @@ def errors(checkpoint: str, window: str) -> tuple[np.ndarray, np.ndarray, np.nda
     e, u, x = [], [], []
     last = None
     for _ in range(env.episode_length):
-        prediction = policy.offset._prediction  # the model's prediction of this measurement (None at first)
+        prediction = policy.offset.prediction  # the model's prediction of this measurement (None at first)
         if prediction is not None:
             e.append((obs[:, :2] - prediction).numpy())
             u.append(last[0])

@@ -32,7 +32,8 @@ def claims(root, nmpc, capsys):
     out = root / "claims.json"
     main([str(root), "--nmpc", str(nmpc), "--json", str(out)])
     capsys.readouterr()
-    return {k: v["state"] for k, v in json.loads(out.read_text())["claims"].items()}, json.loads(out.read_text())
+    result = json.loads(out.read_text())
+    return {k: v["state"] for k, v in result["claims"].items()}, result
 
 
 def test_all_three_held_and_pending_until_every_evaluation_is_there(tmp_path, nmpc, capsys):

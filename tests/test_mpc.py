@@ -403,14 +403,13 @@ def test_warp_ipm_on_cuda_matches_the_cpu(model, problem):
 
     *_, qp, _ = problem
     cpu = ipm_warp.solve(qp)
-    dev = lambda t: t.cuda()  # noqa: E731
-    gpu = ipm_warp.solve(type(qp)(dev(qp.Phi), dev(qp.y0), dev(qp.c), dev(qp.lower), dev(qp.upper), qp.config))
+    on_cuda = lambda: type(qp)(*(t.cuda() for t in (qp.Phi, qp.y0, qp.c, qp.lower, qp.upper)), qp.config)  # noqa: E731
+    gpu = ipm_warp.solve(on_cuda())
     assert gpu.converged.all()
     assert (gpu.v.cpu() - cpu.v).abs().max() < 1e-8
-    side = torch.cuda.Stream()  # torch on a side stream: the kernel must run in its order, not Warp's stream's
+    side = torch.cuda.Stream()  # torch on a side stream (inputs copied there): the kernel must run in its order
     with torch.cuda.stream(side):
-        qp_side = type(qp)(dev(qp.Phi), dev(qp.y0), dev(qp.c), dev(qp.lower), dev(qp.upper), qp.config)
-        on_side = ipm_warp.solve(qp_side).v.cpu()
+        on_side = ipm_warp.solve(on_cuda()).v.cpu()
     assert (on_side - cpu.v).abs().max() < 1e-8
 
 

@@ -38,6 +38,11 @@ class OffsetEstimator:
             self.d = self.d + self.gain * (x_scaled - self._prediction - self.d)
         return self.d
 
+    @property
+    def prediction(self) -> torch.Tensor | None:
+        """C z_(t|t-1) [B, 2]: the model's prediction of the next measurement (None before the first step)."""
+        return self._prediction
+
     def detach(self) -> None:
         """Cut the estimate's graph (SHAC, between windows); its value goes on."""
         self.d, self._prediction = (None if t is None else t.detach() for t in (self.d, self._prediction))
