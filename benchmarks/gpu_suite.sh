@@ -19,7 +19,11 @@
 #   call 2: carry [".wb"]:  cp .wb/* /tmp/wx/ && mkdir -p /tmp/site && cat /tmp/wx/wpart_* | xz -d | tar x -C /tmp/site
 #           && PYTHONPATH=/tmp/site OUT=$OUT bash benchmarks/gpu_suite.sh
 #   call 3: the whole SHAC run at 4,096 environments: benchmarks/gpu_shac_run.sh
+# The steps' limits add up to more than one call's 600 s: PARTS picks some (default all), e.g. PARTS="check qp" in
+# call 2 and PARTS="graphs shac" in a call right after it (the machine and /tmp/site stay while it is warm).
 set -uo pipefail
+PARTS=" ${PARTS:-check qp graphs shac} "
+part() { [[ $PARTS == *" $1 "* ]]; }
 OUT=${OUT:-runs/bench/gpu}
 mkdir -p "$OUT"
 export PYTHONPATH=$PWD:$PWD/benchmarks${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
@@ -36,17 +40,19 @@ python -c "import torch, warp as wp; wp.init(); print('torch', torch.__version__
 # first moves and gradients on the GPU against the CPU's torch IPM, each row in a process of its own (a failed
 # CUDA-graph capture can spoil the context for what follows it; the suite's CUDA tests need cvxpy and clarabel,
 # which the lent machine lacks)
-for row in warp ipm ipm-compiled ipm-graphs; do
-    step check_mpc_device_$row 120 python benchmarks/check_mpc_device.py --device cuda --batch 512 --rows $row
+# and the CUDA graphs then the Warp kernel in one process (the case that disagreed on 2026-12-17)
+part check && for rows in warp ipm ipm-compiled ipm-graphs "ipm-graphs warp"; do
+    step "check_mpc_device_${rows/ /_then_}" 100 python benchmarks/check_mpc_device.py --device cuda --batch 512 \
+        --rows $rows
 done
 # the QP layer: torch IPM (compiled, eager) and the Warp kernel ('auto' is the compiled torch IPM on CUDA); the
 # CUDA graphs in a run of their own, last
-step bench_mpc_cuda 200 python benchmarks/bench_mpc.py --device cuda --batches 1 512 4096 16384 \
+part qp && step bench_mpc_cuda 200 python benchmarks/bench_mpc.py --device cuda --batches 1 512 4096 16384 \
     --backends ipm ipm-eager warp --json "$OUT/bench_mpc_cuda.json"
-step bench_mpc_cuda_graphs 100 python benchmarks/bench_mpc.py --device cuda --batches 1 64 512 4096 \
+part graphs && step bench_mpc_cuda_graphs 100 python benchmarks/bench_mpc.py --device cuda --batches 1 64 512 4096 \
     --backends ipm-graphs --json "$OUT/bench_mpc_cuda_graphs.json"
 # where the time of one forward+backward at 4,096 goes (launches against kernels)
-step profile_mpc_cuda 60 python benchmarks/profile_mpc.py --device cuda --batch 4096 --rows 30
+part graphs && step profile_mpc_cuda 60 python benchmarks/profile_mpc.py --device cuda --batch 4096 --rows 30
 # SHAC iterations by phase (no qpth there: fallback none)
-step bench_shac_cuda 200 python benchmarks/bench_shac.py --device cuda --num-envs 512 4096 --backends warp ipm \
+part shac && step bench_shac_cuda 200 python benchmarks/bench_shac.py --device cuda --num-envs 512 4096 --backends warp ipm \
     --iterations 2 mpc.fallback=none --json "$OUT/bench_shac_cuda.json"

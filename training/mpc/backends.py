@@ -22,6 +22,7 @@ from .problem import (
     N_V,
     STORAGE_RATE,
     CondensedQP,
+    Margins,
     MPCConfig,
     bounds,
     dense,
@@ -57,7 +58,7 @@ def subset(qp: CondensedQP, index) -> CondensedQP:
 
 
 @functools.lru_cache(maxsize=8)
-def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[float, ...] = (0.0, 0.0, 0.0, 0.0),
+def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, margins: Margins = Margins(),
                  storage_weight: float = 1.0, offset: bool = False):
     import cvxpy as cp  # (lazy: optional backend, slow to import)
     from cvxpylayers.torch import CvxpyLayer
@@ -77,7 +78,7 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, backoff: tuple[f
         cost += p[j] * (v[j, 1] + 1)
     d = cp.Parameter(2) if offset else None  # the output disturbance of offset-free MPC
     y = [Cm @ z[k] + (d if offset else 0) for k in range(1, N_POINTS)]
-    lower, upper = (b.numpy() for b in bounds(torch.float64, "cpu", *backoff))  # the condensed QP's bounds
+    lower, upper = (b.numpy() for b in bounds(torch.float64, "cpu", margins))  # the condensed QP's bounds
     n_y = 2 * N_TRANSITIONS
     for k in range(N_TRANSITIONS):
         y_lo, y_hi = lower[2 * k:2 * k + 2], upper[2 * k:2 * k + 2]  # (c, T)
@@ -99,9 +100,8 @@ CVXPYLAYERS_ARGS = {"solve_method": "Clarabel", "tol_gap_abs": 1e-12, "tol_gap_r
 
 
 def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None, d=None):
-    layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0],
-                         (config.backoff_c, config.backoff_T, config.backoff_S, config.backoff_c_lower_extra),
-                         config.storage_weight, d is not None)
+    layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0], config.margins, config.storage_weight,
+                         d is not None)
     Bsz = z0.shape[0]
     expand = lambda t: t.expand(Bsz, *t.shape)  # noqa: E731
     params = (expand(A), expand(B), expand(C_out), z0, S0[:, None], prices) + (() if d is None else (d,))

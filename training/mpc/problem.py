@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -45,6 +46,16 @@ AUTO_WARP_BATCH_PER_THREAD = 64
 def auto_takes_warp(batch: int, device: torch.device) -> bool:
     """Whether backend "auto" solves a batch with the Warp IPM (else the torch IPM)."""
     return device.type == "cpu" and batch <= AUTO_WARP_BATCH_PER_THREAD * torch.get_num_threads()
+
+
+class Margins(NamedTuple):
+    """The bounds' margins (MPCConfig's backoff_*), as one hashable value: a new margin is a field here, its
+    MPCConfig field and its line in bounds(); the formulations and the cvxpylayers cache take it as it is."""
+
+    c: float = 0.0
+    T: float = 0.0
+    S: float = 0.0
+    c_lower_extra: float = 0.0
 
 
 @dataclasses.dataclass
@@ -92,6 +103,10 @@ class MPCConfig:
                              f"(c's lower margin, backoff_c plus it, must stay below 1), got "
                              f"{self.backoff_c_lower_extra!r}")
 
+
+    @property
+    def margins(self) -> Margins:
+        return Margins(self.backoff_c, self.backoff_T, self.backoff_S, self.backoff_c_lower_extra)
 
     def check_trainable(self, algorithm: str) -> None:
         """Refuse the settings `algorithm`'s trainer cannot train through (yet)."""
@@ -199,8 +214,7 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     counts = torch.tensor(quarter_counts(), dtype=dtype, device=device)
     # only the coolant move u~1 costs: sum_k (u_k[1] + 1) p_k = sum_j counts_j p_j v_j[1] + const
     c = torch.stack([torch.zeros_like(prices), prices * counts], -1).reshape(-1, N_V)
-    lower, upper = bounds(dtype, device, config.backoff_c, config.backoff_T, config.backoff_S,
-                          config.backoff_c_lower_extra)
+    lower, upper = bounds(dtype, device, config.margins)
     if config.storage_weight != 1.0:
         # the storage rows in units of 1 / storage_weight: their slacks cost storage_weight^2 (and, with the exact
         # penalty, storage_weight) times as much per hour of storage
@@ -210,14 +224,13 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     return CondensedQP(Phi, y0, c, lower, upper, config)
 
 
-def bounds(dtype, device, backoff_c: float = 0.0, backoff_T: float = 0.0, backoff_S: float = 0.0,
-           backoff_c_lower_extra: float = 0.0) -> tuple[torch.Tensor, torch.Tensor]:
-    """The soft bounds of the 105 outputs: scaled (c, T) at k = 1..35 within +-(1 - backoff) (c's lower bound by
-    backoff_c_lower_extra further in), then the storage within [S_LB, S_UB] narrowed by backoff_S of its half-range
+def bounds(dtype, device, margins: Margins = Margins()) -> tuple[torch.Tensor, torch.Tensor]:
+    """The soft bounds of the 105 outputs: scaled (c, T) at k = 1..35 within +-(1 - margin) (c's lower bound by
+    margins.c_lower_extra further in), then the storage within [S_LB, S_UB] narrowed by margins.S of its half-range
     (the terminal storage bound stays, unless tighter)."""
-    margin = torch.tensor([backoff_c, backoff_T]).repeat(N_TRANSITIONS)  # (k, output) order: c, T, c, T, ...
-    margin_lower = margin + torch.tensor([backoff_c_lower_extra, 0.0]).repeat(N_TRANSITIONS)
-    margin_S = backoff_S * (C.S_UB - C.S_LB) / 2
+    margin = torch.tensor([margins.c, margins.T]).repeat(N_TRANSITIONS)  # (k, output) order: c, T, c, T, ...
+    margin_lower = margin + torch.tensor([margins.c_lower_extra, 0.0]).repeat(N_TRANSITIONS)
+    margin_S = margins.S * (C.S_UB - C.S_LB) / 2
     lower = torch.cat([margin_lower - 1.0, torch.full((N_TRANSITIONS,), C.S_LB + margin_S)]).to(dtype=dtype,
                                                                                                  device=device)
     lower[-1] = max(TERMINAL_STORAGE, C.S_LB + margin_S)
