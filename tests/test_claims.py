@@ -66,3 +66,21 @@ def test_bad_input_is_a_clear_error(tmp_path, nmpc):
     nmpc.write_text("{}")
     with pytest.raises(SystemExit, match="has no economic_cost"):
         main([str(tmp_path), "--nmpc", str(nmpc)])
+
+
+def test_evaluations_of_another_episode_or_price_file_are_refused(tmp_path, nmpc, capsys):
+    fill(tmp_path)
+    record = {"prices": "/data/at_day_ahead_2015_2018.csv", "window_start": "2018-03-26T00"}
+    nmpc.write_text(json.dumps({"economic_cost": 0.887, **record}))  # (no hash: the NMPC's record predates it)
+    for path in (tmp_path / "margins").glob("*/metrics.json"):
+        path.write_text(json.dumps({**json.loads(path.read_text()), **record, "prices_sha256": "ab" * 32}))
+    path = tmp_path / "margins" / "ppo_seed12_validated_exact" / "metrics.json"
+    same = {**json.loads(path.read_text()), "prices": "/elsewhere/at_day_ahead_2015_2018.csv"}
+    path.write_text(json.dumps(same))
+    claims(tmp_path, nmpc, capsys)  # the same file elsewhere: fine
+    for key, value, what in (("window_start", "2018-01-01T00", "episode's start"),
+                             ("prices", "/data/other.csv", "price source"), ("hours", 100, "episode's hours"),
+                             ("prices_sha256", "cd" * 32, "price file's hash")):
+        path.write_text(json.dumps({**same, key: value}))
+        with pytest.raises(SystemExit, match=f"the {what} differs \\(ppo_seed12_validated_exact: "):
+            main([str(tmp_path), "--nmpc", str(nmpc)])

@@ -15,6 +15,9 @@ The numbers are those of PROTOCOL.md's margin loop: `margins/<algorithm>_seed<N>
    Held iff SHAC's mean cost is below the NMPC's for both selections; the number of the 20 SHAC controllers below
    it is reported too.
 
+Every evaluation must be of one episode on one price file (window, hours, the file's hash, and the NMPC's file
+name: its record predates the hash); a mix is refused, naming the evaluation that differs.
+
 A claim is marked held or not held only when every evaluation it needs is there; until then it is "pending", with
 the numbers so far (the protocol marks the claims once all 20 runs are evaluated, not before).
 """
@@ -24,6 +27,8 @@ import argparse
 import json
 import pathlib
 import statistics
+
+from warp_cstr.prices import source_id
 
 SEEDS = tuple(range(10, 20))  # PROTOCOL.md: fresh seeds 10-19
 SELECTIONS = ("selected", "validated")
@@ -48,6 +53,30 @@ def read_margins(root: pathlib.Path) -> dict[tuple[str, str], dict[int, dict]]:
                 raise ValueError(f"{path}: no number for {', '.join(missing)} (an evaluate.py metrics.json has them)")
             runs[seed] = metrics
     return found
+
+
+def one_episode(found: dict[tuple[str, str], dict[int, dict]], nmpc: dict) -> None:
+    """Refuse (ValueError) to compare evaluations of different test episodes or price files. Keys a record lacks
+    (older records, hand-made ones) are not compared."""
+    records = [(f"{a}_seed{seed}_{s}_exact", m) for (a, s), runs in found.items() for seed, m in sorted(runs.items())]
+    records.append(("the NMPC (--nmpc)", nmpc))
+
+    def agree(what: str, value) -> None:
+        groups: dict[object, list[str]] = {}
+        for name, m in records:
+            if value(m) is not None:
+                groups.setdefault(value(m), []).append(name)
+        if len(groups) > 1:  # name the odd ones out against the most common value
+            common = max(groups, key=lambda v: len(groups[v]))
+            odd = "; ".join(f"{', '.join(names)}: {v}" for v, names in groups.items() if v != common)
+            raise ValueError(f"{what} differs ({odd}; the other {len(groups[common])}: {common}): the claims compare "
+                             "evaluations of one test episode on one price file")
+
+    agree("the episode's start", lambda m: m.get("window_start"))
+    agree("the episode's hours", lambda m: m.get("hours"))
+    agree("the price file's hash", lambda m: m.get("prices_sha256"))
+    agree("the price source", lambda m: None if m.get("prices") is None else
+          source_id(m["prices"]).removeprefix("file "))
 
 
 def hours_above(metrics: dict) -> int:
@@ -110,13 +139,15 @@ def main(argv=None) -> None:
     if not a.nmpc.is_file():
         raise SystemExit(f"claims: --nmpc {a.nmpc} not found")
     try:
-        nmpc_cost = json.loads(a.nmpc.read_text()).get("economic_cost")
-    except (json.JSONDecodeError, AttributeError):
-        nmpc_cost = None
-    if not isinstance(nmpc_cost, (int, float)):
+        nmpc = json.loads(a.nmpc.read_text())
+    except json.JSONDecodeError:
+        nmpc = None
+    if not isinstance(nmpc, dict) or not isinstance(nmpc.get("economic_cost"), (int, float)):
         raise SystemExit(f"claims: --nmpc {a.nmpc} has no economic_cost (an evaluate.py metrics.json has it)")
     try:
-        result = check(read_margins(a.root), float(nmpc_cost))
+        found = read_margins(a.root)
+        one_episode(found, nmpc)
+        result = check(found, float(nmpc["economic_cost"]))
     except ValueError as e:
         raise SystemExit(f"claims: {e}") from None
     print(text(result), end="")
