@@ -19,8 +19,9 @@
 #   call 2: carry [".wb"]:  cp .wb/* /tmp/wx/ && mkdir -p /tmp/site && cat /tmp/wx/wpart_* | xz -d | tar x -C /tmp/site
 #           && PYTHONPATH=/tmp/site OUT=$OUT bash benchmarks/gpu_suite.sh
 #   call 3: the whole SHAC run at 4,096 environments: benchmarks/gpu_shac_run.sh
-# The steps' limits add up to more than one call's 600 s: PARTS picks some (default all), e.g. PARTS="check qp" in
-# call 2 and PARTS="graphs shac" in a call right after it (the machine and /tmp/site stay while it is warm).
+# The steps' limits add up to more than one call's 600 s: PARTS picks some (default all), e.g. PARTS="check" in
+# call 2 and PARTS="qp graphs shac" in a call right after it (the machine and /tmp/site stay while it is warm;
+# one call brings back 8 files at most).
 set -uo pipefail
 PARTS=" ${PARTS:-check qp graphs shac} "
 part() { [[ $PARTS == *" $1 "* ]]; }
