@@ -1,5 +1,7 @@
 """What a user sees when a command goes wrong: one line naming the problem, nothing of the run lost or rewritten.
 Each test here failed before its fix (issue: nothing a user runs is lost or mislabelled)."""
+import logging
+
 import pytest
 import torch
 
@@ -35,7 +37,7 @@ def test_a_resume_refuses_what_the_checkpoint_cannot_follow_and_rewrites_nothing
     assert "iterations: 4" in (tiny_run / "config.yaml").read_text()
 
 
-def test_after_a_resume_every_step_is_logged_once(tiny_run):
+def test_after_a_resume_every_step_is_logged_once(tiny_run, caplog):
     """The resume repeats nothing in TensorBoard and loses no step (purge from the checkpoint's next step)."""
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
 
@@ -44,9 +46,12 @@ def test_after_a_resume_every_step_is_logged_once(tiny_run):
     torch.save(blob, tiny_run / "checkpoint.pt")
     assert ckpt["iteration"] == 3 and blob["iteration"] == 2
     shac.main(["--resume", str(tiny_run), "iterations=4"])
-    steps, _ = read_scalar(tiny_run, "charts/avg_reward")
-    assert steps.tolist() == [1, 2, 3, 4]
-    acc = EventAccumulator(str(tiny_run), size_guidance={"scalars": 0}).Reload()
+    with caplog.at_level(logging.WARNING, logger="tensorboard"):
+        steps, _ = read_scalar(tiny_run, "charts/avg_reward")
+        assert steps.tolist() == [1, 2, 3, 4]
+        assert "out of order" not in caplog.text  # the purge is expected: read_scalar does not report it
+        acc = EventAccumulator(str(tiny_run), size_guidance={"scalars": 0}).Reload()
+        assert "out of order event.step" in caplog.text  # (what a plain reader says of it)
     assert sorted(e.step for e in acc.Scalars("charts/avg_reward")) == [1, 2, 3, 4]
 
 

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import logging
 import pathlib
 import sys
 
@@ -20,8 +21,17 @@ import numpy as np
 
 def read_scalar(run_dir: pathlib.Path, tag: str) -> tuple[np.ndarray, np.ndarray]:
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator  # (slow to import)
+    from tensorboard.util import tb_logging
 
-    acc = EventAccumulator(str(run_dir), size_guidance={"scalars": 0}).Reload()
+    # a resumed run's writer purges the steps logged after its checkpoint, which the reader reports as "out of
+    # order event.step ... a TensorFlow restart": expected here, so not shown
+    tb_logger = tb_logging.get_logger()
+    level = tb_logger.level
+    tb_logger.setLevel(logging.ERROR)
+    try:
+        acc = EventAccumulator(str(run_dir), size_guidance={"scalars": 0}).Reload()
+    finally:
+        tb_logger.setLevel(level)
     if tag not in acc.Tags()["scalars"]:
         raise SystemExit(f"plot_curves: {run_dir} has no scalar {tag!r} (has {', '.join(acc.Tags()['scalars'])})")
     events = {e.step: e.value for e in acc.Scalars(tag)}  # a resumed run rewrites steps: keep the last value
