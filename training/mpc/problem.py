@@ -103,7 +103,6 @@ class MPCConfig:
                              f"(c's lower margin, backoff_c plus it, must stay below 1), got "
                              f"{self.backoff_c_lower_extra!r}")
 
-
     @property
     def margins(self) -> Margins:
         return Margins(self.backoff_c, self.backoff_T, self.backoff_S, self.backoff_c_lower_extra)

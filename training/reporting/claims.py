@@ -64,8 +64,8 @@ def one_episode(found: dict[tuple[str, str], dict[int, dict]], nmpc: dict) -> No
     def agree(what: str, value) -> None:
         groups: dict[object, list[str]] = {}
         for name, m in records:
-            if value(m) is not None:
-                groups.setdefault(value(m), []).append(name)
+            if (v := value(m)) is not None:
+                groups.setdefault(v, []).append(name)
         if len(groups) > 1:  # name the odd ones out against the most common value
             common = max(groups, key=lambda v: len(groups[v]))
             odd = "; ".join(f"{', '.join(names)}: {v}" for v, names in groups.items() if v != common)
@@ -75,8 +75,7 @@ def one_episode(found: dict[tuple[str, str], dict[int, dict]], nmpc: dict) -> No
     agree("the episode's start", lambda m: m.get("window_start"))
     agree("the episode's hours", lambda m: m.get("hours"))
     agree("the price file's hash", lambda m: m.get("prices_sha256"))
-    agree("the price source", lambda m: None if m.get("prices") is None else
-          source_id(m["prices"]).removeprefix("file "))
+    agree("the price source", lambda m: None if m.get("prices") is None else source_id(m["prices"]))
 
 
 def hours_above(metrics: dict) -> int:
