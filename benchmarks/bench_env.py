@@ -82,7 +82,7 @@ def main() -> None:
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads (default: all cores)")
     p.add_argument("--rounds", type=int, default=3, help="best of this many interleaved timing rounds")
     p.add_argument("--json", default=None)
-    a = p.parse_args()
+    a = p.parse_intermixed_args()
     device = torch.device(a.device)
     if device.type == "cuda" and not torch.cuda.is_available():
         raise SystemExit("--device cuda: no CUDA device available")

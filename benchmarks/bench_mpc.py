@@ -65,7 +65,7 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--model", default="runs/sysid/default/model.pt")
     p.add_argument("--json", default=None)
-    a = p.parse_args()
+    a = p.parse_intermixed_args()
     warnings.filterwarnings("ignore")
     if a.threads:
         torch.set_num_threads(a.threads)

@@ -35,7 +35,7 @@ def main() -> None:
     p.add_argument("--backends", nargs="+", default=[None],
                    help="QP backends side by side (mpc.backend; default: the config's), e.g. ipm warp")
     p.add_argument("overrides", nargs="*", help="SHAC config overrides, e.g. horizon=16")
-    a = p.parse_args()
+    a = p.parse_intermixed_args()
     path = pathlib.Path(a.model)
     rows = []
     print(f"{'N':>6} {'backend':>8} {'iteration [s]':>14} " + " ".join(f"{k + ' [s]':>16}" for k in PHASES)

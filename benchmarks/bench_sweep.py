@@ -28,7 +28,7 @@ def main(argv=None) -> None:
     p.add_argument("--num-envs", type=int, default=64)
     p.add_argument("--init-model", default="runs/sysid/default/model.pt")
     p.add_argument("--json", type=pathlib.Path, default=pathlib.Path("runs/bench/bench_sweep.json"))
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     if not pathlib.Path(a.init_model).is_file():
         sys.exit(f"bench_sweep: no Koopman-SI model at {a.init_model} (python training/sysid.py makes it)")
     init_model = str(pathlib.Path(a.init_model).resolve())

@@ -33,7 +33,7 @@ def main() -> None:
     p.add_argument("--rows", nargs="+", default=["ipm", "ipm-compiled", "ipm-graphs", "warp"],
                    choices=["ipm", "ipm-compiled", "ipm-graphs", "warp"],
                    help="which rows (a failed CUDA-graph capture can spoil the CUDA context for later rows)")
-    a = p.parse_args()
+    a = p.parse_intermixed_args()
     path = pathlib.Path(a.model)
     model = KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)
     obs = instances(a.batch, torch.device("cpu"))

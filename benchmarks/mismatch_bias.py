@@ -56,7 +56,7 @@ def main() -> None:
     p.add_argument("--checkpoint", default="results/table1/shac_seed0/selected.pt")
     p.add_argument("--window", default="2017-10-02..2017-10-29", help="training prices only")
     p.add_argument("--json", type=pathlib.Path, default=pathlib.Path("runs/bench/mismatch_bias.json"))
-    a = p.parse_args()
+    a = p.parse_intermixed_args()
     torch.set_num_threads(1)
     e, u, x = errors(a.checkpoint, a.window)
     rows = []

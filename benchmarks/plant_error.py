@@ -29,7 +29,7 @@ def main() -> None:
     p.add_argument("--n", type=int, default=200)
     p.add_argument("--substeps", type=int, nargs="+", default=[1, 2, 3, 4, 6, 8])
     p.add_argument("--json", default="runs/bench/plant_error.json")
-    a = p.parse_args()
+    a = p.parse_intermixed_args()
     x, u = random_states_controls(a.n, seed=0)
     ref = integrate_scipy(x.numpy(), u.numpy())
     rows = []

@@ -27,7 +27,7 @@ def main() -> None:
     p.add_argument("--rows", type=int, default=25)
     p.add_argument("--backend", default="ipm", choices=BACKENDS, help="mpc.backend")
     p.add_argument("--model", default="runs/sysid/default/model.pt")
-    a = p.parse_args()
+    a = p.parse_intermixed_args()
     dev = torch.device(a.device)
     path = pathlib.Path(a.model)
     model = (KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)).to(dev)

@@ -5,17 +5,18 @@ import pytest
 
 from warp_cstr.prices import DEFAULT_PRICE_FILE
 
-# $WARP_CSTR_PRICE_FILE, else ../shared/data/ (the package's own lookup, so that tests and runs agree)
-PRICE_FILE = pathlib.Path(os.environ.get("WARP_CSTR_PRICE_FILE", DEFAULT_PRICE_FILE))
+# $WARP_CSTR_PRICE_FILE, else ../shared/data/ (the package's own lookup, so that tests and runs agree); "none"
+# (CI's second pass) hides it
+PRICE_FILE = pathlib.Path(os.environ.get("WARP_CSTR_PRICE_FILE") or DEFAULT_PRICE_FILE)
 
 
 @pytest.fixture(autouse=True, scope="session")
-def no_price_file_lookup(tmp_path_factory):
+def no_price_file_lookup():
     """Code that looks for the price file by itself (`prices=auto`), in the tests' process or in the processes they
     start, finds none, so that no test's data depends on which files the machine has: tests that need the real
     prices take `price_file` and pass its path. (Session scope: it must hold before any module fixture runs.)"""
     with pytest.MonkeyPatch.context() as mp:
-        mp.setenv("WARP_CSTR_PRICE_FILE", str(tmp_path_factory.getbasetemp() / "no-price-file.csv"))
+        mp.setenv("WARP_CSTR_PRICE_FILE", "none")
         yield
 
 

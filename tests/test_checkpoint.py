@@ -68,3 +68,17 @@ def test_no_usable_checkpoint_is_an_error_that_says_what_to_do(tmp_path):
     torch.save({"kind": "other"}, tmp_path / "other.pt")
     with pytest.raises(ValueError, match="not a test checkpoint file"):
         load_checkpoint(tmp_path / "other.pt", "k", "test checkpoint")
+
+
+@pytest.mark.parametrize("how", ["truncated", "empty", "garbage"])
+def test_a_damaged_checkpoint_never_becomes_the_backup(tmp_path, how):
+    """Resume from the backup after damage, save: the backup is still the good file it was (issue 42, 2)."""
+    path = tmp_path / "checkpoint.pt"
+    for step in (1, 2):
+        atomic_save({"kind": "k", "step": step, "weights": torch.arange(1000.0)}, path, keep_previous=True)
+    damage(path, how)
+    assert load_checkpoint(path, "k", "test checkpoint", lambda _: None)["step"] == 1
+    atomic_save({"kind": "k", "step": 2}, path, keep_previous=True)  # the resumed run's next save
+    assert load_kind(previous_path(path), "k", "test")["step"] == 1
+    assert load_kind(path, "k", "test")["step"] == 2
+    assert (tmp_path / "checkpoint.pt.corrupt").is_file()  # set aside, not deleted

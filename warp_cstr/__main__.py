@@ -1,7 +1,10 @@
 """Step the batched environment with a simple policy and print what happened.
 
     python -m warp_cstr --num-envs 64 --hours 168 --policy steady
-    python -m warp_cstr --prices ../shared/data/at_day_ahead_2015_2018.csv --mode test --policy random
+    python -m warp_cstr --prices prices.csv --mode test --policy random
+
+Prices: --prices auto (the default) takes the file that `python -m warp_cstr.fetch` wrote, or $WARP_CSTR_PRICE_FILE,
+and synthetic prices when there is none; --prices synthetic always takes the synthetic ones.
 """
 from __future__ import annotations
 
@@ -14,7 +17,8 @@ import torch
 from . import constants as C
 from .config import ConfigError, load_config
 from .env import CSTREnv, EnvConfig
-from .prices import PriceDataError, get_prices
+from .interrupt import exit_on_interrupt
+from .prices import PriceDataError, resolve_prices
 
 
 def positive_int(text: str) -> int:
@@ -28,22 +32,26 @@ def positive_int(text: str) -> int:
     return value
 
 
+@exit_on_interrupt("warp_cstr", "stopped")
 def main(argv=None) -> None:
-    p = argparse.ArgumentParser(prog="python -m warp_cstr", description=__doc__,
+    # `python -m warp_cstr` names itself so; the console script warp-cstr-simulate keeps its own name
+    prog = "python -m warp_cstr" if sys.argv[0].endswith("__main__.py") else None
+    p = argparse.ArgumentParser(prog=prog, description=__doc__,
                                 formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--num-envs", type=positive_int, default=64)
     p.add_argument("--hours", type=positive_int, default=168, help="control steps to run")
     p.add_argument("--policy", choices=["steady", "random"], default="steady",
                    help="steady: steady-state controls; random: uniform scaled controls")
     p.add_argument("--mode", choices=["train", "test"], default="train")
-    p.add_argument("--prices", default=None, help="OPSD CSV; default: synthetic prices")
+    p.add_argument("--prices", default="auto",
+                   help="OPSD CSV, 'synthetic', or 'auto' (default: the fetched file if any, else synthetic)")
     p.add_argument("--config", default=None, help="env YAML (default: built-in defaults = configs/env.yaml)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("overrides", nargs="*", help="config overrides KEY=VALUE, e.g. plant=torch")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     try:
         cfg = load_config(EnvConfig, a.config, a.overrides)
-        prices = get_prices(a.prices, a.mode, seed=a.seed)
+        prices = resolve_prices(a.prices, a.mode, log=lambda line: print(line, file=sys.stderr))
         env = CSTREnv(a.num_envs, prices, cfg, mode=a.mode, seed=a.seed)
     except (ConfigError, PriceDataError, ValueError, FileNotFoundError) as e:
         sys.exit(f"warp_cstr: {e}")

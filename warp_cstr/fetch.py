@@ -27,6 +27,7 @@ import time
 import urllib.error
 import urllib.request
 
+from .interrupt import exit_on_interrupt
 from .prices import PRICE_FILE_NAME as FILE_NAME
 from .prices import cached_price_file, file_sha256
 
@@ -142,6 +143,7 @@ def fetch(target: pathlib.Path | None = None, url: str = URL, from_file: pathlib
     return target
 
 
+@exit_on_interrupt("fetch", "nothing was written")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--url", default=URL, help=f"the OPSD CSV (default: version {VERSION})")
@@ -153,7 +155,7 @@ def main(argv=None) -> None:
     p.add_argument("--last-hour", default=LAST_HOUR)
     p.add_argument("--timeout", type=float, default=60.0, help="seconds without an answer before giving up")
     p.add_argument("--where", action="store_true", help="print where the file goes and whether it is there")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     target = a.out or cached_price_file()
     if a.where:
         print(f"{target} ({'present' if target.is_file() else 'missing'})")

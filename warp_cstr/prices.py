@@ -296,12 +296,21 @@ def cached_price_file() -> pathlib.Path:
     return cache_dir() / PRICE_FILE_NAME
 
 
+NO_PRICE_FILE = "none"  # WARP_CSTR_PRICE_FILE=none: look for no price file (synthetic prices; CI's second pass)
+
+
 def default_price_file() -> pathlib.Path | None:
-    """$WARP_CSTR_PRICE_FILE if set (and there), else the file `python -m warp_cstr.fetch` writes into the user
-    cache, else the shared data file beside the repository (../shared/data/); None if none is there."""
+    """$WARP_CSTR_PRICE_FILE if set, else the file `python -m warp_cstr.fetch` writes into the user cache, else the
+    shared data file beside the repository; None if none is there (or the variable says ``none``). A variable
+    that is set but names no file is an error naming it, never a silent fall-back to synthetic prices."""
     env = os.environ.get("WARP_CSTR_PRICE_FILE")
-    if env:
-        return pathlib.Path(env) if pathlib.Path(env).is_file() else None
+    if env is not None and env.strip():
+        if env.strip().lower() == NO_PRICE_FILE:
+            return None
+        if not pathlib.Path(env).is_file():
+            raise PriceDataError(f"WARP_CSTR_PRICE_FILE={env} names no file; point it at the price CSV, set it to "
+                                 f"'{NO_PRICE_FILE}' for synthetic prices, or unset it to find the fetched file")
+        return pathlib.Path(env)
     return next((p for p in (cached_price_file(), DEFAULT_PRICE_FILE) if p.is_file()), None)
 
 
@@ -313,13 +322,18 @@ def get_prices(path: Union[str, pathlib.Path, None] = None, window: Window = "tr
     return load_prices(path, window, **kwargs)
 
 
+SYNTHETIC = "synthetic"  # prices: synthetic (or null): the embedded generator's prices, whatever files exist
+
+
 def resolve_prices(spec: Union[str, pathlib.Path, None], window: Window = "train", log=print) -> PriceSeries:
     """A run's `prices` setting as a series: "auto" (the price file of default_price_file(), else synthetic
-    prices, said in the log), a CSV path, or None (synthetic)."""
+    prices, said in the log), "synthetic" or None (synthetic), or a CSV path."""
     if spec == "auto":
         path = default_price_file()
         if path is None:
             log("prices: no price file found (get it with `python -m warp_cstr.fetch`, or set WARP_CSTR_PRICE_FILE); "
                 "using synthetic prices")
         return get_prices(path, window)
+    if spec is None or str(spec).lower() == SYNTHETIC:
+        return synthetic_prices(window)
     return get_prices(spec, window)

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import os
 import pathlib
+import zipfile
 from typing import Any, Callable
 
 import torch
@@ -35,9 +36,22 @@ def atomic_save(obj: Any, path: str | pathlib.Path, keep_previous: bool = False)
         f.flush()
         os.fsync(f.fileno())
     if keep_previous and path.exists():
-        # a crash between the two renames leaves only the previous file, which load_checkpoint falls back to
-        os.replace(path, previous_path(path))
+        if intact(path):
+            # a crash between the two renames leaves only the previous file, which load_checkpoint falls back to
+            os.replace(path, previous_path(path))
+        else:  # a damaged file never becomes the backup: the good predecessor stays; the damaged one is set aside
+            os.replace(path, path.with_name(path.name + ".corrupt"))
     os.replace(tmp, path)
+
+
+def intact(path: str | pathlib.Path) -> bool:
+    """Whether a file written by torch.save (a zip archive) is whole: its directory readable and every member's
+    CRC right. Cheaper than loading it, and enough to tell a truncated or overwritten file."""
+    try:
+        with zipfile.ZipFile(path) as z:
+            return z.testzip() is None
+    except (zipfile.BadZipFile, OSError, EOFError, ValueError):
+        return False
 
 
 def load_kind(path: str | pathlib.Path, kind: str, what: str, weights_only: bool = True,

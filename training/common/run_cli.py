@@ -22,7 +22,7 @@ def parse_args(doc: str, config_file: str, example: str, argv=None) -> argparse.
     p.add_argument("--resume", default=None, metavar="RUN_DIR",
                    help="continue the run in RUN_DIR (or out_dir/RUN_DIR) from its checkpoint.pt")
     p.add_argument("overrides", nargs="*", help=f"dotted KEY=VALUE overrides, e.g. {example}")
-    return p.parse_args(argv)
+    return p.parse_intermixed_args(argv)
 
 
 def resolve_run(prog: str, config_cls, a: argparse.Namespace, out_dir: str):

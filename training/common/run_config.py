@@ -24,8 +24,8 @@ class RunConfig:
     threads: int = 0  # torch CPU threads (0: torch's default)
     init_model: str = "runs/sysid/default/model.pt"  # the Koopman-SI model the actor starts from
     make_sysid_if_missing: bool = True  # run training/sysid.py's default config when init_model does not exist
-    prices: Optional[str] = "auto"  # price CSV; "auto": the shared data file if present, else synthetic prices;
-    # null: synthetic
+    prices: Optional[str] = "auto"  # price CSV; "auto": the fetched (or $WARP_CSTR_PRICE_FILE's) file if present,
+    # else synthetic prices; "synthetic" or null: synthetic
     prices_used: Optional[str] = None  # what `prices` gave when the run started ("sha256:<file hash>" or
     # "synthetic(seed=0)"; written by the trainer): a resume on other prices is refused
 
@@ -58,7 +58,9 @@ def run_dict(run: RunConfig, cfg) -> dict[str, Any]:
 
 
 # What a resumed run may change: how long it goes on and how it checkpoints and runs, not what it computes.
-RESUMABLE = ("iterations", "total_timesteps", "checkpoint_every", "max_nonfinite", "threads", "validation.every")
+# `prices` is among them: where the run's prices are found may change, what they are may not (prices_used guards it).
+RESUMABLE = ("iterations", "total_timesteps", "checkpoint_every", "max_nonfinite", "threads", "validation.every",
+             "prices")
 
 
 def flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:
@@ -88,7 +90,9 @@ def training_prices(run: RunConfig, log=print) -> tuple[RunConfig, PriceSeries]:
     the run started on (a resume on a machine without the price file would otherwise train on synthetic ones)."""
     prices = resolve_prices(run.prices, "train", log)
     if run.prices_used is not None and run.prices_used != prices.provenance:
+        remedy = ("keep it on synthetic prices with the override prices=synthetic"
+                  if run.prices_used.startswith("synthetic") else
+                  "continue it where the same price file is found (prices=PATH or WARP_CSTR_PRICE_FILE)")
         raise ValueError(f"the run started on prices {run.prices_used}, but prices={run.prices} gives "
-                         f"{prices.provenance} here: continue it where the same price file is found "
-                         "(WARP_CSTR_PRICE_FILE)")
+                         f"{prices.provenance} here: {remedy}")
     return dataclasses.replace(run, prices_used=prices.provenance), prices

@@ -55,6 +55,7 @@ from training.mpc.problem import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr import constants as C
 from warp_cstr.env import check_noise, check_plant_factor
+from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, PriceSeries, resolve_prices
 
 CONTROLLERS = ("steady", "si", "shac", "ppo", "nmpc")
@@ -304,6 +305,7 @@ def plant_case(items: list[str], noise: float, name: str = "cli") -> PlantCase:
     return PlantCase(name, plant, noise)
 
 
+@exit_on_interrupt("evaluate", "nothing was written")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controller", choices=CONTROLLERS, required=True)
@@ -327,7 +329,7 @@ def main(argv=None) -> None:
     p.add_argument("--out", type=pathlib.Path, default=None,
                    help="output folder (default: runs/eval/<run>-<file>_<label>_<window>)")
     p.add_argument("--overwrite", action="store_true", help="replace an existing evaluation in the output folder")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     try:
         settings = parse_settings(a.mpc)
         case = plant_case(a.plant, a.noise)

@@ -23,6 +23,7 @@ import torch
 
 from training.mpc.problem import N_MOVES, N_TRANSITIONS, N_U, N_V, bounds, hour_of, quarter_counts, storage_matrix
 from warp_cstr import constants as C
+from warp_cstr.interrupt import deferred_interrupts
 from warp_cstr.plant import DEFAULT_SUBSTEPS
 
 N_X = 2
@@ -114,7 +115,8 @@ class NMPC:
         param = o[0]
         warm = self._prev is not None and self.config.warm_start
         x_init = self._shift(self._prev) if warm else self._initial_guess(param)
-        sol = self._solver(x0=x_init, p=param, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
+        with deferred_interrupts():  # a Ctrl-C inside IPOPT stops the run after the solve, not as a failure
+            sol = self._solver(x0=x_init, p=param, lbx=self._lbx, ubx=self._ubx, lbg=self._lbg, ubg=self._ubg)
         stats = self._solver.stats()
         self.solves += 1
         self.iterations.append(int(stats.get("iter_count", -1)))

@@ -21,6 +21,7 @@ from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr.config import from_dict
+from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, PriceSeries, resolve_prices
 
 
@@ -92,6 +93,7 @@ def evaluate_file(path, prices: PriceSeries, env_config=None, **kw) -> dict:
     return evaluate_policy(model, prices, env_config, mpc, **kw)
 
 
+@exit_on_interrupt("rollout", "nothing was written")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("models", nargs="+", type=pathlib.Path)
@@ -99,7 +101,7 @@ def main(argv=None) -> None:
     p.add_argument("--seed", type=int, default=12345)
     p.add_argument("--prices", default="auto")
     p.add_argument("--json", type=pathlib.Path, default=None)
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     try:
         prices = resolve_prices(a.prices, "train")
         controllers = {str(path): load_controller(path) for path in a.models}  # every file readable, first

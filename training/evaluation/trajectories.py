@@ -107,7 +107,7 @@ def main(argv=None) -> None:
     p.add_argument("--hours", type=int, default=168)
     p.add_argument("--title", default="")
     p.add_argument("--out", type=pathlib.Path, required=True)
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     if a.labels is not None and len(a.labels) != len(a.folders):
         sys.exit(f"plot_trajectories: {len(a.labels)} labels for {len(a.folders)} folders")
     if a.start < 0 or a.hours < 1:

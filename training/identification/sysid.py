@@ -26,6 +26,7 @@ from training.identification.data import DataConfig, SysIdData, load_or_generate
 from training.identification.loss import LossConfig, prediction_rmse, sysid_loss, windows
 from training.models.koopman import KoopmanConfig, KoopmanModel
 from warp_cstr.config import ConfigError, load_config, to_dict
+from warp_cstr.interrupt import exit_on_interrupt
 
 HORIZONS = {"1h": 4, "3h": 12, "9h": 36}  # in 15-minute model steps; 9 h is the MPC horizon
 
@@ -243,11 +244,12 @@ def plot_prediction(model: KoopmanModel, data: SysIdData, path: pathlib.Path, tr
     plt.close(fig)
 
 
+@exit_on_interrupt("sysid", "no new model was written")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--config", default=None, help="YAML config (default: built-in defaults = configs/sysid.yaml)")
     p.add_argument("overrides", nargs="*", help="dotted KEY=VALUE overrides, e.g. loss.rollout_steps=4 num_seeds=2")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     try:
         cfg = load_config(SysIdConfig, a.config, a.overrides)
     except (ConfigError, ValueError) as e:

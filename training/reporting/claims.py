@@ -132,7 +132,7 @@ def main(argv=None) -> None:
     p.add_argument("--nmpc", type=pathlib.Path, default=pathlib.Path("results/reference/nmpc_exact_test/metrics.json"),
                    help="the true-model NMPC's evaluation with the exact penalty")
     p.add_argument("--json", type=pathlib.Path, default=None, help="also write the result here")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     if not (a.root / "margins").is_dir():
         raise SystemExit(f"claims: {a.root}/margins not found (PROTOCOL.md's margin loop writes it)")
     if not a.nmpc.is_file():

@@ -91,7 +91,7 @@ def main(argv=None) -> None:
     p.add_argument("--steps-per-update", type=int, default=1, help="divide the logged steps by this (PPO: 2048)")
     p.add_argument("--reference", type=pathlib.Path, default=None, help="a curve's JSON to overlay")
     p.add_argument("--reference-label", default="reference")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     missing = [str(r) for r in a.runs if not r.is_dir()]
     if missing:
         sys.exit(f"plot_curves: no run folder {', '.join(missing)}")

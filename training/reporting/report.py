@@ -291,7 +291,7 @@ def main(argv=None) -> None:
     p.add_argument("--references", type=pathlib.Path, default=None,
                    help="a folder of single evaluations (evaluate.py's metrics.json) whose rows head a sweep's table, "
                         "e.g. results/reference (the steady state and the true-model NMPC)")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     if a.references is not None and not a.references.is_dir():
         raise SystemExit(f"report: --references {a.references} is not a folder")
     if a.root is not None and any(a.root.glob(f"*/{RUN_INFO}")):

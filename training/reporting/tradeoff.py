@@ -72,7 +72,7 @@ def main(argv=None) -> None:
     p.add_argument("--reference", type=float, default=None, help="a cost to mark, e.g. the NMPC's 0.886")
     p.add_argument("--title", default=None)
     p.add_argument("--out", type=pathlib.Path, default=pathlib.Path("docs/figures/tradeoff.png"))
-    args = p.parse_args(argv)
+    args = p.parse_intermixed_args(argv)
     if not args.sweeps and not args.runs:
         p.error("give at least one sweep folder or --runs folder")
     pts = points(args.sweeps, args.runs, args.evaluation, args.metric)

@@ -38,6 +38,7 @@ from training.mpc import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr.config import from_dict
 from warp_cstr.constants import PRICE_HORIZON
+from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, resolve_prices, resolve_window
 
 BOUND_FIELDS = {"c": ("backoff_c",), "T": ("backoff_T",), "both": ("backoff_c", "backoff_T"), "S": ("backoff_S",),
@@ -132,6 +133,7 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+@exit_on_interrupt("backoff", "nothing was written")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", type=pathlib.Path, help="run directories (with selected.pt, validated.pt)")
@@ -147,7 +149,7 @@ def main(argv=None) -> None:
                    help="further MPC settings for every value, e.g. storage_weight=10")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--json", type=pathlib.Path, default=None)
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     torch.set_num_threads(a.threads)
     if any(not 0.0 <= v < 1.0 for v in a.values):
         sys.exit(f"backoff: --values must lie in [0, 1), got {a.values}")

@@ -39,6 +39,7 @@ from training.common.progress import Progress
 from training.common.run_config import load_run
 from training.models.koopman import KoopmanModel
 from warp_cstr.config import ConfigError
+from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import resolve_prices
 
 PAPER = {"ppo": 0.22, "shac": 0.94}
@@ -227,6 +228,7 @@ def run(model_path: str, num_gradients: int, fit_iterations: int, overrides: dic
     return results
 
 
+@exit_on_interrupt("grad_analysis", "nothing was written")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--model", default="runs/sysid/default/model.pt")
@@ -245,7 +247,7 @@ def main(argv=None) -> None:
                    help="SHAC's window h, with num_envs * 32 / h environments (the same transitions per gradient)")
     p.add_argument("--resummarise", nargs="+", type=pathlib.Path, default=None, metavar="DIR",
                    help="recompute the statistics of finished analyses from their gradients.npz; runs nothing")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     if a.resummarise:
         for folder in a.resummarise:
             try:

@@ -35,6 +35,7 @@ from training.mpc.problem import MPCConfig
 from training.reporting.robustness import write_report
 from warp_cstr.config import ConfigError, read_yaml
 from warp_cstr.env import check_noise, check_plant_factor
+from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, resolve_prices
 
 GRID_KEYS = {"name", "window", "noise_seed", "figure", "cases", "controllers"}
@@ -221,6 +222,7 @@ def case_file(name: str) -> str:
     return re.sub(r"[^A-Za-z0-9_.+-]+", "_", name)
 
 
+@exit_on_interrupt("robustness", "the rows finished before it are kept; run it again to go on")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("grid_file")
@@ -232,7 +234,7 @@ def main(argv=None) -> None:
     p.add_argument("--figure", type=pathlib.Path, default=None,
                    help="default: the grid file's figure, else <results-dir>/figure.png")
     p.add_argument("--dry-run", action="store_true", help="list the rows and their state, evaluate nothing")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     try:
         grid = load_grid(a.grid_file)
     except (ConfigError, FileNotFoundError) as e:

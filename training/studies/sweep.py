@@ -575,7 +575,7 @@ def main(argv=None) -> None:
     p.add_argument("--results-dir", type=pathlib.Path, default=Paths.results)
     p.add_argument("--status-every", type=float, default=60.0, help="seconds between status tables")
     p.add_argument("--dry-run", action="store_true", help="list the runs and their state, run nothing")
-    a = p.parse_args(argv)
+    a = p.parse_intermixed_args(argv)
     if a.max_parallel is not None and a.max_parallel < 1:
         sys.exit("sweep: --max-parallel must be >= 1")
     paths = Paths(a.runs_dir, a.results_dir)

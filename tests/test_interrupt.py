@@ -1,0 +1,56 @@
+"""Ctrl-C stops a command with one line and leaves no result behind (issue 42, point 1). Each test sends SIGINT
+to a real subprocess once it is well into its work."""
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def interrupt_when(cmd, ready: str, timeout: float = 120.0, after: float = 0.5):
+    """Start `cmd`, wait until its output shows `ready`, send SIGINT, and return (exit code, output after it)."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    seen, t0 = [], time.monotonic()
+    try:
+        for line in proc.stdout:
+            seen.append(line)
+            if ready in line:
+                break
+            assert time.monotonic() - t0 < timeout, "".join(seen)
+        else:
+            pytest.fail(f"the command ended before {ready!r}:\n{''.join(seen)}")
+        time.sleep(after)  # inside the work (an IPOPT solve, a training epoch)
+        proc.send_signal(signal.SIGINT)
+        rest = proc.stdout.read()
+        return proc.wait(timeout=60), rest
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+
+
+def test_ctrl_c_stops_an_nmpc_evaluation_and_writes_no_metrics(tmp_path):
+    """IPOPT must not turn the interrupt into a failed solve and the run go on to write metrics.json."""
+    out = tmp_path / "n"
+    code, rest = interrupt_when([sys.executable, "training/evaluate.py", "--controller", "nmpc", "--window",
+                                 "2018-03-26..2018-03-31", "--out", str(out)], "evaluate nmpc:")
+    assert code == 130, rest
+    assert rest.strip().splitlines()[-1] == "evaluate: interrupted; nothing was written", rest
+    assert "Traceback" not in rest and "Exception" not in rest and len(rest.strip().splitlines()) <= 2, rest
+    assert not (out / "metrics.json").exists()
+
+
+def test_ctrl_c_in_sysid_is_one_line(tmp_path):
+    code, rest = interrupt_when([sys.executable, "training/sysid.py", "num_seeds=1", "name=i",
+                                 f"out_dir={tmp_path}", "data.num_trajectories=8", "data.hours=24",
+                                 "data.num_train=6", "train.max_epochs=100000",
+                                 "train.patience=100000"], "epoch", after=1.0)
+    assert code == 130, rest
+    assert rest.strip().splitlines()[-1] == "sysid: interrupted; no new model was written", rest
+    assert "Traceback" not in rest, rest
+    assert not (tmp_path / "i" / "model.pt").exists()
