@@ -11,6 +11,7 @@ import time
 import pytest
 from conftest import quiet
 
+from training.models.koopman import KoopmanModel
 from training.reporting import report
 from training.reporting import tradeoff as plot_tradeoff
 from training.studies.sweep import Paths, check_identity, dry_run, expand, identity, load_sweep, resolve
@@ -120,8 +121,81 @@ def test_dry_run_checks_identities_as_the_sweep_would(tmp_path, init_model):
     states = dict((r.name, state) for r, state in dry_run(sweep, paths))
     assert states[run.name] == "finished" and set(states.values()) == {"finished", "to run"}
     sweep.groups[0].overrides = sweep.groups[0].overrides + ["gamma=0.9"]  # the same name, another configuration
-    with pytest.raises(ConfigError, match=r"another configuration .*gamma: 0.99 -> 0.9"):
-        dry_run(sweep, paths)
+    states = dict((r.name, state) for r, state in dry_run(sweep, paths))  # every run listed, none raises
+    assert states[run.name].startswith("refused: ") and "gamma: 0.99 -> 0.9" in states[run.name]
+    assert "delete" not in states[run.name]  # committed results are never to be deleted
+    assert list(states.values()).count("to run") == 4
+
+
+def committed_smoke_sweep(tmp_path, model_bytes=None):
+    """The committed smoke sweep (its file and results) in a folder of its own, as a fresh clone has it; with
+    `model_bytes`, runs/sysid/default/model.pt holds them (as after the README's `python training/sysid.py`)."""
+    import shutil
+
+    shutil.copytree(ROOT / "results" / "smoke", tmp_path / "results" / "smoke")
+    shutil.copy(ROOT / "configs" / "sweeps" / "smoke.yaml", tmp_path / "smoke.yaml")
+    if model_bytes is not None:
+        (tmp_path / "runs" / "sysid" / "default").mkdir(parents=True)
+        (tmp_path / "runs" / "sysid" / "default" / "model.pt").write_bytes(model_bytes)
+    return [sys.executable, str(ROOT / "training" / "sweep.py"), "smoke.yaml", "--dry-run"]
+
+
+def remade_model_bytes(tmp_path):
+    """The smoke sweep's recorded initial model made again, equal up to round-off but not byte for byte (as
+    `python training/sysid.py` gives it on another machine)."""
+    import torch
+
+    store = ROOT / "results" / "smoke" / "init_models"
+    model = KoopmanModel.load(store / f"{json.loads((store / 'index.json').read_text())['runs/sysid/default/model.pt']}.pt")
+    with torch.no_grad():
+        next(model.parameters()).mul_(1 + 3e-15)
+    model.save(tmp_path / "remade.pt")
+    return (tmp_path / "remade.pt").read_bytes()
+
+
+def test_the_committed_sweeps_stay_finished_after_the_readmes_sysid(tmp_path, price_file):
+    """Issue 42, 3: a remade SI model (other bytes) must not turn committed runs into refusals."""
+    cmd = committed_smoke_sweep(tmp_path, remade_model_bytes(tmp_path))
+    env = {**os.environ, "WARP_CSTR_PRICE_FILE": str(price_file)}
+    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 0, done.stdout + done.stderr
+    states = [line.split()[2] for line in done.stdout.splitlines()]
+    assert states == ["finished"] * 3, done.stdout
+    index = tmp_path / "results" / "smoke" / "init_models" / "index.json"
+    assert index.read_bytes() == (ROOT / "results" / "smoke" / "init_models" / "index.json").read_bytes()
+
+
+def test_a_dry_run_without_the_price_file_lists_every_run(tmp_path):
+    """Issue 42, 3: the dry run names each run's state (refused: other prices) instead of stopping at the first."""
+    cmd = committed_smoke_sweep(tmp_path)  # the tests hide the price file: synthetic prices here
+    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 1
+    assert [line.split()[2] for line in done.stdout.splitlines()] == ["refused"] * 3, done.stdout
+    assert "3 of 3 run(s) would be refused" in done.stderr and "warp_cstr.fetch" in done.stderr
+    assert "delete" not in done.stderr
+
+
+def test_a_sweep_runs_from_the_initial_model_it_recorded(tmp_path, tiny_si_model):
+    from training.studies.sweep import ensure_init_models
+
+    target = tmp_path / "runs" / "sysid" / "default" / "model.pt"
+    body = {"name": "s", "groups": [{"name": "a", "algorithm": "shac", "seeds": 1,
+                                     "overrides": [f"init_model={target}"]}]}
+    (tmp_path / "s.yaml").write_text(json.dumps(body))
+    sweep = load_sweep(tmp_path / "s.yaml")
+    paths = Paths(tmp_path / "runs" / "sweeps", tmp_path / "results")
+    runs = [(r, *resolve(r, sweep, paths.runs)) for r in expand(sweep)]
+    first = ensure_init_models(runs, sweep, paths, lambda p: tiny_si_model.save(p), quiet)
+    index = (paths.results / "s" / "init_models" / "index.json").read_text()
+    other = tmp_path / "other.pt"
+    KoopmanModel(seed=5).save(other)
+    target.write_bytes(other.read_bytes())  # the file at the path remade (or replaced)
+    said = []
+    again = ensure_init_models(runs, sweep, paths, lambda p: pytest.fail("made again"), said.append)
+    assert again == first  # the recorded model, not the file at the path
+    assert target.read_bytes() == other.read_bytes()  # which is left as it is
+    assert (paths.results / "s" / "init_models" / "index.json").read_text() == index
+    assert any("is not the initial model this sweep recorded" in line for line in said)
 
 
 def test_a_sweep_refuses_to_continue_on_other_prices(tmp_path, init_model):
@@ -264,3 +338,67 @@ def test_initial_models_are_made_once_stored_and_restored_on_a_fresh_machine(tmp
     target.unlink()  # a fresh machine: runs/ is gone, the results folder is committed
     again = ensure_init_models(runs, sweep, paths, lambda p: pytest.fail("made again"), quiet)
     assert again == blobs and target.read_bytes() == blobs["a_seed0"]
+
+
+def test_a_parked_run_resumes_on_a_fresh_clone_and_ends_bit_identical(init_model, tmp_path):
+    """Issue 42, 8: kill a sweep mid-run, park it, take only results/ to a fresh machine, start it there: it resumes
+    from the parked checkpoint, deletes the parked folder, and its results equal an uninterrupted run's."""
+    import shutil
+
+    import torch
+
+    from training.studies.sweep import execute
+
+    overrides = [o for o in TINY_SHAC if not o.startswith("iterations=")] + ["iterations=24", "validation.every=0"]
+    body = {"name": "park", "threads": 1, "evaluate": {"window": WINDOW, "rollout": False},
+            "groups": [{"name": "p", "algorithm": "shac", "seeds": [0], "overrides": overrides +
+                        [f"init_model={init_model}"]}]}
+    sweep_file = tmp_path / "park.yaml"
+    sweep_file.write_text(json.dumps(body))
+    first, fresh = tmp_path / "first", tmp_path / "fresh"
+    ckpt = first / "runs" / "park" / "p_seed0" / "checkpoint.pt"
+    proc = subprocess.Popen(sweep_cmd(sweep_file, first), cwd=ROOT, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL, start_new_session=True)
+    try:
+        deadline = time.monotonic() + 300
+        while not ckpt.is_file() and time.monotonic() < deadline:
+            time.sleep(0.05)
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)  # the machine goes away mid-run
+        proc.wait()
+    killed_at = torch.load(ckpt, weights_only=False)["iteration"]
+    assert 0 < killed_at < 24 and not (first / "results" / "park" / "p_seed0").exists()
+    parked = subprocess.run(sweep_cmd(sweep_file, first, "--park"), cwd=ROOT, capture_output=True, text=True,
+                            timeout=120)
+    assert parked.returncode == 0 and f"parked p_seed0 (iteration {killed_at}" in parked.stdout, parked.stdout
+    inflight = first / "results" / "park" / "inflight" / "p_seed0"
+    assert {"checkpoint.pt", "config.yaml", "sweep_run.json"} <= {p.name for p in inflight.iterdir()}
+    shutil.copytree(first / "results", fresh / "results")  # a fresh clone: the committed results, no runs/
+    listed = subprocess.run(sweep_cmd(sweep_file, fresh, "--dry-run"), cwd=ROOT, capture_output=True, text=True,
+                            timeout=120)
+    assert listed.stdout.split()[2] == "parked", listed.stdout
+    again = subprocess.run(sweep_cmd(sweep_file, fresh), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
+    log = (fresh / "runs" / "park" / "p_seed0" / "log.txt").read_text()
+    assert f"resumed {fresh / 'runs' / 'park' / 'p_seed0'} at iteration {killed_at}" in log, log[-2000:]
+    assert not (fresh / "results" / "park" / "inflight" / "p_seed0").exists()
+    # the same run uninterrupted, in this process
+    sweep = load_sweep(sweep_file)
+    threads = torch.get_num_threads()
+    try:
+        reference = execute(expand(sweep)[0], sweep, str(tmp_path / "ref"), pathlib.Path(init_model).read_bytes())
+    finally:
+        torch.set_num_threads(threads)
+    done = fresh / "results" / "park" / "p_seed0"
+    for name in ("selected.pt", "validated.pt"):
+        if name not in reference:
+            continue
+        a, b = (torch.load(path, weights_only=False) for path in (done / name, tmp_path / "ref" / "park" / "p_seed0" / name))
+        assert a["state_dict"].keys() == b["state_dict"].keys()
+        assert all(torch.equal(a["state_dict"][k], b["state_dict"][k]) for k in a["state_dict"])
+    for rel, data in reference.items():
+        if rel.endswith("metrics.json"):
+            m1, m2 = json.loads((done / rel).read_text()), json.loads(data)
+            drop = ("time_per_step_median_s", "time_per_step_p95_s", "checkpoint")
+            assert {k: v for k, v in m1.items() if k not in drop} == {k: v for k, v in m2.items() if k not in drop}
+    assert json.loads((done / "curve.json").read_text()) == json.loads(reference["curve.json"])

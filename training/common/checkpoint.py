@@ -8,6 +8,7 @@ what to do.
 """
 from __future__ import annotations
 
+import io
 import os
 import pathlib
 import zipfile
@@ -44,11 +45,11 @@ def atomic_save(obj: Any, path: str | pathlib.Path, keep_previous: bool = False)
     os.replace(tmp, path)
 
 
-def intact(path: str | pathlib.Path) -> bool:
-    """Whether a file written by torch.save (a zip archive) is whole: its directory readable and every member's
-    CRC right. Cheaper than loading it, and enough to tell a truncated or overwritten file."""
+def intact(file: str | pathlib.Path | bytes) -> bool:
+    """Whether a file written by torch.save (a zip archive; a path or its bytes) is whole: its directory readable
+    and every member's CRC right. Cheaper than loading it, and enough to tell a truncated or overwritten file."""
     try:
-        with zipfile.ZipFile(path) as z:
+        with zipfile.ZipFile(io.BytesIO(file) if isinstance(file, bytes) else file) as z:
             return z.testzip() is None
     except (zipfile.BadZipFile, OSError, EOFError, ValueError):
         return False

@@ -41,7 +41,7 @@ import yaml
 from training.agents import ppo, shac
 from training.agents.ppo import PPOConfig
 from training.agents.shac import SHACConfig
-from training.common.checkpoint import has_checkpoint
+from training.common.checkpoint import has_checkpoint, intact
 from training.common.run_config import RunConfig, load_run
 from training.evaluation.evaluate import evaluate, write_outputs
 from training.evaluation.rollout import evaluate_file
@@ -73,7 +73,7 @@ class Evaluation:
     rollout: bool = True  # the training distribution (rollout.py)
     rollout_envs: int = 64
     rollout_seed: int = 12345
-    prices: Optional[str] = "auto"  # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic
+    prices: Optional[str] = "auto"  # price CSV; auto: $WARP_CSTR_PRICE_FILE or the fetched file, else synthetic
 
 
 @dataclasses.dataclass
@@ -271,14 +271,18 @@ class _Tee(io.TextIOBase):
 
 
 def execute(run: Run, sweep: Sweep, runs_root: str, init_model: Optional[bytes] = None,
-            board=None) -> dict[str, bytes]:
+            board=None, parked: Optional[dict[str, bytes]] = None) -> dict[str, bytes]:
     """Train, evaluate and summarise one run in this process; returns its small artifacts {path: content}. The
     body of the sweep's Ray task (also callable without Ray). `init_model` is the content of the run's initial
-    model, which travels with the task, so that a cluster's machines need no copy of it."""
+    model, which travels with the task, so that a cluster's machines need no copy of it; `parked` the files of an
+    unfinished run parked in the repository (`--park`), laid into a run folder that has no checkpoint of its own."""
     runs_root = pathlib.Path(runs_root)
     rc, cfg = resolve(run, sweep, runs_root)
     run_dir = runs_root / run.sweep / run.name
     run_dir.mkdir(parents=True, exist_ok=True)
+    if parked and not has_checkpoint(run_dir / "checkpoint.pt"):
+        for rel, data in parked.items():
+            (run_dir / rel).write_bytes(data)
     if init_model is not None:
         init_path = run_dir / "init_model.pt"
         if not init_path.is_file() or init_path.read_bytes() != init_model:
@@ -397,59 +401,128 @@ def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
     another configuration (in the results folder or the run directory)."""
     status = None
     defaults = {"config": to_dict(config_class(run.algorithm)())}  # of fields a run's record may lack
-    for where in (paths.results / run.sweep / run.name / RUN_INFO, paths.runs / run.sweep / run.name / RUN_INFO):
+    for where in (paths.results / run.sweep / run.name / RUN_INFO, paths.runs / run.sweep / run.name / RUN_INFO,
+                  parked_dir(paths, run.sweep, run.name) / RUN_INFO):
         if not where.is_file():
             continue
         have = json.loads(where.read_text())
+        committed = where.parent.parent.parent == paths.results
         # (records made before the prices' provenance was kept lack prices_used: nothing to compare there)
         diff = differences({k: have[k] for k in want if k in have},
                            {k: v for k, v in want.items() if k in have or k != "prices_used"}, defaults=defaults)
         if diff and all(d.startswith("prices_used:") for d in diff):
             raise ConfigError(f"run {run.name} of sweep {run.sweep} was made on other prices ({where}: "
-                              f"{diff[0]}): continue the sweep where the same price file is found "
-                              "(WARP_CSTR_PRICE_FILE), so that its runs are not mixed across price sources")
+                              f"{diff[0]}): continue the sweep where the same price file is found (`python -m "
+                              "warp_cstr.fetch` gets the real prices; or set WARP_CSTR_PRICE_FILE), so that its "
+                              "runs are not mixed across price sources")
         if diff:
+            # a finished run's results are committed: they are never to be deleted to make way for another run
+            remedy = ("Give the changed configuration a new group name (or sweep name); the finished run's results "
+                      "stay as they are" if committed else
+                      f"Give the changed configuration a new group name (or sweep name), or delete the unfinished "
+                      f"run's folder {where.parent}")
             raise ConfigError(f"run {run.name} of sweep {run.sweep} was made with another configuration "
-                              f"({where}): {'; '.join(diff[:5])}{' ...' if len(diff) > 5 else ''}. Give the "
-                              "changed configuration a new group name (or sweep name), or delete the old run")
-        if where.parent.parent.parent == paths.results and have.get("finished"):
+                              f"({where}): {'; '.join(diff[:5])}{' ...' if len(diff) > 5 else ''}. {remedy}")
+        if committed and have.get("finished"):
             status = "finished"
     return status
 
 
 def ensure_init_models(runs: list[tuple[Run, Optional[RunConfig], Any]], sweep: Sweep, paths: Paths, submit,
                        log=print) -> dict[str, bytes]:
-    """Every SHAC/PPO run's initial (Koopman-SI) model: restored from the sweep's committed copy on a fresh
-    machine, else made once by system identification (a Ray task) and committed, before the runs start.
-    Returns {run: the model file's content}."""
+    """Every SHAC/PPO run's initial (Koopman-SI) model. Once a sweep has recorded the model of an init_model path
+    (its committed copy, results/<sweep>/init_models/<sha256>.pt), its runs always start from that copy, whatever
+    the file at the path holds now: a model made again on another machine differs in its bytes (round-off), and the
+    sweep's runs must stay one computation. Without a record the file at the path is taken, or made by system
+    identification (a Ray task), and recorded before the runs start. Returns {run: the model file's content}."""
     store = paths.results / sweep.name / "init_models"
     index_path = store / "index.json"
     index = json.loads(index_path.read_text()) if index_path.is_file() else {}
     contents: dict[str, bytes] = {}
     for path in sorted({rc.init_model for run, rc, cfg in runs if rc is not None}):
-        target = pathlib.Path(path)
-        if not target.is_file() and path in index and (store / f"{index[path]}.pt").is_file():
-            target.parent.mkdir(parents=True, exist_ok=True)
-            shutil.copyfile(store / f"{index[path]}.pt", target)
-            log(f"restored the initial model {path} from {store}")
+        target, recorded = pathlib.Path(path), store / f"{index.get(path)}.pt"
+        if path in index and recorded.is_file():
+            contents[path] = recorded.read_bytes()
+            if not target.is_file():  # a fresh machine: the training scripts find it where the config says
+                target.parent.mkdir(parents=True, exist_ok=True)
+                shutil.copyfile(recorded, target)
+                log(f"restored the initial model {path} from {store}")
+            elif target.read_bytes() != contents[path]:
+                log(f"note: {path} is not the initial model this sweep recorded; its runs start from the recorded "
+                    f"one, {recorded} (the file at {path} is left as it is; a sweep of another name records anew)")
+            continue
         if not target.is_file():
             log(f"no initial model at {path}: running system identification with its default config first "
                 "(python training/sysid.py; about 1 min on 2 cores)")
             submit(path)
         contents[path] = target.read_bytes()
         sha = hashlib.sha256(contents[path]).hexdigest()
-        if index.get(path) != sha:
-            store.mkdir(parents=True, exist_ok=True)
-            (store / f"{sha}.pt").write_bytes(contents[path])
-            index[path] = sha
-            index_path.write_text(json.dumps(index, indent=2))
+        store.mkdir(parents=True, exist_ok=True)
+        (store / f"{sha}.pt").write_bytes(contents[path])
+        index[path] = sha
+        index_path.write_text(json.dumps(index, indent=2))
     return {run.name: contents[rc.init_model] for run, rc, cfg in runs if rc is not None}
+
+
+# --- parking unfinished runs in the repository -------------------------------------------------------------------
+# An unfinished run lives under the ignored runs/ folder, which a fresh machine does not have. `--park` copies
+# what its resume needs into results/<sweep>/inflight/<run>/ (committed like the results); a sweep started on a
+# fresh machine lays those files into the run's folder and resumes from them; the finished run's parked folder is
+# deleted.
+INFLIGHT = "inflight"
+PARKED = re.compile(r"^(checkpoint(\.prev)?\.pt|config\.yaml|selected\.(pt|json)|validated\.(pt|json)|"
+                    r"events\.out\.tfevents\..*|" + re.escape(RUN_INFO) + ")$")
+
+
+def parked_dir(paths: Paths, sweep: str, run: str) -> pathlib.Path:
+    return paths.results / sweep / INFLIGHT / run
+
+
+def park(sweep: Sweep, paths: Paths, log=print) -> list[str]:
+    """Copy every unfinished run's resumable state (its latest intact checkpoint and its predecessor, config,
+    selections, TensorBoard events, identity) from runs/ to results/<sweep>/inflight/<run>/; returns the runs
+    parked. Safe while the sweep runs: checkpoints are written atomically, and a torn one is not parked."""
+    parked = []
+    for run in expand(sweep):
+        run_dir = paths.runs / sweep.name / run.name
+        finished = (paths.results / sweep.name / run.name / RUN_INFO).is_file()
+        if finished or not (run_dir / RUN_INFO).is_file() or not has_checkpoint(run_dir / "checkpoint.pt"):
+            continue
+        files = {f.name: f.read_bytes() for f in sorted(run_dir.iterdir()) if f.is_file() and PARKED.match(f.name)}
+        for name in ("checkpoint.pt", "checkpoint.prev.pt"):  # a damaged checkpoint is left behind
+            if name in files and not intact(files[name]):
+                del files[name]
+        if "checkpoint.pt" not in files and "checkpoint.prev.pt" not in files:
+            log(f"{run.name}: no intact checkpoint to park")
+            continue
+        target = parked_dir(paths, sweep.name, run.name)
+        tmp = target.with_name(target.name + ".tmp")
+        shutil.rmtree(tmp, ignore_errors=True)
+        tmp.mkdir(parents=True)
+        for name, data in files.items():
+            (tmp / name).write_bytes(data)
+        shutil.rmtree(target, ignore_errors=True)
+        os.replace(tmp, target)
+        step = torch.load(io.BytesIO(files.get("checkpoint.pt") or files["checkpoint.prev.pt"]), map_location="cpu",
+                          weights_only=False)
+        where = next((f"{k} {step[k]}" for k in ("iteration", "updates") if k in step), "")
+        size = sum(len(d) for d in files.values())
+        log(f"parked {run.name} ({where}, {size / 1e3:.0f} KB) in {target}")
+        parked.append(run.name)
+    if not parked:
+        log(f"sweep {sweep.name}: no unfinished run with a checkpoint under {paths.runs / sweep.name}")
+    return parked
+
+
+def parked_files(paths: Paths, run: Run) -> Optional[dict[str, bytes]]:
+    d = parked_dir(paths, run.sweep, run.name)
+    return {f.name: f.read_bytes() for f in sorted(d.iterdir()) if f.is_file()} if d.is_dir() else None
 
 
 def dry_run(sweep: Sweep, paths: Paths) -> list[tuple[Run, str]]:
     """Each run's state without running anything: 'finished' where the results folder holds it with the same
-    identity (the initial model counted by its content, from runs/ or the sweep's committed copy), else 'to run'.
-    Raises ConfigError where a run of that name was made with another configuration, as the sweep itself would."""
+    identity (the initial model counted by its content: the sweep's recorded copy, else the file at init_model),
+    'to run', or 'refused: <why>' where the sweep would refuse it (another configuration, other prices)."""
     store = paths.results / sweep.name / "init_models"
     index = json.loads((store / "index.json").read_text()) if (store / "index.json").is_file() else {}
     states = []
@@ -458,12 +531,18 @@ def dry_run(sweep: Sweep, paths: Paths) -> list[tuple[Run, str]]:
         init_model = None
         if rc is not None:
             target, kept = pathlib.Path(rc.init_model), store / f"{index.get(rc.init_model)}.pt"
-            source = target if target.is_file() else kept if kept.is_file() else None
+            source = kept if rc.init_model in index and kept.is_file() else target if target.is_file() else None
             if source is None:  # no initial model yet: the sweep would make it first
                 states.append((run, "to run"))
                 continue
             init_model = source.read_bytes()
-        states.append((run, check_identity(run, identity(rc, cfg, sweep, init_model), paths) or "to run"))
+        try:
+            state = check_identity(run, identity(rc, cfg, sweep, init_model), paths) or "to run"
+            if state == "to run" and parked_dir(paths, run.sweep, run.name).is_dir():
+                state = "parked"  # it resumes from its parked checkpoint
+            states.append((run, state))
+        except ConfigError as e:
+            states.append((run, f"refused: {e}"))
     return states
 
 
@@ -523,7 +602,8 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
         while pending or in_flight:
             while pending and len(in_flight) < max_parallel:
                 run = pending.pop(0)
-                in_flight[task.remote(run, sweep, str(paths.runs.resolve()), init_models.get(run.name), board)] = run
+                in_flight[task.remote(run, sweep, str(paths.runs.resolve()), init_models.get(run.name), board,
+                                      parked_files(paths, run))] = run
                 states[run.name] = {"state": "running", "phase": "starting"}
             ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=min(status_every, 5.0))
             for ref in ready:
@@ -536,6 +616,7 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
                         f"{states[run.name]['log']}")
                     continue
                 store_results(paths.results / run.sweep / run.name, blobs)
+                shutil.rmtree(parked_dir(paths, run.sweep, run.name), ignore_errors=True)  # (no longer needed)
                 states[run.name] = {"state": "finished"}
                 log(f"run {run.name} finished; results in {paths.results / run.sweep / run.name}")
             if board is not None:
@@ -575,15 +656,28 @@ def main(argv=None) -> None:
     p.add_argument("--results-dir", type=pathlib.Path, default=Paths.results)
     p.add_argument("--status-every", type=float, default=60.0, help="seconds between status tables")
     p.add_argument("--dry-run", action="store_true", help="list the runs and their state, run nothing")
+    p.add_argument("--park", action="store_true",
+                   help="copy each unfinished run's latest checkpoint (and what its resume needs) to "
+                        "results/<sweep>/inflight/ to commit, run nothing; a sweep started on a fresh machine "
+                        "resumes from there")
     a = p.parse_intermixed_args(argv)
     if a.max_parallel is not None and a.max_parallel < 1:
         sys.exit("sweep: --max-parallel must be >= 1")
     paths = Paths(a.runs_dir, a.results_dir)
     try:
         sweep = load_sweep(a.sweep_file)
+        if a.park:
+            park(sweep, paths)
+            return
         if a.dry_run:
-            for run, state in dry_run(sweep, paths):
-                print(f"{run.name:<40} {run.algorithm:<6} {state:<9} {' '.join(run.overrides)}")
+            states = dry_run(sweep, paths)
+            for run, state in states:
+                short = "refused" if state.startswith("refused") else state
+                print(f"{run.name:<40} {run.algorithm:<6} {short:<9} {' '.join(run.overrides)}")
+            refused = [(run, state) for run, state in states if state.startswith("refused")]
+            if refused:
+                sys.exit(f"sweep: {len(refused)} of {len(states)} run(s) would be refused; the first: "
+                         f"{refused[0][1][len('refused: '):]}")
             return
         # flushed: a sweep's output usually goes to a log file, which must show where it is
         states = run_sweep(sweep, paths, a.address, a.max_parallel, a.status_every,
