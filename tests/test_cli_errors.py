@@ -136,3 +136,19 @@ def test_the_prices_a_run_started_on_are_recorded_and_a_resume_on_others_is_refu
     (tiny_run / "config.yaml").write_text(config.replace("prices_used: synthetic(seed=0)", "prices_used: sha256:ab"))
     with pytest.raises(SystemExit, match=r"started on prices sha256:ab, but prices=auto gives synthetic\(seed=0\)"):
         shac.main(["--resume", str(tiny_run), "iterations=4"])
+
+
+def test_a_run_started_on_synthetic_prices_can_be_kept_on_them(tiny_run, price_file, monkeypatch):
+    """Issue 42, 4: once the price file is found, the refusal says how to keep the run synthetic, and that works."""
+    monkeypatch.setenv("WARP_CSTR_PRICE_FILE", str(price_file))
+    with pytest.raises(SystemExit, match=r"started on prices synthetic\(seed=0\).*with the override prices=synthetic"):
+        shac.main(["--resume", str(tiny_run), "iterations=4"])
+    shac.main(["--resume", str(tiny_run), "iterations=4", "prices=synthetic"])
+    assert torch.load(tiny_run / "checkpoint.pt", weights_only=False)["iteration"] == 4
+
+
+def test_flags_and_overrides_mix_in_any_order(init_model, tmp_path):
+    """Issue 42, 7: `--num-envs 4 horizon=4 --name x iterations=1` (argparse's intermixed parsing)."""
+    shac.main(["--num-envs", "4", *TINY[:1], "--name", "x", "iterations=1", *TINY[2:], f"init_model={init_model}",
+               "--seed", "1", f"out_dir={tmp_path}"])
+    assert torch.load(tmp_path / "x" / "checkpoint.pt", weights_only=False)["iteration"] == 1

@@ -97,3 +97,62 @@ def test_from_file_and_prices_auto_find_the_cache(tmp_path, monkeypatch):
     fetch.main(["--from-file", str(source), "--first-hour", FIRST, "--last-hour", LAST, "--sha256", EXPECTED_SHA])
     assert cached_price_file() == tmp_path / "cache" / "at_day_ahead_2015_2018.csv"
     assert default_price_file() == cached_price_file() and cached_price_file().read_text() == EXPECTED
+
+
+def test_from_file_takes_the_projects_own_two_column_extract(tmp_path):
+    """Issue 42, 5: the file this command writes (or ../shared/data's) is accepted as a source without --column."""
+    extract = tmp_path / "extract.csv"
+    extract.write_text(EXPECTED)
+    said = []
+    target = fetch.fetch(tmp_path / "out.csv", from_file=extract, expected_sha256=EXPECTED_SHA, first=FIRST,
+                         last=LAST, log=said.append)
+    assert target.read_text() == EXPECTED and any("taking price_eur_mwh" in line for line in said)
+    with pytest.raises(fetch.FetchError, match="pass --column price_eur_mwh"):  # another column asked for
+        fetch.fetch(tmp_path / "o2.csv", from_file=extract, column="DE_price_day_ahead", first=FIRST, last=LAST,
+                    log=lambda *_: None)
+
+
+@pytest.mark.parametrize("bad", ["nan", "inf", "x12"])
+def test_from_file_refuses_a_price_that_is_not_a_number_and_writes_nothing(tmp_path, bad):
+    """Issue 42, 5: even with --sha256 '' (no check), a NaN is refused before anything is written."""
+    source = tmp_path / "opsd.csv"
+    source.write_bytes(BODY.replace(b"37.0", bad.encode()))
+    target = tmp_path / "cache" / "prices.csv"
+    with pytest.raises(SystemExit, match=rf"opsd.csv:9: the price '{bad}' at 2018-01-01T07:00:00Z is not a finite"):
+        fetch.main(["--from-file", str(source), "--out", str(target), "--first-hour", FIRST, "--last-hour", LAST,
+                    "--sha256", ""])
+    assert not target.exists() and not list(target.parent.glob("*"))
+
+
+def test_a_price_file_variable_that_names_no_file_is_an_error(tmp_path, monkeypatch):
+    """Issue 42, 4: a mistyped WARP_CSTR_PRICE_FILE is never a silent fall-back to synthetic prices; 'none' is."""
+    from warp_cstr.prices import PriceDataError, resolve_prices
+
+    monkeypatch.setenv("WARP_CSTR_PRICE_FILE", str(tmp_path / "typo.csv"))
+    with pytest.raises(PriceDataError, match=r"WARP_CSTR_PRICE_FILE=.*typo.csv names no file.*'none'"):
+        resolve_prices("auto")
+    monkeypatch.setenv("WARP_CSTR_PRICE_FILE", "none")
+    assert resolve_prices("auto", log=lambda *_: None).source == "synthetic(seed=0)"
+    assert resolve_prices("synthetic").source == "synthetic(seed=0)"
+
+
+def test_simulate_finds_the_fetched_file(tmp_path, monkeypatch, capsys):
+    """Issue 42, 4: `python -m warp_cstr` takes what fetch wrote, as `prices: auto` does; --prices auto too."""
+    from warp_cstr import __main__ as simulate
+
+    monkeypatch.setenv("WARP_CSTR_CACHE_DIR", str(tmp_path / "cache"))
+    monkeypatch.delenv("WARP_CSTR_PRICE_FILE")
+    monkeypatch.setattr("warp_cstr.prices.DEFAULT_PRICE_FILE", tmp_path / "no-shared-file.csv")
+    source = tmp_path / "opsd.csv"
+    rows = [f"{t}:00:00Z,,1,{30 + i % 24}.0,1" for i, t in enumerate(
+        __import__("numpy").arange("2015-03-29T00", "2015-04-10T00", dtype="datetime64[h]").astype(str))]
+    source.write_text("\n".join([HEADER, *rows]) + "\n")
+    fetch.main(["--from-file", str(source), "--first-hour", "2015-03-29T00", "--last-hour", "2015-04-09T23",
+                "--sha256", ""])
+    for extra in ([], ["--prices", "auto"]):
+        capsys.readouterr()
+        with pytest.raises(SystemExit, match="lies outside the data"):  # it read the file (too short for 'train')
+            simulate.main(["--num-envs", "2", "--hours", "2", *extra])
+    capsys.readouterr()
+    simulate.main(["--num-envs", "2", "--hours", "2", "--prices", "synthetic"])
+    assert "prices: synthetic(seed=0)" in capsys.readouterr().out

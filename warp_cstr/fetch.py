@@ -29,12 +29,13 @@ import urllib.request
 
 from .interrupt import exit_on_interrupt
 from .prices import PRICE_FILE_NAME as FILE_NAME
-from .prices import cached_price_file, file_sha256
+from .prices import PriceDataError, cached_price_file, file_sha256, read_price_csv
 
 VERSION = "2020-10-06"
 DOI = "https://doi.org/10.25832/time_series/2020-10-06"
 URL = f"https://data.open-power-system-data.org/time_series/{VERSION}/time_series_60min_singleindex.csv"
 COLUMN = "AT_price_day_ahead"
+EXTRACT_COLUMN = "price_eur_mwh"  # the column of the two-column file this command writes
 FIRST_HOUR, LAST_HOUR = "2015-01-01T00", "2018-12-31T23"
 # of the extract of the default version, column and hours (the file the committed results were made with)
 SHA256 = "cf7336a8b177a1f88f7a88b0656dcbb847172847150197d5c694fe6e1d0107d0"
@@ -79,9 +80,14 @@ def download(url: str, dest: pathlib.Path, timeout: float = 60.0, log=print) -> 
 
 
 def extract(source: pathlib.Path, dest: pathlib.Path, column: str = COLUMN, first: str = FIRST_HOUR,
-            last: str = LAST_HOUR) -> int:
+            last: str = LAST_HOUR, log=print) -> int:
     """The two-column CSV of `column` for the hours first..last (every hour a row, empty where the source has no
-    price) from an OPSD single-index CSV; returns the number of prices found."""
+    price) from an OPSD single-index CSV, or from a two-column extract like the one this writes (its
+    price_eur_mwh column is taken when `column` is the default and absent); returns the number of prices found.
+    Every price is checked before anything is written: a field that is not a finite number is an error naming
+    its line."""
+    import math
+
     import numpy as np
 
     hours = np.arange(np.datetime64(first, "h"), np.datetime64(last, "h") + 1)
@@ -89,14 +95,29 @@ def extract(source: pathlib.Path, dest: pathlib.Path, column: str = COLUMN, firs
     with open(source, newline="") as f:
         reader = csv.reader(f)
         header = next(reader, None)
+        header = [h.strip().lstrip("\ufeff") for h in header] if header else header
         if not header or "utc_timestamp" not in header:
             raise FetchError(f"{source}: not an OPSD time-series CSV (no utc_timestamp column in its header)")
+        if column not in header and column == COLUMN and EXTRACT_COLUMN in header:
+            log(f"{source}: no column {COLUMN}; taking {EXTRACT_COLUMN} (a two-column extract, as this command "
+                "writes)")
+            column = EXTRACT_COLUMN
         if column not in header:
-            raise FetchError(f"{source}: no column {column} (an OPSD time-series CSV of another version?)")
+            hint = (f"; it has {EXTRACT_COLUMN}: pass --column {EXTRACT_COLUMN}" if EXTRACT_COLUMN in header else
+                    " (an OPSD time-series CSV of another version?)")
+            raise FetchError(f"{source}: no column {column}{hint}")
         i_t, i_p = header.index("utc_timestamp"), header.index(column)
-        for row in reader:
+        for line, row in enumerate(reader, start=2):
             if len(row) > max(i_t, i_p) and row[i_p].strip():
-                values[row[i_t][:13]] = row[i_p].strip()
+                text = row[i_p].strip()
+                try:
+                    value = float(text)
+                except ValueError:
+                    value = math.nan
+                if not math.isfinite(value):
+                    raise FetchError(f"{source}:{line}: the price {text!r} at {row[i_t]} is not a finite number; "
+                                     "nothing was written")
+                values[row[i_t].strip()[:13]] = text
     with open(dest, "w", newline="") as f:
         f.write("utc_timestamp,price_eur_mwh\n")
         for h in hours:
@@ -132,7 +153,11 @@ def fetch(target: pathlib.Path | None = None, url: str = URL, from_file: pathlib
         elif not raw.is_file():
             raise FetchError(f"--from-file {raw}: no such file")
         part = pathlib.Path(tmp) / FILE_NAME
-        found = extract(raw, part, column, first, last)
+        found = extract(raw, part, column, first, last, log)
+        try:  # the file as every later command reads it, before it is put where they find it
+            read_price_csv(part)
+        except PriceDataError as e:
+            raise FetchError(f"the extract of {raw} would not be readable ({e}); nothing was written") from None
         digest = file_sha256(part)
         if expected_sha256 and digest != expected_sha256:
             raise FetchError(f"the extracted prices have SHA-256 {digest}, not the expected {expected_sha256}: the "
