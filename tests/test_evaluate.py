@@ -106,7 +106,7 @@ def test_report_groups_runs_by_controller(tmp_path):
              "time_per_step_median_s": 0.001, "window_start": "2018-03-26T00" if name != "d" else "2018-04-02T00",
              "prices": "prices.csv", "prices_sha256": "ab" * 32,
              **({"label": "shac_w1"} if name == "e" else {})}))  # a labelled run gets its own row
-    report_main(["--runs", str(tmp_path)])
+    report_main(["--runs", str(tmp_path), "--in-place"])
     text = (tmp_path / "table1.md").read_text()
     file = "file sha256:abababababab"
     assert f"| Koopman-SHAC | {file} | 2 | 0.910 +- 0.010 | 2.00 +- 1.00 | - | - | - |" in text  # no threshold shares
@@ -127,13 +127,13 @@ def test_report_shows_the_price_source_and_never_averages_across_sources(tmp_pat
              "prices": source, "prices_sha256": sha}))
 
     write("a", "shac", "synthetic(seed=0)")
-    report_main(["--runs", str(tmp_path)])
+    report_main(["--runs", str(tmp_path), "--in-place"])
     text = (tmp_path / "table1.md").read_text()
     assert "| Koopman-SHAC | synthetic(seed=0) | 1 |" in text and "0.90 / 0.00" not in text
     assert "synthetic prices" in text and "not results" in text
     write("b", "shac", "/data/prices.csv", "cd" * 32)
     with pytest.raises(SystemExit, match=r"different prices \(file sha256:cdcdcdcdcdcd, synthetic\(seed=0\)\)"):
-        report_main(["--runs", str(tmp_path)])
+        report_main(["--runs", str(tmp_path), "--in-place"])
 
 
 def test_reference_rows_head_a_sweeps_table(tmp_path):

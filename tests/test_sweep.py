@@ -402,3 +402,32 @@ def test_a_parked_run_resumes_on_a_fresh_clone_and_ends_bit_identical(init_model
             drop = ("time_per_step_median_s", "time_per_step_p95_s", "checkpoint")
             assert {k: v for k, v in m1.items() if k not in drop} == {k: v for k, v in m2.items() if k not in drop}
     assert json.loads((done / "curve.json").read_text()) == json.loads(reference["curve.json"])
+
+
+COMMITTED_SWEEPS = sorted(p.parent.name for p in (ROOT / "results").glob("*/summary.json")
+                          if any(p.parent.glob("*/sweep_run.json")))
+
+
+@pytest.mark.parametrize("name", COMMITTED_SWEEPS)
+def test_the_committed_summaries_are_what_report_makes_of_them(name, monkeypatch):
+    """Issue 42, 6: a committed summary.json is never stale (the README's report command would rewrite it)."""
+    from training.reporting.report import sweep_summary
+
+    monkeypatch.chdir(ROOT)
+    made = json.loads(json.dumps(sweep_summary(pathlib.Path("results") / name)))
+    assert made == json.loads((ROOT / "results" / name / "summary.json").read_text())
+
+
+def test_the_readmes_report_command_writes_under_runs(tmp_path, monkeypatch):
+    """Issue 42, 6: summarising committed results writes runs/report/<sweep>/, never into results/ unasked."""
+    import shutil
+
+    shutil.copytree(ROOT / "results" / "smoke", tmp_path / "results" / "smoke")
+    before = {p: p.read_bytes() for p in (tmp_path / "results").rglob("*") if p.is_file()}
+    monkeypatch.chdir(tmp_path)
+    report.main(["results/smoke", "--references", str(ROOT / "results" / "reference")])
+    assert {p: p.read_bytes() for p in (tmp_path / "results").rglob("*") if p.is_file()} == before
+    assert (tmp_path / "runs" / "report" / "smoke" / "table.md").is_file()
+    assert "steady state" in (tmp_path / "runs" / "report" / "smoke" / "table.md").read_text()
+    report.main(["results/smoke", "--in-place"])
+    assert (tmp_path / "results" / "smoke" / "runs.md").is_file()

@@ -2,15 +2,18 @@
 numbers (SPEC section 8).
 
     python training/report.py results/SWEEP     # or runs/sweeps/SWEEP: a sweep's summary (training/sweep.py)
-                              [--references results/reference] [--json results/SWEEP.json]
+                              [--references results/reference] [--json PATH] [--out DIR | --in-place]
     python training/report.py [--runs runs/eval] [--window-start 2018-03-26T00] [--out runs/eval/table1.md]
 
 A sweep's summary has one row per configuration and evaluation (the selected controller on the test window, with
 its own and with the exact slack penalty) with the number of seeds, the training-distribution rollout beside it,
 and a learning-curve figure over seeds per configuration; it writes table.md, summary.json (with every seed's
-metrics), runs.md (a row per run: its selected iterations and every evaluation) and
-curves/<configuration>.png into the sweep's folder. Without a sweep, every metrics.json under --runs
-that training/evaluate.py wrote is grouped by its label; only runs on the same window are compared.
+metrics), runs.md (a row per run: its selected iterations and every evaluation) and curves/<configuration>.png
+into runs/report/<sweep>/ (--out DIR elsewhere; --in-place into the sweep's folder itself, as sweep.py does at
+the end of a sweep: a summary read from the committed results never rewrites them unasked). Without a sweep,
+every metrics.json under --runs that training/evaluate.py wrote is grouped by its label; only runs on the same
+window are compared; the table goes to --out (default: table1.md in --runs when that is under runs/, else
+runs/report/<folder>/table1.md, or beside the metrics with --in-place).
 """
 from __future__ import annotations
 
@@ -279,13 +282,32 @@ def report_sweep(root: pathlib.Path, out_dir: pathlib.Path | None = None, json_c
     return text + f"wrote {out_dir}/table.md, runs.md (per run), summary.json and {len(figures)} learning-curve figure(s) in curves/"
 
 
+REPORTS = pathlib.Path("runs/report")  # where summaries go unless told otherwise (git ignores runs/)
+
+
+def default_out(root: pathlib.Path) -> pathlib.Path:
+    """runs/report/<the summarised folder's name>, or the folder itself where it already lies under runs/."""
+    return root if _under_runs(root) else REPORTS / root.resolve().name
+
+
+def _under_runs(path: pathlib.Path) -> bool:
+    try:
+        path.resolve().relative_to(pathlib.Path("runs").resolve())
+        return True
+    except ValueError:
+        return False
+
+
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("root", nargs="?", type=pathlib.Path, default=None,
                    help="a sweep's results or runs folder (else: --runs)")
     p.add_argument("--runs", type=pathlib.Path, default=pathlib.Path("runs/eval"))
     p.add_argument("--window-start", default=TEST_START, help="the first hour of the window to compare")
-    p.add_argument("--out", type=pathlib.Path, default=None)
+    p.add_argument("--out", type=pathlib.Path, default=None,
+                   help="where the table goes (a sweep: a folder; default runs/report/<sweep>)")
+    p.add_argument("--in-place", action="store_true",
+                   help="write beside what is summarised (a sweep's folder, e.g. results/table1, or --runs)")
     p.add_argument("--json", type=pathlib.Path, default=None,
                    help="a sweep's summary (with every seed's metrics) also to this file, e.g. results/table1.json")
     p.add_argument("--references", type=pathlib.Path, default=None,
@@ -294,8 +316,11 @@ def main(argv=None) -> None:
     a = p.parse_intermixed_args(argv)
     if a.references is not None and not a.references.is_dir():
         raise SystemExit(f"report: --references {a.references} is not a folder")
+    if a.in_place and a.out is not None:
+        raise SystemExit("report: give --out DIR or --in-place, not both")
     if a.root is not None and any(a.root.glob(f"*/{RUN_INFO}")):
-        print(report_sweep(a.root, a.out, a.json, a.references) + (f"; the summary also to {a.json}" if a.json else ""))
+        out_dir = a.root if a.in_place else a.out or default_out(a.root)
+        print(report_sweep(a.root, out_dir, a.json, a.references) + (f"; the summary also to {a.json}" if a.json else ""))
         return
     if a.root is not None:
         a.runs = a.root
@@ -303,7 +328,8 @@ def main(argv=None) -> None:
     if not groups:
         raise SystemExit(f"report: no metrics.json of the window starting {a.window_start} under {a.runs}")
     text = table(groups)
-    out = a.out or a.runs / "table1.md"
+    beside = a.in_place or _under_runs(a.runs)
+    out = a.out or (a.runs / "table1.md" if beside else default_out(a.runs) / "table1.md")
     out.parent.mkdir(parents=True, exist_ok=True)
     out.write_text(text)
     print(text + f"wrote {out}")

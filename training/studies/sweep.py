@@ -686,7 +686,7 @@ def main(argv=None) -> None:
         sys.exit(f"sweep: {e}")
     except KeyboardInterrupt:
         sys.exit(f"sweep: interrupted; start it again to continue (finished runs are kept in {paths.results})")
-    report.main([str(paths.results / sweep.name)])
+    report.main([str(paths.results / sweep.name), "--in-place"])  # the sweep's own summary, beside its results
     failed = [n for n, s in states.items() if s == "failed"]
     if failed:
         sys.exit(f"sweep: {len(failed)} run(s) failed: {', '.join(failed)} (their logs are in "
