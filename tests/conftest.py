@@ -58,3 +58,16 @@ def init_model(tiny_si_model, tmp_path_factory):
     path = tmp_path_factory.mktemp("si") / "model.pt"
     tiny_si_model.save(path)
     return path
+
+
+def die_with_parent() -> None:
+    """preexec_fn of the tests' long subprocesses (sweeps and their local Ray, commands sent SIGINT): the child gets
+    SIGKILL when the pytest process dies, however it dies, so that a killed test run leaves no sweep.py behind
+    (its Ray processes share the driver's fate). Linux only; elsewhere nothing is set."""
+    import ctypes
+    import signal
+    import sys
+
+    if sys.platform.startswith("linux"):
+        PR_SET_PDEATHSIG = 1
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)

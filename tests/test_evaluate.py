@@ -75,6 +75,10 @@ def test_bad_inputs_are_refused(prices, tiny_si_model, tmp_path):
         evaluate("nmpc", prices, str(tmp_path / "si.pt"))
     with pytest.raises(ValueError, match="not to steady"):
         evaluate("steady", prices, penalty="exact")
+    (tmp_path / "run").mkdir()
+    tiny_si_model.save(tmp_path / "run" / "selected.pt")
+    with pytest.raises(FileNotFoundError, match=r"run is a folder, not a Koopman model file; did you mean .*run/sel"):
+        evaluate("si", prices, str(tmp_path / "run"))  # issue 42, 9
 
 
 def test_a_window_outside_the_price_file_is_refused(price_file, tmp_path):
@@ -183,6 +187,10 @@ def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_p
     assert out.is_file() and blob["hour"] == list(range(6, 18))
     assert [s["F"][0] for s in blob["series"].values()] == [C.F_ss, 2 * C.F_ss]
     assert list(blob["series"])[0].startswith("a: 1.000, 0.0 %")  # named by its metrics.json
+    assert "synthetic" not in blob["title"]
+    write_outputs(tmp_path / "s", {**metrics_from_rows(rows), "label": "s", "prices": "synthetic(seed=0)"}, rows)
+    plot_main([str(tmp_path / "a"), str(tmp_path / "s"), "--title", "T", "--out", str(out)])
+    assert json.loads(out.with_suffix(".json").read_text())["title"] == "T (synthetic prices: not results)"
     whole = blob["whole_trajectory"][list(blob["series"])[0]]  # over all 24 hours, not only the 12 shown
     assert whole["hours"] == 24 and whole["S_final"] == pytest.approx(2.3) and whole["S_mean"] == pytest.approx(1.15)
     assert whole["c_scaled_mean"] == pytest.approx(0.0, abs=1e-12) and whole["F_cheap_minus_dear"] == 0.0

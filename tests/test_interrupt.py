@@ -8,6 +8,7 @@ import sys
 import time
 
 import pytest
+from conftest import die_with_parent
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
@@ -15,7 +16,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[1]
 def interrupt_when(cmd, ready: str, timeout: float = 120.0, after: float = 0.5):
     """Start `cmd`, wait until its output shows `ready`, send SIGINT, and return (exit code, output after it)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
+    proc = subprocess.Popen(cmd, preexec_fn=die_with_parent, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     seen, t0 = [], time.monotonic()
     try:
         for line in proc.stdout:

@@ -62,7 +62,8 @@ def test_tiny_run_writes_events_checkpoint_and_controller(init_model, tmp_path):
     from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
     tags = EventAccumulator(str(run)).Reload().Tags()["scalars"]
     for tag in ("charts/avg_reward", "charts/violation_rate", "charts/sps", "losses/actor_loss",
-                "losses/critic_loss", "losses/actor_grad_norm", "time/qp_forward", "time/simulation",
+                "losses/critic_loss", "losses/actor_grad_norm", "losses/critic_grad_norm", "time/qp_forward",
+                "time/simulation",
                 "time/backward", "time/critic", "charts/solver_not_converged", "charts/reward_constraint"):
         assert tag in tags, tag
 

@@ -9,7 +9,7 @@ import sys
 import time
 
 import pytest
-from conftest import quiet
+from conftest import die_with_parent, quiet
 
 from training.models.koopman import KoopmanModel
 from training.reporting import report
@@ -157,7 +157,7 @@ def test_the_committed_sweeps_stay_finished_after_the_readmes_sysid(tmp_path, pr
     """Issue 42, 3: a remade SI model (other bytes) must not turn committed runs into refusals."""
     cmd = committed_smoke_sweep(tmp_path, remade_model_bytes(tmp_path))
     env = {**os.environ, "WARP_CSTR_PRICE_FILE": str(price_file)}
-    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
+    done = subprocess.run(cmd, preexec_fn=die_with_parent, cwd=tmp_path, capture_output=True, text=True, timeout=300, env=env)
     assert done.returncode == 0, done.stdout + done.stderr
     states = [line.split()[2] for line in done.stdout.splitlines()]
     assert states == ["finished"] * 3, done.stdout
@@ -168,7 +168,7 @@ def test_the_committed_sweeps_stay_finished_after_the_readmes_sysid(tmp_path, pr
 def test_a_dry_run_without_the_price_file_lists_every_run(tmp_path):
     """Issue 42, 3: the dry run names each run's state (refused: other prices) instead of stopping at the first."""
     cmd = committed_smoke_sweep(tmp_path)  # the tests hide the price file: synthetic prices here
-    done = subprocess.run(cmd, cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    done = subprocess.run(cmd, preexec_fn=die_with_parent, cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert done.returncode == 1
     assert [line.split()[2] for line in done.stdout.splitlines()] == ["refused"] * 3, done.stdout
     assert "3 of 3 run(s) would be refused" in done.stderr and "warp_cstr.fetch" in done.stderr
@@ -227,7 +227,7 @@ def tiny_sweep(init_model, tmp_path_factory):
     """The tiny sweep (2 configurations x 2 seeds of tiny SHAC runs, one tiny PPO run), uninterrupted."""
     base = tmp_path_factory.mktemp("sweep")
     sweep_file = write_sweep(base / "tiny.yaml", init_model)
-    done = subprocess.run(sweep_cmd(sweep_file, base), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(sweep_cmd(sweep_file, base), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stdout[-3000:] + done.stderr[-3000:]
     return base, done.stdout
 
@@ -274,7 +274,7 @@ def test_the_tradeoff_figure_has_a_point_per_run_with_the_evaluation(tiny_sweep,
 
 def test_a_sweep_started_again_runs_nothing_twice(tiny_sweep):
     base, _ = tiny_sweep
-    again = subprocess.run(sweep_cmd(base / "tiny.yaml", base), cwd=ROOT, capture_output=True, text=True,
+    again = subprocess.run(sweep_cmd(base / "tiny.yaml", base), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True, text=True,
                            timeout=300)
     assert again.returncode == 0 and "5 finished before, 0 to run" in again.stdout
 
@@ -282,7 +282,7 @@ def test_a_sweep_started_again_runs_nothing_twice(tiny_sweep):
 def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tiny_sweep, init_model, tmp_path):
     sweep_file = write_sweep(tmp_path / "tiny.yaml", init_model)
     results = tmp_path / "results" / "tiny"
-    proc = subprocess.Popen(sweep_cmd(sweep_file, tmp_path, "--max-parallel", "1"), cwd=ROOT,
+    proc = subprocess.Popen(sweep_cmd(sweep_file, tmp_path, "--max-parallel", "1"), preexec_fn=die_with_parent, cwd=ROOT,
                             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 300
@@ -293,7 +293,7 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tiny_sweep, ini
         proc.wait()
     first = [p.parent.name for p in results.glob("*/sweep_run.json")]
     assert len(first) == 1 and len(list(results.glob("*_seed*/sweep_run.json"))) == 1
-    again = subprocess.run(sweep_cmd(sweep_file, tmp_path), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    again = subprocess.run(sweep_cmd(sweep_file, tmp_path), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
     assert "1 finished before, 4 to run" in again.stdout
     log = (tmp_path / "runs" / "tiny" / first[0] / "log.txt").read_text()
@@ -311,7 +311,7 @@ def test_a_failing_run_is_reported_with_its_log_and_does_not_stop_the_others(ini
     sweep_file = tmp_path / "fails.yaml"
     sweep_file.write_text(json.dumps({"name": "fails", "groups": groups,
                                       "evaluate": {"window": WINDOW, "rollout": False}}))
-    done = subprocess.run(sweep_cmd(sweep_file, tmp_path), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    done = subprocess.run(sweep_cmd(sweep_file, tmp_path), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert done.returncode != 0
     log = tmp_path / "runs" / "fails" / "bad_seed0" / "log.txt"
     assert "run bad_seed0 failed:" in done.stdout and f"log: {log}" in done.stdout
@@ -357,7 +357,7 @@ def test_a_parked_run_resumes_on_a_fresh_clone_and_ends_bit_identical(init_model
     sweep_file.write_text(json.dumps(body))
     first, fresh = tmp_path / "first", tmp_path / "fresh"
     ckpt = first / "runs" / "park" / "p_seed0" / "checkpoint.pt"
-    proc = subprocess.Popen(sweep_cmd(sweep_file, first), cwd=ROOT, stdout=subprocess.DEVNULL,
+    proc = subprocess.Popen(sweep_cmd(sweep_file, first), preexec_fn=die_with_parent, cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     try:
         deadline = time.monotonic() + 300
@@ -368,16 +368,16 @@ def test_a_parked_run_resumes_on_a_fresh_clone_and_ends_bit_identical(init_model
         proc.wait()
     killed_at = torch.load(ckpt, weights_only=False)["iteration"]
     assert 0 < killed_at < 24 and not (first / "results" / "park" / "p_seed0").exists()
-    parked = subprocess.run(sweep_cmd(sweep_file, first, "--park"), cwd=ROOT, capture_output=True, text=True,
+    parked = subprocess.run(sweep_cmd(sweep_file, first, "--park"), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True, text=True,
                             timeout=120)
     assert parked.returncode == 0 and f"parked p_seed0 (iteration {killed_at}" in parked.stdout, parked.stdout
     inflight = first / "results" / "park" / "inflight" / "p_seed0"
     assert {"checkpoint.pt", "config.yaml", "sweep_run.json"} <= {p.name for p in inflight.iterdir()}
     shutil.copytree(first / "results", fresh / "results")  # a fresh clone: the committed results, no runs/
-    listed = subprocess.run(sweep_cmd(sweep_file, fresh, "--dry-run"), cwd=ROOT, capture_output=True, text=True,
+    listed = subprocess.run(sweep_cmd(sweep_file, fresh, "--dry-run"), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True, text=True,
                             timeout=120)
     assert listed.stdout.split()[2] == "parked", listed.stdout
-    again = subprocess.run(sweep_cmd(sweep_file, fresh), cwd=ROOT, capture_output=True, text=True, timeout=600)
+    again = subprocess.run(sweep_cmd(sweep_file, fresh), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True, text=True, timeout=600)
     assert again.returncode == 0, again.stdout[-3000:] + again.stderr[-3000:]
     log = (fresh / "runs" / "park" / "p_seed0" / "log.txt").read_text()
     assert f"resumed {fresh / 'runs' / 'park' / 'p_seed0'} at iteration {killed_at}" in log, log[-2000:]
@@ -431,3 +431,49 @@ def test_the_readmes_report_command_writes_under_runs(tmp_path, monkeypatch):
     assert "steady state" in (tmp_path / "runs" / "report" / "smoke" / "table.md").read_text()
     report.main(["results/smoke", "--in-place"])
     assert (tmp_path / "results" / "smoke" / "runs.md").is_file()
+
+
+def _ray_processes() -> set[int]:
+    """pids of local Ray daemons (raylet, GCS server) on this machine."""
+    found = set()
+    for proc in pathlib.Path("/proc").glob("[0-9]*"):
+        try:
+            cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ")
+        except OSError:
+            continue
+        if b"/raylet/raylet" in cmd or b"/gcs/gcs_server" in cmd:
+            found.add(int(proc.name))
+    return found
+
+
+@pytest.mark.skipif(not pathlib.Path("/proc/self/cmdline").exists(), reason="needs Linux /proc")
+def test_killing_the_test_process_leaves_no_sweep_running(init_model, tmp_path):
+    """Issue 42, 9: a test run killed mid-sweep (SIGKILL to pytest) leaves no sweep.py and no Ray behind."""
+    before = _ray_processes()
+    long_run = [o for o in TINY_SHAC if not o.startswith("iterations=")] + ["iterations=1000000"]  # never ends here
+    sweep_file = tmp_path / "long.yaml"
+    sweep_file.write_text(json.dumps({"name": "long", "groups": [{"name": "l", "algorithm": "shac", "seeds": [0],
+                                                                  "overrides": long_run + [f"init_model={init_model}"]}]}))
+    parent = f"""
+import subprocess, sys, time
+sys.path.insert(0, {str(ROOT / "tests")!r})
+from conftest import die_with_parent
+p = subprocess.Popen({sweep_cmd(sweep_file, tmp_path)!r}, cwd={str(ROOT)!r}, preexec_fn=die_with_parent,
+                     stdout=open({str(tmp_path / "out.txt")!r}, "w"), stderr=subprocess.STDOUT)
+open({str(tmp_path / "pid")!r}, "w").write(str(p.pid))
+time.sleep(600)
+"""
+    runner = subprocess.Popen([sys.executable, "-c", parent], preexec_fn=die_with_parent)
+    deadline = time.monotonic() + 120
+    while "running" not in ((tmp_path / "out.txt").read_text() if (tmp_path / "out.txt").exists() else ""):
+        assert time.monotonic() < deadline and runner.poll() is None, "the sweep did not start"
+        time.sleep(0.2)
+    sweep_pid = int((tmp_path / "pid").read_text())
+    assert _ray_processes() - before  # its local Ray is up
+    runner.kill()  # as if pytest were killed
+    runner.wait()
+    deadline = time.monotonic() + 60
+    while (pathlib.Path(f"/proc/{sweep_pid}").exists() or _ray_processes() - before) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not pathlib.Path(f"/proc/{sweep_pid}").exists() or b"Z" in pathlib.Path(f"/proc/{sweep_pid}/stat").read_bytes().split()[2:3]
+    assert not _ray_processes() - before

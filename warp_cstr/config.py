@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import dataclasses
+import difflib
 import pathlib
 import typing
 from typing import Any, Iterable, TypeVar
@@ -23,13 +24,30 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "config") 
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known keys: {', '.join(fields)}")
+        raise ConfigError(unknown_keys(where, unknown, fields))
     hints = typing.get_type_hints(cls)
     values = {name: _convert(hints[name], value, f"{where}.{name}") for name, value in data.items()}
     try:
         return cls(**values)
     except (TypeError, ValueError) as e:
         raise ConfigError(f"{where}: {e}") from None
+
+
+def unknown_keys(where: str, unknown: Iterable[str], known: Iterable[str]) -> str:
+    """The message for keys a config does not have, with a "did you mean" for each near miss."""
+    known = list(known)
+    guesses = [f"{k} (did you mean {close[0]}?)" if (close := difflib.get_close_matches(k, known, n=1)) else k
+               for k in unknown]
+    return f"{where}: unknown key(s) {', '.join(guesses)}; known keys: {', '.join(known)}"
+
+
+def check_ranges(config, **rules) -> None:
+    """rules: FIELD=(predicate, "what it needs"); a ValueError naming every field whose value fails, with the
+    value (`gamma=1.5: need 0 < gamma <= 1`)."""
+    bad = [f"{name}={getattr(config, name)!r}: need {need}" for name, (ok, need) in rules.items()
+           if not ok(getattr(config, name))]
+    if bad:
+        raise ValueError("; ".join(bad))
 
 
 def _convert(hint, value, where: str):

@@ -47,7 +47,7 @@ from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
 from warp_cstr import EnvConfig
 from warp_cstr import constants as C
-from warp_cstr.config import to_dict
+from warp_cstr.config import check_ranges, to_dict
 from warp_cstr.prices import PriceSeries
 
 
@@ -87,10 +87,10 @@ class PPOConfig:
             raise ValueError("rollout_steps must give at least 2 steps per environment")
         if self.batch_size > self.rollout_steps:
             raise ValueError(f"batch_size ({self.batch_size}) exceeds rollout_steps ({self.rollout_steps})")
-        if self.noise_std <= 0 or self.learning_rate <= 0 or (self.critic_lr is not None and self.critic_lr <= 0):
-            raise ValueError("noise_std, learning_rate and critic_lr must be positive")
-        if not (0 < self.gamma <= 1 and 0 <= self.gae_lambda <= 1 and self.clip_range > 0):
-            raise ValueError("need 0 < gamma <= 1, 0 <= gae_lambda <= 1 and clip_range > 0")
+        check_ranges(self, noise_std=(lambda v: v > 0, "> 0"), learning_rate=(lambda v: v > 0, "> 0"),
+                     critic_lr=(lambda v: v is None or v > 0, "> 0 or null"),
+                     gamma=(lambda v: 0 < v <= 1, "0 < gamma <= 1"),
+                     gae_lambda=(lambda v: 0 <= v <= 1, "0 <= gae_lambda <= 1"), clip_range=(lambda v: v > 0, "> 0"))
 
 
 # --- the policy --------------------------------------------------------------------------------------------------

@@ -41,7 +41,7 @@ from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr import constants as C
-from warp_cstr.config import to_dict
+from warp_cstr.config import check_ranges, to_dict
 from warp_cstr.prices import PriceSeries
 
 
@@ -78,10 +78,11 @@ class SHACConfig:
                     "checkpoint_every", "max_nonfinite"):
             if getattr(self, key) < 1:
                 raise ValueError(f"{key} must be >= 1, got {getattr(self, key)}")
-        if not (0 < self.gamma <= 1 and 0 <= self.lam <= 1 and 0 <= self.target_critic_alpha < 1):
-            raise ValueError("need 0 < gamma <= 1, 0 <= lam <= 1 and 0 <= target_critic_alpha < 1")
-        if self.noise_std < 0 or self.actor_lr <= 0 or self.critic_lr <= 0 or self.grad_norm <= 0:
-            raise ValueError("noise_std must be >= 0; actor_lr, critic_lr and grad_norm > 0")
+        check_ranges(self, gamma=(lambda v: 0 < v <= 1, "0 < gamma <= 1"), lam=(lambda v: 0 <= v <= 1, "0 <= lam <= 1"),
+                     target_critic_alpha=(lambda v: 0 <= v < 1, "0 <= target_critic_alpha < 1"),
+                     noise_std=(lambda v: v >= 0, ">= 0"), actor_lr=(lambda v: v > 0, "> 0"),
+                     critic_lr=(lambda v: v > 0, "> 0"), grad_norm=(lambda v: v > 0, "> 0"),
+                     critic_grad_norm=(lambda v: v > 0, "> 0"))
         if self.terminal_value not in ("bootstrap", "zero"):
             raise ValueError(f"terminal_value must be 'bootstrap' or 'zero', got {self.terminal_value!r}")
         if self.num_envs * self.horizon < self.critic_minibatches:
@@ -235,7 +236,7 @@ class SHAC:
         self.critic.obs_rms.update(obs)
         n = obs.shape[0]
         size = n // cfg.critic_minibatches
-        losses = []
+        losses, norms = [], []
         for _ in range(cfg.critic_iterations):
             perm = torch.randperm(n, generator=self.batch_gen).to(obs.device)
             for b in range(cfg.critic_minibatches):
@@ -243,12 +244,14 @@ class SHAC:
                 loss = ((self.critic(obs[idx]) - targets[idx]) ** 2).mean()
                 self.critic_opt.zero_grad(set_to_none=True)
                 loss.backward()
-                torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.critic_grad_norm)
+                norms.append(torch.nn.utils.clip_grad_norm_(self.critic.parameters(), cfg.critic_grad_norm))
                 self.critic_opt.step()
                 losses.append(loss.detach())
         soft_update(self.target_critic, self.critic, cfg.target_critic_alpha)
         timers["critic"] += time.perf_counter() - t0
-        return {"critic_loss": float(torch.stack(losses[-cfg.critic_minibatches:]).mean()),
+        last = slice(-cfg.critic_minibatches, None)  # the last pass over the window's samples
+        return {"critic_loss": float(torch.stack(losses[last]).mean()),
+                "critic_grad_norm": float(torch.stack(norms[last]).mean()),  # (before clipping)
                 "value_target_mean": float(targets.mean())}
 
     def iterate(self) -> dict:
@@ -338,7 +341,7 @@ class SHAC:
 # --- the run ---------------------------------------------------------------------------------------------------
 
 def log_scalars(writer, stats: dict, step: int) -> None:
-    groups = {"losses": ("actor_loss", "critic_loss", "actor_grad_norm", "value_target_mean"),
+    groups = {"losses": ("actor_loss", "critic_loss", "actor_grad_norm", "critic_grad_norm", "value_target_mean"),
               "time": tuple(k for k in stats if k.startswith("time_")) + ("iteration_s",)}
     for key, value in stats.items():
         group = next((g for g, keys in groups.items() if key in keys), "charts")

@@ -60,6 +60,10 @@ def load_kind(path: str | pathlib.Path, kind: str, what: str, weights_only: bool
     """Load a file written by atomic_save and check that it holds a dict of the expected ``kind``; `what` names
     the kind in messages ("Koopman model"), `remedy` says what to do if the file is unreadable."""
     path = pathlib.Path(path)
+    if path.is_dir():  # a run's folder given for one of its files
+        inside = [path / n for n in ("selected.pt", "model.pt", "checkpoint.pt") if (path / n).is_file()]
+        hint = f"; did you mean {inside[0]}?" if inside else ""
+        raise FileNotFoundError(f"{path} is a folder, not a {what} file{hint}")
     if not path.is_file():
         raise FileNotFoundError(f"{what} not found: {path}")
     try:

@@ -11,7 +11,7 @@ import dataclasses
 import pathlib
 from typing import Any, Iterable, Optional, TypeVar
 
-from warp_cstr.config import ConfigError, apply_overrides, from_dict, read_yaml, to_dict
+from warp_cstr.config import ConfigError, apply_overrides, from_dict, read_yaml, to_dict, unknown_keys
 from warp_cstr.prices import PriceSeries, resolve_prices
 
 T = TypeVar("T")
@@ -47,8 +47,7 @@ def load_run(cls: type[T], path: str | pathlib.Path | None = None, overrides: It
     known = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(data) - set(known))
     if unknown:
-        raise ConfigError(f"{where}: unknown key(s) {', '.join(unknown)}; known keys: "
-                          f"{', '.join(RUN_KEYS + tuple(known))}")
+        raise ConfigError(unknown_keys(where, unknown, RUN_KEYS + tuple(known)))
     return from_dict(RunConfig, run, where), from_dict(cls, data, where)
 
 

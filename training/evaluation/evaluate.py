@@ -49,7 +49,7 @@ import yaml
 from training.common.progress import Progress
 from training.evaluation.nmpc import NMPC, NMPCConfig
 from training.evaluation.rollout import VIOLATION_THRESHOLDS, load_controller
-from training.evaluation.trajectories import plot_trajectories
+from training.evaluation.trajectories import plot_trajectories, synthetic_note
 from training.mpc.policy import KoopmanMPC
 from training.mpc.problem import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
@@ -283,7 +283,9 @@ PLOT_HOURS = 336  # the figure shows the first two weeks (the whole half-year is
 
 def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
     plot_trajectories(path, [(metrics["label"], rows)], f"{metrics['label']}: economic cost "
-                      f"{metrics['economic_cost']:.3f}, violations {metrics['violation_pct']:.1f} %", 0, PLOT_HOURS)
+                      f"{metrics['economic_cost']:.3f}, violations {metrics['violation_pct']:.1f} %"
+                      + synthetic_note([metrics]), 0, PLOT_HOURS)
+
 
 
 def parse_settings(items: list[str], flag: str = "--mpc", example: str = "KEY=VALUE") -> dict:

@@ -26,6 +26,12 @@ from warp_cstr import constants as C
 BOUNDS = {"c": (C.X_LB[0], C.X_UB[0]), "T": (C.X_LB[1], C.X_UB[1]), "S": (C.S_LB, C.S_UB)}
 
 
+def synthetic_note(metrics: list[dict]) -> str:
+    """' (synthetic prices: not results)' where a figure's evaluations ran on the generator's prices."""
+    return (" (synthetic prices: not results)" if any(str(m.get("prices", "")).startswith("synthetic")
+                                                      for m in metrics) else "")
+
+
 def read_trajectory(folder: pathlib.Path) -> tuple[list[dict], dict]:
     """trajectory.csv (or `folder` itself, a CSV file) as rows of floats (utc_timestamp kept as text) and
     metrics.json ({} if missing)."""
@@ -70,7 +76,7 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
 
     fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
     price_ax, flow_ax = axes[0], axes[0].twinx()
-    blob = {"start": start, "hours": hours, "series": {}, "whole_trajectory": {}}
+    blob = {"title": title, "start": start, "hours": hours, "series": {}, "whole_trajectory": {}}
     for i, (label, full) in enumerate(series):
         rows = full[start:start + hours]
         get = lambda k: np.array([r[k] for r in rows])  # noqa: E731
@@ -112,17 +118,18 @@ def main(argv=None) -> None:
         sys.exit(f"plot_trajectories: {len(a.labels)} labels for {len(a.folders)} folders")
     if a.start < 0 or a.hours < 1:
         sys.exit("plot_trajectories: --start must be >= 0 and --hours >= 1")
-    series = []
+    series, metrics = [], []
     try:
         for i, folder in enumerate(a.folders):
             rows, m = read_trajectory(folder)
+            metrics.append(m)
             label = a.labels[i] if a.labels else (
                 f"{m.get('label', folder.name)}: {m['economic_cost']:.3f}, {m['violation_pct']:.1f} %"
                 if "economic_cost" in m else folder.name)
             if label in (name for name, _ in series):
                 raise ValueError(f"two curves are named {label!r}; name them with --labels")
             series.append((label, rows))
-        blob = plot_trajectories(a.out, series, a.title, a.start, a.hours)
+        blob = plot_trajectories(a.out, series, a.title + synthetic_note(metrics), a.start, a.hours)
     except (FileNotFoundError, ValueError) as e:
         sys.exit(f"plot_trajectories: {e}")
     a.out.with_suffix(".json").write_text(json.dumps(blob))
