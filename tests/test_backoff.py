@@ -28,7 +28,11 @@ def test_a_back_off_moves_the_predicted_c_away_from_its_bounds(tiny_si_model, tm
     assert rows[0]["economic_cost"] != rows[1]["economic_cost"]
     out = tmp_path / "b.json"
     main([str(run), "--values", "0", "0.3", "--weeks", "4", "--json", str(out)])
-    assert json.loads(out.read_text())["chosen"] in (0.0, 0.3)
+    written = json.loads(out.read_text())
+    # the command's rows are the replay's, and its choice is the rule's on them (not merely one of the values)
+    assert [(r["backoff"], r["economic_cost"], r["violation_pct_gt_1e-3"]) for r in written["rows"]] == \
+        [(r["backoff"], r["economic_cost"], r["violation_pct_gt_1e-3"]) for r in rows]
+    assert written["chosen"] == choose(rows)
     with pytest.raises(SystemExit, match="selected.pt"):
         main([str(run), "--controller", "selected"])
     with pytest.raises(SystemExit, match=r"\[0, 1\)"):

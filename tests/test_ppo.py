@@ -31,12 +31,48 @@ def tiny_train(init_model, tmp_path, *extra, run_dir, **kw):
 
 @pytest.mark.filterwarnings("ignore:.*infinity")  # observations are unbounded (prices, states beyond bounds)
 def test_gym_env_passes_the_checkers():
+    """The checkers only warn about most problems: every warning is an error here (issue 42, 10)."""
+    import warnings
+
     from gymnasium.utils.env_checker import check_env as gym_check
     from stable_baselines3.common.env_checker import check_env as sb3_check
 
     env = CSTRGymEnv(synthetic_prices("train"), EnvConfig(episode_length=5))
-    gym_check(env, skip_render_check=True)
-    sb3_check(env, warn=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        # the one warning allowed: the observation space is unbounded on purpose (prices have no bound, and a
+        # violated state's scaled value leaves [-1, 1]); gymnasium only calls infinite bounds "probably" wrong
+        warnings.filterwarnings("ignore", message=r".*Box observation space (minimum|maximum) value is -?infinity")
+        gym_check(env, skip_render_check=True)
+        sb3_check(env, warn=True)
+
+
+def test_the_checkers_would_catch_a_broken_env():
+    """The test above can fail: an observation outside its declared space is reported (as an error or a warning
+    made one)."""
+    import warnings
+
+    import gymnasium as gym
+    from stable_baselines3.common.env_checker import check_env as sb3_check
+
+    env = CSTRGymEnv(synthetic_prices("train"), EnvConfig(episode_length=5))
+    env.observation_space = gym.spaces.Box(-1e-3, 1e-3, env.observation_space.shape, env.observation_space.dtype)
+    with warnings.catch_warnings(), pytest.raises(Exception):
+        warnings.simplefilter("error")
+        sb3_check(env, warn=True)
+
+
+def test_the_sb3_attributes_the_ppo_checkpoint_keeps_exist():
+    """The checkpoint saves and restores SB3's private _n_updates, _last_obs and _last_episode_starts (no public
+    way to resume a rollout exactly): a new SB3 that renamed them must fail here, not resume a run wrongly."""
+    import inspect
+
+    from stable_baselines3 import PPO
+    from stable_baselines3.common.base_class import BaseAlgorithm
+
+    source = inspect.getsource(BaseAlgorithm) + inspect.getsource(PPO)
+    for name in ("_n_updates", "_last_obs", "_last_episode_starts"):
+        assert f"self.{name}" in source, name
 
 
 def test_vec_env_resets_automatically_and_reports_episodes():

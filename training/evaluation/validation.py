@@ -93,6 +93,7 @@ class Validator:
             for key in ("avg_reward", "economic_cost", "violation_pct"):
                 add_scalar(f"charts/validation_{key}", stats[key], step)
         log(f"validation at {step}: reward {stats['avg_reward']:+.4f}, economic cost {stats['economic_cost']:.4f}, "
-            f"violations {stats['violation_pct']:.1f} % on {stats['num_envs']} held-out weeks" +
+            f"violations {stats['violation_pct']:.1f} % on {stats['num_envs']} held-out "
+            f"week{'s' if stats['num_envs'] != 1 else ''}" +
             (" (best so far: validated.pt)" if stats["improved"] else f" (best {self.best:+.4f})"))
         return stats
