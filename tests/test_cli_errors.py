@@ -1,6 +1,7 @@
 """What a user sees when a command goes wrong: one line naming the problem, nothing of the run lost or rewritten.
 Each test here failed before its fix (issue: nothing a user runs is lost or mislabelled)."""
 import logging
+import pathlib
 
 import pytest
 import torch
@@ -152,3 +153,19 @@ def test_flags_and_overrides_mix_in_any_order(init_model, tmp_path):
     shac.main(["--num-envs", "4", *TINY[:1], "--name", "x", "iterations=1", *TINY[2:], f"init_model={init_model}",
                "--seed", "1", f"out_dir={tmp_path}"])
     assert torch.load(tmp_path / "x" / "checkpoint.pt", weights_only=False)["iteration"] == 1
+
+
+def test_the_simulators_help_names_itself_and_cites_no_private_path():
+    """Issue 42, 9: `warp-cstr-simulate --help` shows its own name; no help cites ../shared (users have none)."""
+    import shutil
+    import subprocess
+    import sys
+
+    module = subprocess.run([sys.executable, "-m", "warp_cstr", "--help"], capture_output=True, text=True)
+    assert module.returncode == 0 and module.stdout.startswith("usage: python -m warp_cstr")
+    assert "shared" not in module.stdout
+    script = shutil.which("warp-cstr-simulate", path=str(pathlib.Path(sys.executable).parent))
+    if script is None:
+        pytest.skip("the console scripts are not installed (pip install -e .)")
+    own = subprocess.run([script, "--help"], capture_output=True, text=True)
+    assert own.returncode == 0 and own.stdout.startswith("usage: warp-cstr-simulate"), own.stdout[:200]

@@ -115,7 +115,7 @@ def test_the_nmpc_row_goes_case_by_case_and_resumes_from_its_last_case(tmp_path,
         return real(*args, **kwargs)
 
     monkeypatch.setattr(robustness, "evaluate_cases", interrupted)
-    with pytest.raises(KeyboardInterrupt):
+    with pytest.raises(SystemExit, match="130"):  # (one line: "robustness: interrupted; ...")
         run(grid_file, tmp_path)
     kept = tmp_path / "res" / "nmpc" / "nmpc.cases"
     assert [p.name for p in kept.iterdir()] == ["nominal.json"] and not (tmp_path / "res" / "nmpc" / "nmpc.json").exists()

@@ -173,7 +173,7 @@ def test_run_settings_are_apart_from_the_algorithm_and_unknown_keys_name_both():
     run, cfg = load_run(SHACConfig, None, ["name=x", "threads=1", "prices=null", "horizon=8"], out_dir="runs/shac")
     assert (run.name, run.threads, run.prices, run.out_dir, cfg.horizon) == ("x", 1, None, "runs/shac", 8)
     assert not hasattr(cfg, "init_model") and not hasattr(run, "horizon")
-    with pytest.raises(ConfigError, match=r"unknown key\(s\) horizn; known keys: name, out_dir, .*, horizon"):
+    with pytest.raises(ConfigError, match=r"unknown key\(s\) horizn \(did you mean horizon\?\); known keys: name, out_dir, .*, horizon"):
         load_run(SHACConfig, None, ["horizn=8"])
 
 
