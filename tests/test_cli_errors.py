@@ -80,6 +80,10 @@ def test_a_failed_start_leaves_no_empty_run_folder(tmp_path):
     (["betas=[0.7"], r"override 'betas=\[0.7': not valid YAML"),
     (["env=3"], r"config.env: expected a mapping"),
     (["--num-envs", "4", "num_envs=abc"], r"--num-envs 4 and the override num_envs=abc both set num_envs"),
+    # issue 42, 9: the value that is wrong, named (not every rule of the group)
+    (["gamma=1.5"], r"^shac: config: gamma=1.5: need 0 < gamma <= 1$"),
+    (["lam=-1", "actor_lr=0"], r"lam=-1.0: need 0 <= lam <= 1; actor_lr=0.0: need > 0$"),
+    (["iteratons=3"], r"unknown key\(s\) iteratons \(did you mean iterations\?\)"),
 ])
 def test_bad_configs_are_one_line(tmp_path, args, message):
     bad = tmp_path / "bad.yaml"
