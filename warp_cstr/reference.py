@@ -6,37 +6,30 @@ import numpy as np
 import torch
 
 from . import constants as C
+from .processes import get_process
 
 
 def cstr_rhs(x, rho, F, params=None):
-    """dx/dt of SPEC section 1 for x = (c, T) along the last axis; works on torch tensors and numpy arrays.
-    params: the plant parameters (V, k, N, T_f, T_c, alpha_c) along the last axis, one row per state or one for
-    all (default: the nominal ones)."""
-    c, T = x[..., 0], x[..., 1]
-    exp = torch.exp if isinstance(x, torch.Tensor) else np.exp
-    if params is None:
-        V, k, N, T_f, T_c, alpha_c = C.NOMINAL_PARAMETERS
-    else:
-        V, k, N, T_f, T_c, alpha_c = (params[..., j] for j in range(len(C.PLANT_PARAMETERS)))
-    r = c * k * exp(-N / T)
-    dilution = rho * (1.0 / V)  # as in the Warp kernel, so that both round alike
-    dc = (1.0 - c) * dilution - r
-    dT = (T_f - T) * dilution + r - F * alpha_c * (T - T_c)
-    stack = torch.stack if isinstance(x, torch.Tensor) else np.stack
-    return stack([dc, dT], -1)
+    """dx/dt of SPEC section 1 for x = (c, T) along the last axis; works on torch tensors and numpy arrays (rho
+    and F: numbers or arrays of x's batch shape). params: the plant parameters (V, k, N, T_f, T_c, alpha_c) along
+    the last axis, one row per state or one for all (default: the nominal ones). The CSTR process's own definition
+    (warp_cstr/processes/cstr.py)."""
+    process = get_process("cstr")
+    return process.rhs_array(x, None, params, inputs=[rho, F])
 
 
-def integrate_torch(x: torch.Tensor, u: torch.Tensor, substeps: int, params=None) -> torch.Tensor:
-    """The Warp kernel's scheme in plain PyTorch: [N, 2], [N, 2] (and parameter rows [N, 6]) -> [N, 4, 2]."""
-    rho, F = u[:, 0], u[:, 1]
+def integrate_torch(x: torch.Tensor, u: torch.Tensor, substeps: int, params=None, process=None) -> torch.Tensor:
+    """The Warp kernel's scheme in plain PyTorch: [N, n_x], [N, n_u] (and parameter rows [N, n_p]) ->
+    [N, 4, n_x] (default process: the CSTR)."""
+    process = process or get_process()
     h = C.DT_QUARTER / substeps
     out = []
     for _q in range(C.N_QUARTERS):
         for _s in range(substeps):
-            k1 = cstr_rhs(x, rho, F, params)
-            k2 = cstr_rhs(x + 0.5 * h * k1, rho, F, params)
-            k3 = cstr_rhs(x + 0.5 * h * k2, rho, F, params)
-            k4 = cstr_rhs(x + h * k3, rho, F, params)
+            k1 = process.rhs_array(x, u, params)
+            k2 = process.rhs_array(x + 0.5 * h * k1, u, params)
+            k3 = process.rhs_array(x + 0.5 * h * k2, u, params)
+            k4 = process.rhs_array(x + h * k3, u, params)
             x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         out.append(x)
     return torch.stack(out, 1)
