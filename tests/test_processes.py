@@ -3,6 +3,7 @@ match finite differences, the steady state is a fixed point inside the bounds; a
 import numpy as np
 import pytest
 import torch
+import toy_process  # noqa: F401  (registers the heated tank, a process defined outside the package)
 
 from warp_cstr import processes
 from warp_cstr.plant import integrate, nominal_parameters, warp_rhs
@@ -111,3 +112,22 @@ def test_the_registry_refuses_unknown_names_and_duplicates():
         Variable("z", "-", 1.0, 1.0)
     with pytest.raises(ValueError, match="x_ss has 1 values for 2"):
         Process(**{**cstr.__dict__, "name": "bad", "x_ss": (0.1,)})
+
+
+def test_an_environment_runs_any_registered_process():
+    """The env reads its process: the toy tank (one state, one input, no storage) steps like the CSTR."""
+    from warp_cstr import CSTREnv, EnvConfig, synthetic_prices
+
+    env = CSTREnv(3, synthetic_prices("train"), EnvConfig(process="heated_tank", episode_length=4), seed=0)
+    assert env.obs_dim == 1 + 9 and env.observation().shape == (3, 10)
+    assert torch.allclose(env.observation()[:, 0], torch.zeros(3, dtype=torch.float64))  # T_ss scales to 0
+    action = torch.zeros(3, 1, dtype=torch.float64, requires_grad=True)  # Q~ = 0: 8 kW, the steady state
+    obs, reward, _, info = env.step(action)
+    assert torch.allclose(info["cost"], info["steady_state_cost"]) and info["violation"].shape == (3, 1)
+    assert torch.allclose(obs[:, 0], torch.zeros(3, dtype=torch.float64), atol=1e-12)
+    reward.sum().backward()
+    assert action.grad.shape == (3, 1) and torch.isfinite(action.grad).all()
+    with pytest.raises(ValueError, match="unknown process 'tank'"):
+        EnvConfig(process="tank")
+    with pytest.raises(ValueError, match="unknown plant parameter.*known: tau, C_th, T_in"):
+        EnvConfig(process="heated_tank", plant_factor={"k": 1.05})

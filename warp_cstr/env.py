@@ -23,6 +23,8 @@ import torch
 from . import constants as C
 from .plant import DEFAULT_SUBSTEPS, check_substeps, integrate_unchecked, kernel_parameters
 from .prices import PriceSeries
+from .process import Process
+from .processes import get_process
 from .reference import integrate_torch
 
 _DTYPES = {"float64": torch.float64, "float32": torch.float32}
@@ -57,8 +59,10 @@ class EnvConfig:
     # measurement_noise: standard deviation of the Gaussian noise on the observed c and T, as a share of each one's
     # range (X_UB - X_LB), drawn anew for every observation.
     measurement_noise: float = 0.0
+    process: str = "cstr"  # the plant (warp_cstr.processes): its states, inputs, bounds, economics and equations
 
     def __post_init__(self):
+        process = get_process(self.process)  # (an unknown name is refused, with the known ones)
         if self.penalty not in PENALTIES:
             raise ValueError(f"penalty must be one of {PENALTIES}, got {self.penalty!r}")
         if self.plant not in ("warp", "torch"):
@@ -68,13 +72,14 @@ class EnvConfig:
         if self.episode_length < 1:
             raise ValueError(f"episode_length must be >= 1, got {self.episode_length}")
         lo, hi = self.storage_init
-        if not C.S_LB <= lo <= hi <= C.S_UB:
-            raise ValueError(f"storage_init must satisfy {C.S_LB} <= low <= high <= {C.S_UB}, got {self.storage_init}")
+        st = process.storage
+        if st is not None and not st.lb <= lo <= hi <= st.ub:
+            raise ValueError(f"storage_init must satisfy {st.lb} <= low <= high <= {st.ub}, got {self.storage_init}")
         if min(self.alpha, self.constraint_weight, self.constraint_linear_weight) < 0:
             raise ValueError("alpha, constraint_weight and constraint_linear_weight must be >= 0")
         check_substeps(self.substeps)
-        self.plant_factor = check_plant_factor(self.plant_factor)
-        self.plant_spread = check_plant_spread(self.plant_spread)
+        self.plant_factor = check_plant_factor(self.plant_factor, process)
+        self.plant_spread = check_plant_spread(self.plant_spread, process)
         check_noise(self.measurement_noise)
         try:
             torch.device(self.device)
@@ -82,28 +87,29 @@ class EnvConfig:
             raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}") from None
 
 
-def check_plant_factor(mapping) -> dict[str, float]:
-    """EnvConfig.plant_factor checked: known parameters, finite factors > 0."""
+def check_plant_factor(mapping, process: Optional[Process] = None) -> dict[str, float]:
+    """EnvConfig.plant_factor checked: the process's parameters (default the CSTR's), finite factors > 0."""
     return _check_parameter_map("plant_factor", mapping, lambda v: v > 0.0,
-                                "a factor > 0 (a factor <= 0 would flip the parameter's sign or zero it)")
+                                "a factor > 0 (a factor <= 0 would flip the parameter's sign or zero it)", process)
 
 
-def check_plant_spread(mapping) -> dict[str, float]:
-    """EnvConfig.plant_spread checked: known parameters, finite relative half-widths in [0, 1)."""
+def check_plant_spread(mapping, process: Optional[Process] = None) -> dict[str, float]:
+    """EnvConfig.plant_spread checked: the process's parameters, finite relative half-widths in [0, 1)."""
     return _check_parameter_map("plant_spread", mapping, lambda v: 0.0 <= v < 1.0,
                                 "a relative half-width in [0, 1) (1 or more would let the parameter reach 0 or change "
-                                "sign)")
+                                "sign)", process)
 
 
-def _check_parameter_map(name: str, mapping, valid, what: str) -> dict[str, float]:
+def _check_parameter_map(name: str, mapping, valid, what: str, process: Optional[Process]) -> dict[str, float]:
     """A {parameter: number} map checked key by key: known parameter names, finite numbers for which valid() holds."""
+    names = (process or get_process()).parameters
     if not isinstance(mapping, dict):
         raise ValueError(f"{name} must be a mapping of plant parameters to numbers (e.g. {{k: 1.05}}), got "
                          f"{mapping!r}")
-    unknown = sorted(set(mapping) - set(C.PLANT_PARAMETERS))
+    unknown = sorted(set(mapping) - set(names))
     if unknown:
         raise ValueError(f"{name}: unknown plant parameter(s) {', '.join(map(str, unknown))}; known: "
-                         f"{', '.join(C.PLANT_PARAMETERS)}")
+                         f"{', '.join(names)}")
     out = {}
     for key, value in mapping.items():
         try:
@@ -128,13 +134,13 @@ def _perturbation_seed(seed: int) -> int:
     return int(np.random.SeedSequence([seed, 26]).generate_state(1)[0])
 
 
-def _is_nominal(params: torch.Tensor) -> bool:
-    """Whether every row of `params` [n, 6] holds SPEC 1's nominal parameters exactly."""
-    return torch.equal(params, params.new_tensor(C.NOMINAL_PARAMETERS).expand_as(params))
+def _is_nominal(params: torch.Tensor, process: Process) -> bool:
+    """Whether every row of `params` [n, n_p] holds the process's nominal parameters exactly."""
+    return torch.equal(params, params.new_tensor(process.nominal).expand_as(params))
 
 
-def _parameter_row(mapping: dict[str, float], default: float) -> list[float]:
-    return [mapping.get(name, default) for name in C.PLANT_PARAMETERS]
+def _parameter_row(mapping: dict[str, float], default: float, process: Process) -> list[float]:
+    return [mapping.get(name, default) for name in process.parameters]
 
 
 class CSTREnv:
@@ -162,6 +168,7 @@ class CSTREnv:
         if not isinstance(prices, PriceSeries):
             raise TypeError(f"prices must be a warp_cstr.prices.PriceSeries, got {type(prices).__name__}")
         self.config = config = config or EnvConfig()
+        self.process = process = get_process(config.process)
         self.num_envs, self.mode, self.price_series = num_envs, mode, prices
         self.dtype, self.device = _DTYPES[config.dtype], torch.device(config.device)
         if self.device.type == "cuda" and not torch.cuda.is_available():
@@ -175,10 +182,19 @@ class CSTREnv:
         self._horizon = torch.arange(C.PRICE_HORIZON, device=self.device)
         # Bounds as device tensors, made once: a per-step host-to-device copy would stall a GPU.
         tensor = lambda v: torch.tensor(v, dtype=self.dtype, device=self.device)  # noqa: E731
-        self._x_lb, self._x_ub = tensor(C.X_LB), tensor(C.X_UB)
-        self._u_lb, self._u_ub = tensor(C.U_LB), tensor(C.U_UB)
-        self._v_lb, self._v_ub = tensor(C.V_LB), tensor(C.V_UB)  # (c, T, S)
-        self._x_ss = tensor(C.X_SS)
+        self._x_lb, self._x_ub = tensor(process.x_lb), tensor(process.x_ub)
+        self._u_lb, self._u_ub = tensor(process.u_lb), tensor(process.u_ub)
+        # the constrained variables (the CSTR's c, T and S), in the order of info["violation"]'s columns
+        names = process.constrained or tuple(v.name for v in process.states)
+        self._constrained = [i for i, v in enumerate(process.states) if v.name in names]
+        bounded = [process.states[i] for i in self._constrained] + ([process.storage] if process.storage else [])
+        self._v_lb, self._v_ub = tensor([v.lb for v in bounded]), tensor([v.ub for v in bounded])
+        self._x_ss = tensor(process.x_ss)
+        # the inputs that are paid for, with their weights (zero weights left out, so that the CSTR's cost and its
+        # gradient are computed exactly as p F dt)
+        self._cost_terms = [(j, w) for j, w in enumerate(process.price_weights) if w != 0]
+        # the steady state's cost per unit price, in Python double precision (the CSTR's: F_ss)
+        self._ss_weight = sum(w * u for w, u in zip(process.price_weights, process.u_ss))
         self._generator = torch.Generator()
         if seed is None:
             self._generator.seed()
@@ -196,13 +212,14 @@ class CSTREnv:
         for name, values in (("plant_factors", factors), ("measurement_noises", noises)):
             if len(values) != n:
                 raise ValueError(f"{name} must hold one entry per environment ({n}), got {len(values)}")
-        rows = [_parameter_row(check_plant_factor(f), 1.0) for f in factors]
+        process = self.process
+        rows = [_parameter_row(check_plant_factor(f, process), 1.0, process) for f in factors]
         for noise in noises:
             check_noise(noise)
-        nominal = torch.tensor(C.NOMINAL_PARAMETERS, dtype=torch.float64)
-        self._fixed_params = nominal * torch.tensor(rows, dtype=torch.float64)  # [n, 6], physical
-        self._spread = torch.tensor(_parameter_row(config.plant_spread, 0.0), dtype=torch.float64)
-        self._noise_std = None  # [n, 2] standard deviation of the measured (c, T), physical; None: exact
+        nominal = torch.tensor(process.nominal, dtype=torch.float64)
+        self._fixed_params = nominal * torch.tensor(rows, dtype=torch.float64)  # [n, n_p], physical
+        self._spread = torch.tensor(_parameter_row(config.plant_spread, 0.0, process), dtype=torch.float64)
+        self._noise_std = None  # [n, n_x] standard deviation of the measured states, physical; None: exact
         if any(noises):
             share = torch.tensor(noises, dtype=self.dtype, device=self.device)[:, None]
             self._noise_std = share * (self._x_ub - self._x_lb)
@@ -216,13 +233,14 @@ class CSTREnv:
     @property
     def perturbed(self) -> bool:
         """Whether any environment's plant or measurement differs from the nominal, exact one."""
-        return bool(self._noise_std is not None or (self._spread > 0).any() or not _is_nominal(self._fixed_params))
+        return bool(self._noise_std is not None or (self._spread > 0).any()
+                    or not _is_nominal(self._fixed_params, self.process))
 
     def _set_plants(self, params: torch.Tensor) -> None:
-        self.plant_params = params  # [n, 6] physical parameters of each environment's plant (float64, CPU)
-        self._kernel_params = kernel_parameters(params, self.dtype).to(self.device)
+        self.plant_params = params  # [n, n_p] physical parameters of each environment's plant (float64, CPU)
+        self._kernel_params = kernel_parameters(params, self.dtype, self.process).to(self.device)
         # the torch plant's nominal path keeps its Python-number constants (tensors would round differently)
-        self._torch_params = None if _is_nominal(params) else params.to(self.device, self.dtype)
+        self._torch_params = None if _is_nominal(params, self.process) else params.to(self.device, self.dtype)
 
     def _draw_plants(self) -> None:
         if (self._spread > 0).any():
@@ -232,7 +250,8 @@ class CSTREnv:
     def _measure(self) -> None:
         """Draw the noise of the observation of the current state (none without measurement noise)."""
         if self._noise_std is not None:
-            eps = torch.randn((self.num_envs, 2), generator=self._perturbation_generator, dtype=self.dtype)
+            eps = torch.randn((self.num_envs, self.process.n_x), generator=self._perturbation_generator,
+                              dtype=self.dtype)
             self._noise = self._noise_std * eps.to(self.device)
 
     # --- state ----------------------------------------------------------------------------------------------
@@ -246,7 +265,7 @@ class CSTREnv:
             self._perturbation_generator.manual_seed(self._perturbation_seed)
         self._draw_plants()
         n = self.num_envs
-        x = self._x_ss.expand(n, 2).clone()
+        x = self._x_ss.expand(n, self.process.n_x).clone()
         lo, hi = self.config.storage_init
         if self.mode == "test":
             S = torch.zeros(n, dtype=self.dtype, device=self.device)
@@ -284,7 +303,7 @@ class CSTREnv:
     def load_state_dict(self, state: dict) -> None:
         """Restore a state_dict() (of a checkpoint); other keys of `state` are ignored."""
         n = self.num_envs
-        for key, shape in (("x", (n, 2)), ("S", (n,)), ("t", (n,))):
+        for key, shape in (("x", (n, self.process.n_x)), ("S", (n,)), ("t", (n,))):
             if tuple(state[key].shape) != shape:
                 raise ValueError(f"environment state {key!r} has shape {list(state[key].shape)}, expected "
                                  f"{list(shape)}: the checkpoint holds {state[key].shape[0]} environments, not {n}")
@@ -311,14 +330,20 @@ class CSTREnv:
 
     def _observe(self, x, S, t) -> torch.Tensor:
         forecast = self.prices[t[:, None] + self._horizon]
-        return torch.cat([C.to_scaled(x, self._x_lb, self._x_ub), S[:, None], forecast], dim=1)
+        storage = [S[:, None]] if self.process.storage is not None else []
+        return torch.cat([C.to_scaled(x, self._x_lb, self._x_ub), *storage, forecast], dim=1)
+
+    @property
+    def obs_dim(self) -> int:
+        """The observation's length: scaled states, the storage (if any), the price look-ahead."""
+        return self.process.n_x + (self.process.storage is not None) + C.PRICE_HORIZON
 
     # --- dynamics -------------------------------------------------------------------------------------------
     def simulate(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
         """One control step with the configured plant: physical x, u [N, 2] -> quarter-hour states [N, 4, 2]."""
         if self.config.plant == "warp":
-            return integrate_unchecked(x, u, self.config.substeps, self._kernel_params)
-        return integrate_torch(x, u, self.config.substeps, self._torch_params)
+            return integrate_unchecked(x, u, self.config.substeps, self._kernel_params, self.process)
+        return integrate_torch(x, u, self.config.substeps, self._torch_params, self.process)
 
     def step(self, action: torch.Tensor):
         """Apply scaled controls `action` [N, 2] (clipped to [-1, 1]) for one hour.
@@ -333,13 +358,13 @@ class CSTREnv:
         action = self._check_action(action)
         u_scaled = action.clamp(-1.0, 1.0)
         u = C.from_scaled(u_scaled, self._u_lb, self._u_ub)
-        rho, F = u[:, 0], u[:, 1]
         x_quarters = self.simulate(self.x, u)
         x_next = x_quarters[:, -1]
-        S_next = self.S + (rho - C.rho_ss) / C.rho_ss * C.DT_CTRL
+        storage = self.process.storage
+        S_next = self.S + storage.fill(u) if storage is not None else self.S
         price = self.prices[self.t]
-        cost = price * F * C.DT_CTRL
-        steady_state_cost = price * C.F_ss * C.DT_CTRL
+        cost = price * self._priced(u) * C.DT_CTRL  # the economic stage cost (the CSTR's: p F dt)
+        steady_state_cost = price * self._ss_weight * C.DT_CTRL
         r_cost = steady_state_cost - cost
         violation = self.violation(x_next, S_next)
         r_con = self.constraint_penalty(x_next, S_next, violation)
@@ -363,10 +388,17 @@ class CSTREnv:
         }
         return obs, reward, done, info
 
+    def _priced(self, u: torch.Tensor) -> torch.Tensor:
+        """sum_j price_weights[j] u_j [N]: what one unit of price costs per hour at the inputs u."""
+        terms = [u[:, j] if w == 1.0 else w * u[:, j] for j, w in self._cost_terms]
+        if not terms:
+            return torch.zeros_like(u[:, 0])
+        return sum(terms[1:], terms[0])
+
     def constraint_penalty(self, x: torch.Tensor, S: torch.Tensor, violation: torch.Tensor) -> torch.Tensor:
         """r_con [N] of the state reached: w times the configured form, plus the linear term."""
         if self.config.penalty == "relu_sq":
-            v = torch.cat([x, S[:, None]], dim=1)
+            v = self._bounded(x, S)
             scaled = C.to_scaled(v, self._v_lb, self._v_ub)  # bounds at -1 and 1 (storage: (S - 3) / 3)
             form = torch.relu(scaled**2 - 1).mean(dim=1)
         else:
@@ -378,8 +410,12 @@ class CSTREnv:
 
     def violation(self, x: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
         """Distance outside the bounds of (c, T, S), each over its feasible range: [N, 3], zero inside."""
-        v = torch.cat([x, S[:, None]], dim=1)
-        return C.bound_distance(v, self._v_lb, self._v_ub)
+        return C.bound_distance(self._bounded(x, S), self._v_lb, self._v_ub)
+
+    def _bounded(self, x: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
+        """The constrained variables [N, n_v]: the constrained states, then the storage (if any)."""
+        x = x if len(self._constrained) == x.shape[1] else x[:, self._constrained]
+        return torch.cat([x, S[:, None]], dim=1) if self.process.storage is not None else x
 
     @staticmethod
     def _check_starts(starts, mode: str, num_envs: int, last: int) -> Optional[torch.Tensor]:
@@ -403,8 +439,9 @@ class CSTREnv:
     def _check_action(self, action) -> torch.Tensor:
         if not isinstance(action, torch.Tensor):
             raise TypeError(f"action must be a torch.Tensor, got {type(action).__name__}")
-        if action.shape != (self.num_envs, 2):
-            raise ValueError(f"action must have shape [{self.num_envs}, 2], got {list(action.shape)}")
+        if action.shape != (self.num_envs, self.process.n_u):
+            raise ValueError(f"action must have shape [{self.num_envs}, {self.process.n_u}], got "
+                             f"{list(action.shape)}")
         if not torch.isfinite(action).all():
             bad = (~torch.isfinite(action)).any(dim=1).nonzero().flatten().tolist()
             raise ValueError(f"action holds NaN or inf (environments {bad[:10]})")

@@ -22,14 +22,16 @@ def integrate_torch(x: torch.Tensor, u: torch.Tensor, substeps: int, params=None
     """The Warp kernel's scheme in plain PyTorch: [N, n_x], [N, n_u] (and parameter rows [N, n_p]) ->
     [N, 4, n_x] (default process: the CSTR)."""
     process = process or get_process()
+    inputs = [u[:, j] for j in range(process.n_u)]  # split once: each input's gradient sums in one place
+    f = lambda state: process.rhs_array(state, None, params, inputs=inputs)  # noqa: E731
     h = C.DT_QUARTER / substeps
     out = []
     for _q in range(C.N_QUARTERS):
         for _s in range(substeps):
-            k1 = process.rhs_array(x, u, params)
-            k2 = process.rhs_array(x + 0.5 * h * k1, u, params)
-            k3 = process.rhs_array(x + 0.5 * h * k2, u, params)
-            k4 = process.rhs_array(x + h * k3, u, params)
+            k1 = f(x)
+            k2 = f(x + 0.5 * h * k1)
+            k3 = f(x + 0.5 * h * k2)
+            k4 = f(x + h * k3)
             x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         out.append(x)
     return torch.stack(out, 1)
