@@ -459,10 +459,10 @@ def test_backoff_tightens_the_predicted_c_and_T_bounds_in_every_formulation(mode
 
 
 def test_lower_c_margin_moves_only_c_lower_bound_in_every_formulation(model):
-    from training.mpc.problem import Margins, bounds
+    from training.mpc.problem import bounds
 
-    lower, upper = bounds(torch.float64, "cpu", Margins(c=0.05, T=0.1, c_lower_extra=0.25))
-    plain_lower, plain_upper = bounds(torch.float64, "cpu", Margins(c=0.05, T=0.1))
+    lower, upper = bounds(torch.float64, "cpu", MPCConfig(backoff_c=0.05, backoff_T=0.1, backoff_c_lower_extra=0.25))
+    plain_lower, plain_upper = bounds(torch.float64, "cpu", MPCConfig(backoff_c=0.05, backoff_T=0.1))
     assert torch.allclose(lower[:70:2], torch.tensor(-0.7, dtype=torch.float64))  # c: -(1 - 0.05 - 0.25)
     assert torch.equal(lower[1:70:2], plain_lower[1:70:2])  # T's bounds, c's upper and the storage's as they were
     assert torch.equal(upper, plain_upper) and torch.equal(lower[70:], plain_lower[70:])
@@ -478,7 +478,9 @@ def test_lower_c_margin_moves_only_c_lower_bound_in_every_formulation(model):
     assert (y[:, :70:2] >= -0.7 - res.s[:, :70:2] - 1e-6).all()
     assert (v_cvx[:, :2] - res.v[:, :2]).abs().max() < 1e-4  # the uncondensed formulation moves the same bound
     assert (v_sym - res.v).abs().max() > 1e-3  # and the margin changes the plan
-    assert MPCConfig().backoff_c_lower_extra == 0.0  # off by default: the bounds as before
+    assert MPCConfig().backoff_lower_extra == {}  # off by default: the bounds as before
+    assert MPCConfig.fold_keys({"backoff_c_lower_extra": 0.25, "backoff_c": 0.05}) == {
+        "backoff_lower_extra": {"c": 0.25}, "backoff": {"c": 0.05}}  # the flat keys users write
     with pytest.raises(ValueError, match="backoff_c_lower_extra must be in"):
         MPCConfig(backoff_c=0.5, backoff_c_lower_extra=0.5)  # c's lower margin would reach the bound's middle
     with pytest.raises(ValueError, match="backoff_c_lower_extra must be in"):
@@ -486,12 +488,14 @@ def test_lower_c_margin_moves_only_c_lower_bound_in_every_formulation(model):
 
 
 def test_storage_backoff_narrows_the_planned_storage_in_every_formulation(model):
-    from training.mpc.problem import N_TRANSITIONS, TERMINAL_STORAGE, Margins, bounds
+    from training.mpc.problem import N_TRANSITIONS, bounds, layout_of
 
-    lower, upper = bounds(torch.float64, "cpu", Margins(S=0.1))  # 0.3 h of the 6 h store on each side
+    lower, upper = bounds(torch.float64, "cpu", MPCConfig(backoff_S=0.1))  # 0.3 h of the 6 h store on each side
     assert torch.allclose(lower[-N_TRANSITIONS:-1], torch.tensor(0.3, dtype=torch.float64))
-    assert lower[-1] == TERMINAL_STORAGE and torch.allclose(upper[-N_TRANSITIONS:], torch.tensor(5.7, dtype=torch.float64))
-    assert torch.equal(bounds(torch.float64, "cpu", Margins(S=0.5))[0][-1], torch.tensor(1.5, dtype=torch.float64))
+    assert lower[-1] == layout_of("cstr").storage_target == 1.0
+    assert torch.allclose(upper[-N_TRANSITIONS:], torch.tensor(5.7, dtype=torch.float64))
+    assert torch.equal(bounds(torch.float64, "cpu", MPCConfig(backoff_S=0.5))[0][-1],
+                       torch.tensor(1.5, dtype=torch.float64))
     x, S0, prices = instances(6, seed=11)
     S0 = torch.full_like(S0, 0.05)  # nearly empty: the margin binds at once
     cfg = MPCConfig(backoff_S=0.1, penalty="exact")

@@ -5,9 +5,11 @@ import pytest
 import torch
 
 from training.evaluation.nmpc import N_X, N_Y, NMPC, NMPCConfig, _quarter_hour_model
-from training.mpc.problem import N_TRANSITIONS, N_V, hour_of
+from training.mpc.problem import N_TRANSITIONS, hour_of, layout_of
 from warp_cstr import constants as C
 from warp_cstr import integrate
+
+N_V = layout_of("cstr").n_v
 
 
 def test_prediction_model_is_the_plant():

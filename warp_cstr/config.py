@@ -21,6 +21,8 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "config") 
     if data is not None and not isinstance(data, dict):
         raise ConfigError(f"{where}: expected a mapping (a section of keys), got {data!r}")
     data = dict(data or {})
+    if hasattr(cls, "fold_keys"):  # a config that takes keys written flat (MPCConfig's backoff_<variable>)
+        data = cls.fold_keys(data)
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:

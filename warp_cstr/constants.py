@@ -5,9 +5,6 @@ states x = (c, T), controls u = (rho, F), storage S in hours of nominal producti
 """
 from __future__ import annotations
 
-import numpy as np
-import torch
-
 # --- plant parameters (SPEC 1) -------------------------------------------------------------------------
 V = 20.0
 k = 300.0  # 1/h
@@ -36,42 +33,19 @@ S_UB = 6.0
 V_LB = X_LB + (S_LB,)  # the constrained variables (c, T, S)
 V_UB = X_UB + (S_UB,)
 
-# --- time grid --------------------------------------------------------------------------------------------
-DT_CTRL = 1.0  # h, one control step (zero-order hold)
-N_QUARTERS = 4  # the simulator reports the state at the four 15-minute points of a control step
-DT_QUARTER = DT_CTRL / N_QUARTERS
-PRICE_HORIZON = 9  # the controller knows the prices of hours t .. t+8
+# --- time grid (shared by every process: warp_cstr.grid) ---------------------------------------------------
+from .grid import DT_CTRL, DT_QUARTER, N_QUARTERS, PRICE_HORIZON, from_scaled, to_scaled  # noqa: E402,F401
+from .grid import bound_distance as _bound_distance  # noqa: E402
 
 X_SS = (c_ss, T_ss)
 U_SS = (rho_ss, F_ss)
 OBS_DIM = 2 + 1 + PRICE_HORIZON  # [c~, T~, S, p_t .. p_{t+8}]
 
 
-def _like(ref, values):
-    """`values` as an array of the same kind, dtype and device as `ref` (torch tensor or numpy array)."""
-    if isinstance(ref, torch.Tensor):
-        return torch.as_tensor(values, dtype=ref.dtype, device=ref.device)
-    return np.asarray(values, dtype=np.asarray(ref).dtype if np.asarray(ref).dtype.kind == "f" else float)
-
-
-def to_scaled(value, lb, ub):
-    """Linear map of [lb, ub] to [-1, 1] along the last axis: x~ = 2 (x - lb) / (ub - lb) - 1."""
-    lb, ub = _like(value, lb), _like(value, ub)
-    return 2.0 * (value - lb) / (ub - lb) - 1.0
-
-
-def from_scaled(scaled, lb, ub):
-    """Inverse of :func:`to_scaled`."""
-    lb, ub = _like(scaled, lb), _like(scaled, ub)
-    return lb + 0.5 * (scaled + 1.0) * (ub - lb)
-
-
 def bound_distance(value, lb=V_LB, ub=V_UB):
     """Distance outside [lb, ub] over the range ub - lb along the last axis, zero inside (SPEC 8's violation size;
     by default of (c, T, S))."""
-    lb, ub = _like(value, lb), _like(value, ub)
-    relu = torch.relu if isinstance(value, torch.Tensor) else (lambda a: np.maximum(a, 0.0))
-    return (relu(lb - value) + relu(value - ub)) / (ub - lb)
+    return _bound_distance(value, lb, ub)
 
 
 def scale_x(x):

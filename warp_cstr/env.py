@@ -20,7 +20,7 @@ from typing import Optional, Sequence
 import numpy as np
 import torch
 
-from . import constants as C
+from . import grid as G
 from .plant import DEFAULT_SUBSTEPS, check_substeps, integrate_unchecked, kernel_parameters
 from .prices import PriceSeries
 from .process import Process
@@ -179,22 +179,17 @@ class CSTREnv:
             raise ValueError(f"episode_length {self.episode_length} h exceeds the price window ({prices.n_hours} h)")
         self._starts = self._check_starts(starts, mode, num_envs, prices.n_hours - self.episode_length)
         self.prices = torch.as_tensor(prices.prices, dtype=self.dtype, device=self.device)
-        self._horizon = torch.arange(C.PRICE_HORIZON, device=self.device)
+        self._horizon = torch.arange(G.PRICE_HORIZON, device=self.device)
         # Bounds as device tensors, made once: a per-step host-to-device copy would stall a GPU.
         tensor = lambda v: torch.tensor(v, dtype=self.dtype, device=self.device)  # noqa: E731
         self._x_lb, self._x_ub = tensor(process.x_lb), tensor(process.x_ub)
         self._u_lb, self._u_ub = tensor(process.u_lb), tensor(process.u_ub)
         # the constrained variables (the CSTR's c, T and S), in the order of info["violation"]'s columns
-        names = process.constrained or tuple(v.name for v in process.states)
-        self._constrained = [i for i, v in enumerate(process.states) if v.name in names]
-        bounded = [process.states[i] for i in self._constrained] + ([process.storage] if process.storage else [])
-        self._v_lb, self._v_ub = tensor([v.lb for v in bounded]), tensor([v.ub for v in bounded])
+        self._constrained = list(process.constrained_states)
+        self._v_lb, self._v_ub = tensor([v.lb for v in process.bounded]), tensor([v.ub for v in process.bounded])
         self._x_ss = tensor(process.x_ss)
-        # the inputs that are paid for, with their weights (zero weights left out, so that the CSTR's cost and its
-        # gradient are computed exactly as p F dt)
-        self._cost_terms = [(j, w) for j, w in enumerate(process.price_weights) if w != 0]
         # the steady state's cost per unit price, in Python double precision (the CSTR's: F_ss)
-        self._ss_weight = sum(w * u for w, u in zip(process.price_weights, process.u_ss))
+        self._ss_weight = process.steady_state_priced
         self._generator = torch.Generator()
         if seed is None:
             self._generator.seed()
@@ -331,12 +326,12 @@ class CSTREnv:
     def _observe(self, x, S, t) -> torch.Tensor:
         forecast = self.prices[t[:, None] + self._horizon]
         storage = [S[:, None]] if self.process.storage is not None else []
-        return torch.cat([C.to_scaled(x, self._x_lb, self._x_ub), *storage, forecast], dim=1)
+        return torch.cat([G.to_scaled(x, self._x_lb, self._x_ub), *storage, forecast], dim=1)
 
     @property
     def obs_dim(self) -> int:
         """The observation's length: scaled states, the storage (if any), the price look-ahead."""
-        return self.process.n_x + (self.process.storage is not None) + C.PRICE_HORIZON
+        return self.process.obs_dim
 
     # --- dynamics -------------------------------------------------------------------------------------------
     def simulate(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:
@@ -357,14 +352,14 @@ class CSTREnv:
         """
         action = self._check_action(action)
         u_scaled = action.clamp(-1.0, 1.0)
-        u = C.from_scaled(u_scaled, self._u_lb, self._u_ub)
+        u = G.from_scaled(u_scaled, self._u_lb, self._u_ub)
         x_quarters = self.simulate(self.x, u)
         x_next = x_quarters[:, -1]
         storage = self.process.storage
         S_next = self.S + storage.fill(u) if storage is not None else self.S
         price = self.prices[self.t]
-        cost = price * self._priced(u) * C.DT_CTRL  # the economic stage cost (the CSTR's: p F dt)
-        steady_state_cost = price * self._ss_weight * C.DT_CTRL
+        cost = price * self.process.priced(u) * G.DT_CTRL  # the economic stage cost (the CSTR's: p F dt)
+        steady_state_cost = price * self._ss_weight * G.DT_CTRL
         r_cost = steady_state_cost - cost
         violation = self.violation(x_next, S_next)
         r_con = self.constraint_penalty(x_next, S_next, violation)
@@ -388,18 +383,11 @@ class CSTREnv:
         }
         return obs, reward, done, info
 
-    def _priced(self, u: torch.Tensor) -> torch.Tensor:
-        """sum_j price_weights[j] u_j [N]: what one unit of price costs per hour at the inputs u."""
-        terms = [u[:, j] if w == 1.0 else w * u[:, j] for j, w in self._cost_terms]
-        if not terms:
-            return torch.zeros_like(u[:, 0])
-        return sum(terms[1:], terms[0])
-
     def constraint_penalty(self, x: torch.Tensor, S: torch.Tensor, violation: torch.Tensor) -> torch.Tensor:
         """r_con [N] of the state reached: w times the configured form, plus the linear term."""
         if self.config.penalty == "relu_sq":
             v = self._bounded(x, S)
-            scaled = C.to_scaled(v, self._v_lb, self._v_ub)  # bounds at -1 and 1 (storage: (S - 3) / 3)
+            scaled = G.to_scaled(v, self._v_lb, self._v_ub)  # bounds at -1 and 1 (storage: (S - 3) / 3)
             form = torch.relu(scaled**2 - 1).mean(dim=1)
         else:
             form = (violation**2).sum(dim=1)
@@ -410,7 +398,7 @@ class CSTREnv:
 
     def violation(self, x: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
         """Distance outside the bounds of (c, T, S), each over its feasible range: [N, 3], zero inside."""
-        return C.bound_distance(self._bounded(x, S), self._v_lb, self._v_ub)
+        return G.bound_distance(self._bounded(x, S), self._v_lb, self._v_ub)
 
     def _bounded(self, x: torch.Tensor, S: torch.Tensor) -> torch.Tensor:
         """The constrained variables [N, n_v]: the constrained states, then the storage (if any)."""

@@ -20,6 +20,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Callable, Optional, Sequence
 
+from .grid import PRICE_HORIZON, bound_distance, from_scaled, to_scaled
+
 
 @dataclasses.dataclass(frozen=True)
 class Variable:
@@ -39,15 +41,30 @@ class Variable:
 
 @dataclasses.dataclass(frozen=True)
 class Storage:
-    """A product storage that production fills and a constant demand drains, in hours of nominal production:
-    dS/dt = fill(u) per control step; bounds [lb, ub]; the MPC's terminal target S_end >= terminal_target."""
+    """A product storage that production fills and a demand drains, linear in the inputs (so that the MPC's storage
+    rows stay linear): dS/dt = sum_j rates[j] u_j - demand, u physical. Its bounds [lb, ub] count as violations;
+    the MPC's plan ends with S_end >= terminal_target (SPEC 6)."""
 
     name: str
     unit: str
     lb: float
     ub: float
     terminal_target: float
-    fill: Callable  # u (physical, [..., n_u]) -> the storage's change over one control step
+    rates: tuple[float, ...]  # dS/dt per unit of each input (zero for inputs that do not produce)
+    demand: float  # dS/dt drained whatever the inputs (the CSTR's: one hour of nominal production per hour)
+
+    def __post_init__(self):
+        if not self.lb < self.ub:
+            raise ValueError(f"storage {self.name}: need lb < ub, got [{self.lb}, {self.ub}]")
+        if not self.lb <= self.terminal_target <= self.ub:
+            raise ValueError(f"storage {self.name}: terminal_target {self.terminal_target} outside [{self.lb}, "
+                             f"{self.ub}]")
+
+    def fill(self, u, dt: float = 1.0):
+        """The storage's change over `dt` hours at the physical inputs u [..., n_u]."""
+        terms = [u[..., j] if r == 1.0 else r * u[..., j] for j, r in enumerate(self.rates) if r != 0]
+        rate = sum(terms[1:], terms[0]) - self.demand
+        return rate if dt == 1.0 else rate * dt
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,7 +94,12 @@ class Process:
                                                                            len(self.parameters))):
             if len(values) != n:
                 raise ValueError(f"process {self.name}: {what} has {len(values)} values for {n}")
+        if self.storage is not None and len(self.storage.rates) != n_u:
+            raise ValueError(f"process {self.name}: storage rates has {len(self.storage.rates)} values for {n_u}")
+        if self.storage is not None and not any(self.storage.rates):
+            raise ValueError(f"process {self.name}: no input fills the storage (rates all zero)")
         names = [v.name for v in self.states + self.inputs] + list(self.parameters)
+        names += [self.storage.name] if self.storage is not None else []
         if len(set(names)) != len(names):
             raise ValueError(f"process {self.name}: names must be unique, got {names}")
         unknown = set(self.constrained or ()) - {v.name for v in self.states}
@@ -112,6 +134,74 @@ class Process:
     @property
     def u_ub(self) -> tuple[float, ...]:
         return tuple(v.ub for v in self.inputs)
+
+    @property
+    def constrained_states(self) -> tuple[int, ...]:
+        """Indices of the states whose bounds count as violations (all, unless `constrained` names some)."""
+        names = self.constrained or tuple(v.name for v in self.states)
+        return tuple(i for i, v in enumerate(self.states) if v.name in names)
+
+    @property
+    def bounded(self) -> tuple:
+        """The variables whose bounds count as violations, in the order of the violation columns: the constrained
+        states, then the storage (if any)."""
+        return tuple(self.states[i] for i in self.constrained_states) + ((self.storage,) if self.storage else ())
+
+    @property
+    def obs_dim(self) -> int:
+        """The observation's length: the scaled states, the storage (if any), the price look-ahead."""
+        return self.n_x + (self.storage is not None) + PRICE_HORIZON
+
+    def split_obs(self, obs):
+        """(scaled states [..., n_x], storage [...] or None, prices [..., PRICE_HORIZON]) of observations."""
+        n_x, n_s = self.n_x, int(self.storage is not None)
+        S = obs[..., n_x] if n_s else None
+        return obs[..., :n_x], S, obs[..., n_x + n_s:n_x + n_s + PRICE_HORIZON]
+
+    def check_obs(self, obs, who: str) -> None:
+        """A clear error for observations that are not a finite [B, obs_dim] tensor or array."""
+        import numpy as np
+        import torch
+
+        shape = tuple(obs.shape) if hasattr(obs, "shape") else None
+        if shape is None or len(shape) != 2 or shape[1] != self.obs_dim:
+            raise ValueError(f"{who}: observation must have shape [B, {self.obs_dim}] (process {self.name}), got "
+                             f"{list(shape) if shape is not None else type(obs).__name__}")
+        finite = torch.isfinite(obs).all(1) if isinstance(obs, torch.Tensor) else np.isfinite(obs).all(1)
+        if not finite.all():
+            bad = (~finite).nonzero()[0] if not isinstance(obs, torch.Tensor) else (~finite).nonzero().flatten()
+            raise ValueError(f"{who}: observation holds NaN or inf (rows {[int(i) for i in bad[:10]]})")
+
+    # --- scaling (the bounds at -1 and 1) ----------------------------------------------------------------------
+    def scale_x(self, x):
+        return to_scaled(x, self.x_lb, self.x_ub)
+
+    def unscale_x(self, x_scaled):
+        return from_scaled(x_scaled, self.x_lb, self.x_ub)
+
+    def scale_u(self, u):
+        return to_scaled(u, self.u_lb, self.u_ub)
+
+    def unscale_u(self, u_scaled):
+        return from_scaled(u_scaled, self.u_lb, self.u_ub)
+
+    def violation(self, bounded):
+        """Distance outside the bounds of the bounded variables [..., n_b] (states then storage, physical), each
+        over its range: SPEC 8's violation size."""
+        return bound_distance(bounded, [v.lb for v in self.bounded], [v.ub for v in self.bounded])
+
+    def priced(self, u):
+        """sum_j price_weights[j] u_j [...] at physical inputs u [..., n_u]: what one unit of price costs per hour
+        (zero weights left out, so that the CSTR's is exactly its F)."""
+        terms = [u[..., j] if w == 1.0 else w * u[..., j] for j, w in enumerate(self.price_weights) if w != 0]
+        if not terms:
+            return 0.0 * u[..., 0]
+        return sum(terms[1:], terms[0])
+
+    @property
+    def steady_state_priced(self) -> float:
+        """priced() at the steady state, in Python double precision (the CSTR's: F_ss)."""
+        return sum(w * u for w, u in zip(self.price_weights, self.u_ss))
 
     def rhs_array(self, x, u, p: Optional[Sequence] = None, inputs: Optional[list] = None):
         """dx/dt along the last axis of numpy arrays or torch tensors (u: inputs along the last axis, or `inputs`:

@@ -1,4 +1,4 @@
-"""QP backends behind one interface: qp -> (moves v [B, 18], converged [B], iterations [B]).
+"""QP backends behind one interface: qp -> (moves v [B, n_v], converged [B], iterations [B]).
 
 - ``ipm``: the batched structure-exploiting interior-point method of :mod:`training.mpc.ipm` (default).
 - ``qpth``: the dense condensed QP through qpth's batched solver. qpth averages the gradient of an input that is
@@ -18,15 +18,13 @@ from .problem import (
     N_MOVES,
     N_POINTS,
     N_TRANSITIONS,
-    N_U,
-    N_V,
-    STORAGE_RATE,
     CondensedQP,
-    Margins,
+    Layout,
     MPCConfig,
     bounds,
     dense,
     hour_of,
+    layout_of,
 )
 
 
@@ -48,7 +46,7 @@ def solve_qpth(qp: CondensedQP, eps: float = 1e-12, max_iter: int = 50, chunk: i
     empty = torch.empty(0, dtype=Q.dtype, device=Q.device)
     x = QPFunction(verbose=-1, eps=eps, maxIter=max_iter, solver=QPSolvers.PDIPM_BATCHED)(Q, p, G, h, empty, empty)
     ok = torch.ones(B, dtype=torch.bool, device=x.device)  # qpth reports no per-instance status
-    return x[:, :N_V], ok, torch.full((B,), -1, dtype=torch.long, device=x.device)
+    return x[:, :qp.n_v], ok, torch.full((B,), -1, dtype=torch.long, device=x.device)
 
 
 def subset(qp: CondensedQP, index) -> CondensedQP:
@@ -58,40 +56,52 @@ def subset(qp: CondensedQP, index) -> CondensedQP:
 
 
 @functools.lru_cache(maxsize=8)
-def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, margins: Margins = Margins(),
-                 storage_weight: float = 1.0, offset: bool = False):
+def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, margins: tuple = ((), ()),
+                 storage_weight: float = 1.0, offset: bool = False, layout: Layout | None = None):
+    """The uncondensed QP of SPEC 6 for `layout`'s process (the CSTR's by default), as a cvxpylayers layer."""
     import cvxpy as cp  # (lazy: optional backend, slow to import)
     from cvxpylayers.torch import CvxpyLayer
 
-    A, Bm, Cm = cp.Parameter((nz, nz)), cp.Parameter((nz, N_U)), cp.Parameter((2, nz))
-    z0, S0, p = cp.Parameter(nz), cp.Parameter(1), cp.Parameter(N_MOVES)
-    v = cp.Variable((N_MOVES, N_U))
+    layout = layout or layout_of()
+    n_u, n_out, storage = layout.n_u, layout.n_out, layout.storage_name is not None
+    A, Bm, Cm = cp.Parameter((nz, nz)), cp.Parameter((nz, n_u)), cp.Parameter((n_out, nz))
+    z0, p = cp.Parameter(nz), cp.Parameter(N_MOVES)
+    v = cp.Variable((N_MOVES, n_u))
     z = cp.Variable((N_POINTS, nz))
-    S = cp.Variable(N_POINTS)
-    s_x = cp.Variable((N_TRANSITIONS, 2))
-    s_S = cp.Variable(N_TRANSITIONS)
-    cons = [z[0] == z0, S[0] == S0[0], v <= 1, v >= -1]
+    s_x = cp.Variable((N_TRANSITIONS, n_out))
+    cons = [z[0] == z0, v <= 1, v >= -1]
+    if storage:
+        S0, S, s_S = cp.Parameter(1), cp.Variable(N_POINTS), cp.Variable(N_TRANSITIONS)
+        cons += [S[0] == S0[0]]
     cost = 0
     for k in range(N_TRANSITIONS):
         j = hour_of(k)
-        cons += [z[k + 1] == A @ z[k] + Bm @ v[j], S[k + 1] == S[k] + STORAGE_RATE * v[j, 0]]
-        cost += p[j] * (v[j, 1] + 1)
-    d = cp.Parameter(2) if offset else None  # the output disturbance of offset-free MPC
+        cons += [z[k + 1] == A @ z[k] + Bm @ v[j]]
+        if storage:
+            fill = sum(rate * v[j, i] for i, rate in enumerate(layout.storage_rates) if rate != 0)
+            cons += [S[k + 1] == S[k] + fill + layout.storage_drift]
+        cost += sum(p[j] * w * (v[j, i] + 1) if w != 1.0 else p[j] * (v[j, i] + 1)
+                    for i, w in enumerate(layout.cost_weights) if w != 0)
+    d = cp.Parameter(n_out) if offset else None  # the output disturbance of offset-free MPC
     y = [Cm @ z[k] + (d if offset else 0) for k in range(1, N_POINTS)]
-    lower, upper = (b.numpy() for b in bounds(torch.float64, "cpu", margins))  # the condensed QP's bounds
-    n_y = 2 * N_TRANSITIONS
+    config = MPCConfig(backoff=dict(margins[0]), backoff_lower_extra=dict(margins[1]))
+    lower, upper = (b.numpy() for b in bounds(torch.float64, "cpu", config, layout))  # the condensed QP's bounds
+    n_y = n_out * N_TRANSITIONS
     for k in range(N_TRANSITIONS):
-        y_lo, y_hi = lower[2 * k:2 * k + 2], upper[2 * k:2 * k + 2]  # (c, T)
+        y_lo, y_hi = lower[n_out * k:n_out * (k + 1)], upper[n_out * k:n_out * (k + 1)]  # (the CSTR's c, T)
         cons += [y[k] <= y_hi + s_x[k], y[k] >= y_lo - s_x[k]]
-        cons += [S[k + 1] <= upper[n_y + k] + s_S[k], S[k + 1] >= lower[n_y + k] - s_S[k]]
+        if storage:
+            cons += [S[k + 1] <= upper[n_y + k] + s_S[k], S[k + 1] >= lower[n_y + k] - s_S[k]]
     w = storage_weight
-    cost += M * (cp.sum_squares(s_x) + w ** 2 * cp.sum_squares(s_S)) + 0.5 * u_reg * cp.sum_squares(v)
+    slack_sq = cp.sum_squares(s_x) + w ** 2 * cp.sum_squares(s_S) if storage else cp.sum_squares(s_x)
+    cost += M * slack_sq + 0.5 * u_reg * cp.sum_squares(v)
     if penalty == "exact":
-        cost += M * (cp.sum(s_x) + w * cp.sum(s_S))
-        cons += [s_x >= 0, s_S >= 0]
+        cost += M * (cp.sum(s_x) + w * cp.sum(s_S) if storage else cp.sum(s_x))
+        cons += [s_x >= 0, s_S >= 0] if storage else [s_x >= 0]
     prob = cp.Problem(cp.Minimize(cost), cons)
     assert prob.is_dpp()
-    return CvxpyLayer(prob, parameters=[A, Bm, Cm, z0, S0, p] + ([d] if offset else []), variables=[v])
+    parameters = [A, Bm, Cm, z0] + ([S0] if storage else []) + [p] + ([d] if offset else [])
+    return CvxpyLayer(prob, parameters=parameters, variables=[v])
 
 
 # Clarabel (SCS is unusable on this scaling, docs/mpc.md) with tight tolerances, and diffcp's dense derivative:
@@ -99,16 +109,22 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, margins: Margins
 CVXPYLAYERS_ARGS = {"solve_method": "Clarabel", "tol_gap_abs": 1e-12, "tol_gap_rel": 1e-12, "tol_feas": 1e-12}
 
 
-def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None, d=None):
+def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None, d=None,
+                      layout: Layout | None = None):
+    layout = layout or layout_of()
     layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0], config.margins, config.storage_weight,
-                         d is not None)
+                         d is not None, layout)
     Bsz = z0.shape[0]
     expand = lambda t: t.expand(Bsz, *t.shape)  # noqa: E731
-    params = (expand(A), expand(B), expand(C_out), z0, S0[:, None], prices) + (() if d is None else (d,))
+    if C_out.shape[0] != layout.n_out:  # only the bounded outputs enter the QP
+        C_out = C_out[list(layout.outputs)]
+        d = None if d is None else d[:, list(layout.outputs)]
+    storage = (S0[:, None],) if layout.storage_name is not None else ()
+    params = (expand(A), expand(B), expand(C_out), z0, *storage, prices) + (() if d is None else (d,))
     if solver_args is None:
         solver_args = dict(CVXPYLAYERS_ARGS)
         if torch.is_grad_enabled() and any(p.requires_grad for p in params):
             solver_args["mode"] = "dense"  # diffcp's option, passed on only where it differentiates
     (v,) = layer(*params, solver_args=solver_args)
     ok = torch.ones(Bsz, dtype=torch.bool, device=z0.device)
-    return v.reshape(Bsz, N_V), ok, torch.full((Bsz,), -1, dtype=torch.long, device=z0.device)
+    return v.reshape(Bsz, layout.n_v), ok, torch.full((Bsz,), -1, dtype=torch.long, device=z0.device)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import torch
 
 from .ipm import _Newton, _Structure, _where_instances, solve
-from .problem import N_V, CondensedQP, auto_takes_warp
+from .problem import CondensedQP, auto_takes_warp
 from .result import IPMResult
 
 
@@ -32,7 +32,7 @@ BACKWARD_T_FLOOR = 1e-11
 
 
 class IPMFunction(torch.autograd.Function):
-    """(Phi, y0, c) -> optimal moves v [B, 18]; backward by implicit differentiation of the KKT conditions."""
+    """(Phi, y0, c) -> optimal moves v [B, n_v]; backward by implicit differentiation of the KKT conditions."""
 
     @staticmethod
     def forward(ctx, Phi, y0, c, lower, upper, config):
@@ -57,10 +57,11 @@ class IPMFunction(torch.autograd.Function):
         a_lam = rows.G(a_v, a_s) / res.t  # adjoint of the multipliers, [B, R, n_w]
         g_h = res.lam * a_lam  # d loss / d h
         # h_upper = upper - y0 and h_lower = y0 - lower on the outputs
-        grad_y0 = (-g_h[:, 0] + g_h[:, 1])[:, N_V:]
+        n_v = qp.n_v
+        grad_y0 = (-g_h[:, 0] + g_h[:, 1])[:, n_v:]
         grad_c = -a_v
         # d loss / d G_r = -lam_r (a_x + a_lam_r x): the v part of the output rows is sign * Phi
-        lam_y, alam_y = res.lam[:, :2, N_V:], a_lam[:, :2, N_V:]  # [B, 2, n_y]
+        lam_y, alam_y = res.lam[:, :2, n_v:], a_lam[:, :2, n_v:]  # [B, 2, n_y]
         sign = rows.sign[:, :2]
         coef = -(sign * lam_y)  # [B, 2, n_y]
         grad_Phi = (coef.sum(1)[..., None] * a_v[:, None] + (coef * alam_y).sum(1)[..., None] * res.v[:, None])

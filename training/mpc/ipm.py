@@ -6,7 +6,7 @@ slacks s. The outputs w = (v, y) = (v, Phi v + y0) each have an upper and a lowe
     w_j - sigma_j <= upper_j,   -w_j - sigma_j <= -lower_j     (sigma = 0 on the moves, = s on the outputs y)
 
 and, for the exact penalty, -s <= 0. Each slack enters only its own output's rows, so it is eliminated from the
-Newton system in closed form: every step solves one batched 18x18 Cholesky system
+Newton system in closed form: every step solves one batched n_v x n_v Cholesky system (the CSTR's 18 x 18)
 
     (u_reg I + diag(W_u + W_l)_moves + Phi^T diag(omega) Phi) dv = r,
     omega = ((W_u + W_l)(2M + W_n) + 4 W_u W_l) / (2M + W_u + W_l + W_n),
@@ -25,7 +25,7 @@ import warnings
 import torch
 import torch.nn.functional as F
 
-from .problem import N_V, CondensedQP
+from .problem import CondensedQP
 from .result import IPMResult
 
 
@@ -34,15 +34,16 @@ class _Structure:
 
     def __init__(self, qp: CondensedQP):
         self.qp, self.Phi = qp, qp.Phi
+        self.n_v = n_v = qp.Phi.shape[-1]  # moves
         self.exact = qp.config.penalty == "exact"
         dtype, device = qp.y0.dtype, qp.y0.device
-        ones = torch.ones(N_V, dtype=dtype, device=device)
-        upper = torch.cat([ones, qp.upper]) - F.pad(qp.y0, (N_V, 0))  # [B, n_w]: bounds on J v
-        lower = torch.cat([-ones, qp.lower]) - F.pad(qp.y0, (N_V, 0))
+        ones = torch.ones(n_v, dtype=dtype, device=device)
+        upper = torch.cat([ones, qp.upper]) - F.pad(qp.y0, (n_v, 0))  # [B, n_w]: bounds on J v
+        lower = torch.cat([-ones, qp.lower]) - F.pad(qp.y0, (n_v, 0))
         h = [upper, -lower]
         sign = [1.0, -1.0]
         if self.exact:  # -s <= 0; on the moves a row 0 <= 1 that never binds keeps the layout uniform
-            h.append(F.pad(torch.zeros_like(qp.y0), (N_V, 0), value=1.0))
+            h.append(F.pad(torch.zeros_like(qp.y0), (n_v, 0), value=1.0))
             sign.append(0.0)
         self.h = torch.stack(h, 1)  # [B, R, n_w]
         self.sign = torch.tensor(sign, dtype=dtype, device=device)[None, :, None]
@@ -54,6 +55,7 @@ class _Structure:
         from the host, for CUDA graphs)."""
         rows = cls.__new__(cls)
         rows.Phi, rows.h, rows.sign, rows.exact = Phi, h, sign, exact
+        rows.n_v = Phi.shape[-1]
         rows.m = h.shape[1] * h.shape[2]
         return rows
 
@@ -63,38 +65,38 @@ class _Structure:
         return torch.cat([v, pv], 1)
 
     def J_T(self, d):  # d_v + Phi^T d_y
-        Phi, dv, dy = self.Phi, d[:, :N_V], d[:, N_V:]
+        Phi, dv, dy = self.Phi, d[:, :self.n_v], d[:, self.n_v:]
         return dv + (dy @ Phi[0] if Phi.shape[0] == 1 else torch.bmm(dy.unsqueeze(1), Phi).squeeze(1))
 
     def G(self, v, s):  # row activities [B, R, n_w]
-        return torch.mul(self.J(v)[:, None], self.sign).sub_(F.pad(s, (N_V, 0))[:, None])
+        return torch.mul(self.J(v)[:, None], self.sign).sub_(F.pad(s, (self.n_v, 0))[:, None])
 
     def G_T(self, r):  # (v part, s part) of G^T r
-        return self.J_T(r[:, 0] - r[:, 1]), r[:, :, N_V:].sum(1).neg_()
+        return self.J_T(r[:, 0] - r[:, 1]), r[:, :, self.n_v:].sum(1).neg_()
 
 
 class _Newton:
     """The reduced Newton matrix for row weights W = lambda / t, factorised once, solved for any right-hand side."""
 
     def __init__(self, rows: _Structure, W: torch.Tensor, u_reg: float, M: float):
-        self.rows = rows
+        self.rows, n_v = rows, rows.n_v
         W_u, W_l = W[:, 0], W[:, 1]
-        W_n = W[:, 2, N_V:] if rows.exact else 0.0
+        W_n = W[:, 2, n_v:] if rows.exact else 0.0
         two_M = 2.0 * M
-        Wu_y, Wl_y = W_u[:, N_V:], W_l[:, N_V:]
+        Wu_y, Wl_y = W_u[:, n_v:], W_l[:, n_v:]
         self.h_s = two_M + Wu_y + Wl_y + W_n
         self.beta = Wu_y - Wl_y
         omega = ((Wu_y + Wl_y) * (two_M + W_n) + 4.0 * Wu_y * Wl_y) / self.h_s
         Phi = rows.Phi.expand(W.shape[0], -1, -1)
         K = torch.bmm((Phi * omega[..., None]).transpose(1, 2), Phi)
-        K = K + torch.diag_embed(u_reg + W_u[:, :N_V] + W_l[:, :N_V])
+        K = K + torch.diag_embed(u_reg + W_u[:, :n_v] + W_l[:, :n_v])
         self.L, self.info = torch.linalg.cholesky_ex(K)
 
     def solve(self, R_v, R_s):
         """Solve (P + G^T W G) [dv; ds] = [R_v; R_s]."""
-        rhs = R_v + self.rows.J_T(F.pad(self.beta * R_s / self.h_s, (N_V, 0)))
+        rhs = R_v + self.rows.J_T(F.pad(self.beta * R_s / self.h_s, (self.rows.n_v, 0)))
         dv = torch.cholesky_solve(rhs.unsqueeze(-1), self.L).squeeze(-1)
-        ds = (R_s + self.beta * self.rows.J(dv)[:, N_V:]) / self.h_s
+        ds = (R_s + self.beta * self.rows.J(dv)[:, self.rows.n_v:]) / self.h_s
         return dv, ds
 
 
@@ -114,7 +116,7 @@ def solve(qp: CondensedQP) -> IPMResult:
         B, dtype, device = qp.batch, qp.y0.dtype, qp.y0.device
         # Start: zero moves, slacks 1 beyond each output's violation, so every row holds with a margin >= 1, and
         # complementarity M (the slack multipliers are of order 2 M s).
-        v = torch.zeros(B, N_V, dtype=dtype, device=device)
+        v = torch.zeros(B, qp.n_v, dtype=dtype, device=device)
         s = torch.clamp(torch.maximum(qp.y0 - qp.upper, qp.lower - qp.y0), min=0.0) + 1.0
         t = rows.h - rows.G(v, s)
         lam = cfg.M / t

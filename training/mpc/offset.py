@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import torch
 
-from warp_cstr import constants as C
+from warp_cstr import grid as G
 
 
 class OffsetEstimator:
@@ -27,11 +27,11 @@ class OffsetEstimator:
         self.reset()
 
     def reset(self) -> None:
-        self.d = None  # [B, 2] estimate of the output disturbance (scaled c, T)
-        self._prediction = None  # [B, 2] C z_(t|t-1): the model's prediction of the next measurement
+        self.d = None  # [B, n_x] estimate of the output disturbance (the scaled states: the CSTR's c, T)
+        self._prediction = None  # [B, n_x] C z_(t|t-1): the model's prediction of the next measurement
 
     def estimate(self, x_scaled: torch.Tensor) -> torch.Tensor:
-        """d_t from the measurement x~_t [B, 2] (zero at the first step, or when the batch changes)."""
+        """d_t from the measurement x~_t [B, n_x] (zero at the first step, or when the batch changes)."""
         if self._prediction is None or self._prediction.shape != x_scaled.shape:
             self.d = torch.zeros_like(x_scaled)
         else:
@@ -40,7 +40,7 @@ class OffsetEstimator:
 
     @property
     def prediction(self) -> torch.Tensor | None:
-        """C z_(t|t-1) [B, 2]: the model's prediction of the next measurement (None before the first step)."""
+        """C z_(t|t-1) [B, n_x]: the model's prediction of the next measurement (None before the first step)."""
         return self._prediction
 
     def detach(self) -> None:
@@ -55,9 +55,9 @@ class OffsetEstimator:
         self.d, self._prediction = state["d"], state["prediction"]
 
     def predict(self, model, z0: torch.Tensor, u0: torch.Tensor) -> None:
-        """Remember C z_(t+1|t): the model's state after the hour of move u0 [B, 2] from z0 [B, nz]."""
+        """Remember C z_(t+1|t): the model's state after the hour of move u0 [B, n_u] from z0 [B, nz]."""
         z = z0
-        for _ in range(C.N_QUARTERS):
+        for _ in range(G.N_QUARTERS):
             z = model.step(z, u0)
         self._prediction = model.decode(z)
 

@@ -1,5 +1,5 @@
-"""The Koopman-eNMPC policy: observation [B, 12] -> first move u~_0 [B, 2], differentiable in the observation and
-in the Koopman model's parameters (encoder, A, B, C)."""
+"""The Koopman-eNMPC policy: observation [B, obs_dim] -> first move u~_0 [B, n_u] (the CSTR's [B, 12] -> [B, 2]),
+differentiable in the observation and in the Koopman model's parameters (encoder, A, B, C)."""
 from __future__ import annotations
 
 import logging
@@ -8,11 +8,12 @@ import torch
 from torch import nn
 
 from training.models.koopman import KoopmanModel
-from warp_cstr import constants as C
+from warp_cstr.process import Process
+from warp_cstr.processes import get_process
 
 from . import backends
 from .offset import OffsetEstimator
-from .problem import N_U, MPCConfig, condense
+from .problem import MPCConfig, condense, layout_of
 
 log = logging.getLogger(__name__)
 
@@ -33,9 +34,19 @@ class KoopmanMPC(nn.Module):
     perturbs the move tells it with :meth:`applied`); call :meth:`reset` at the start of every episode.
     """
 
-    def __init__(self, model: KoopmanModel, config: MPCConfig | None = None):
+    def __init__(self, model: KoopmanModel, config: MPCConfig | None = None, process: Process | str | None = None):
         super().__init__()
         self.model, self.config = model, config or MPCConfig()
+        # the process the model was identified on (its file says which; before issue 36 every model was the CSTR's)
+        process = process or getattr(model, "extra", {}).get("process") or "cstr"
+        self.process = get_process(process) if isinstance(process, str) else process
+        self.layout = layout_of(self.process)
+        self.config.check_margins(self.layout)
+        cfg = model.config
+        if (cfg.state_dim, cfg.control_dim) != (self.process.n_x, self.process.n_u):
+            raise ValueError(f"the Koopman model has {cfg.state_dim} states and {cfg.control_dim} inputs, process "
+                             f"{self.process.name} {self.process.n_x} and {self.process.n_u}: a model of another "
+                             "process")
         self.stats = {"solves": 0, "not_converged": 0, "fallbacks": 0, "fallback_rejected": 0}
         self.offset = OffsetEstimator(self.config.offset_free_gain) if self.config.offset_free else None
         self._z0 = None  # the last call's latent state (offset-free MPC: predict() from it with the applied move)
@@ -46,14 +57,14 @@ class KoopmanMPC(nn.Module):
             self.offset.reset()
 
     def applied(self, u: torch.Tensor) -> None:
-        """The move [B, 2] the plant got after the last call (exploration noise, clipping): the disturbance
+        """The move [B, n_u] the plant got after the last call (exploration noise, clipping): the disturbance
         estimate predicts from it instead of from the returned move."""
         if self.offset is not None:
             self.offset.predict(self.model, self._z0, u)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        _check_obs(obs)
-        x_scaled, S0, prices = obs[:, :2], obs[:, 2], obs[:, 3:3 + C.PRICE_HORIZON]
+        _check_obs(obs, self.process)
+        x_scaled, S0, prices = self.process.split_obs(obs)
         z0 = self.model.encode(x_scaled)
         if self.offset is None:
             return self.solve(z0, S0, prices)
@@ -65,20 +76,21 @@ class KoopmanMPC(nn.Module):
 
     def solve(self, z0: torch.Tensor, S0: torch.Tensor, prices: torch.Tensor,
               d: torch.Tensor | None = None) -> tuple[torch.Tensor, dict]:
-        """The first move from the initial latent state z0 [B, nz], storage S0 [B] and hourly prices [B, 9] (and
-        the output disturbance d [B, 2] of offset-free MPC)."""
-        m, cfg = self.model, self.config
+        """The first move from the initial latent state z0 [B, nz], storage S0 [B] (None without a storage) and
+        hourly prices [B, 9] (and the output disturbance d [B, n_x] of offset-free MPC)."""
+        m, cfg, layout = self.model, self.config, self.layout
         if cfg.backend == "cvxpylayers":
-            v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg, d=d)
+            v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg, d=d,
+                                                                  layout=layout)
         else:
-            qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg, d)
+            qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg, d, layout=layout)
             solve = backends.solve_qpth if cfg.backend == "qpth" else backends.solve_ipm  # "ipm", "warp", "auto"
             v, converged, iterations = solve(qp)
             v = self._fallback(v, converged, qp, z0, S0, prices, d)
         n_bad = int((~converged).sum())
         self.stats["solves"] += z0.shape[0]
         self.stats["not_converged"] += n_bad
-        return v[:, :N_U], {"converged": converged, "iterations": iterations, "not_converged": n_bad}
+        return v[:, :layout.n_u], {"converged": converged, "iterations": iterations, "not_converged": n_bad}
 
     def _fallback(self, v, converged, qp, z0, S0, prices, d=None):
         bad = (~converged).nonzero().squeeze(1)
@@ -90,8 +102,9 @@ class KoopmanMPC(nn.Module):
         log.warning("MPC: %d of %d instances did not converge; re-solving them with %s", len(bad), len(v),
                     cfg.fallback)
         self.stats["fallbacks"] += len(bad)
-        cvx = lambda i: backends.solve_cvxpylayers(m.A, m.B, m.C, z0[i], S0[i], prices[i], cfg,  # noqa: E731
-                                                   d=None if d is None else d[i])[0]
+        cvx = lambda i: backends.solve_cvxpylayers(  # noqa: E731
+            m.A, m.B, m.C, z0[i], None if S0 is None else S0[i], prices[i], cfg, d=None if d is None else d[i],
+            layout=self.layout)[0]
         if cfg.fallback == "cvxpylayers":
             return v.index_copy(0, bad, cvx(bad))
         v_bad = backends.solve_qpth(backends.subset(qp, bad))[0]
@@ -105,11 +118,7 @@ class KoopmanMPC(nn.Module):
         return v.index_copy(0, bad, v_bad)
 
 
-def _check_obs(obs) -> None:
+def _check_obs(obs, process: Process) -> None:
     if not isinstance(obs, torch.Tensor):
         raise TypeError(f"KoopmanMPC: observation must be a torch.Tensor, got {type(obs).__name__}")
-    if obs.ndim != 2 or obs.shape[1] != C.OBS_DIM:
-        raise ValueError(f"KoopmanMPC: observation must have shape [B, {C.OBS_DIM}], got {list(obs.shape)}")
-    if not torch.isfinite(obs).all():
-        bad = (~torch.isfinite(obs)).any(1).nonzero().flatten().tolist()
-        raise ValueError(f"KoopmanMPC: observation holds NaN or inf (rows {bad[:10]})")
+    process.check_obs(obs, "KoopmanMPC")

@@ -8,7 +8,7 @@ import numpy as np
 import scipy.sparse as sp
 import torch
 
-from .problem import N_V, CondensedQP, dense
+from .problem import CondensedQP, dense
 
 
 @dataclasses.dataclass
@@ -17,10 +17,11 @@ class ReferenceSolution:
     row_slack: np.ndarray  # [B, m] h - G x
     objective: np.ndarray  # [B] (without the constant sum of prices)
     solved: np.ndarray  # [B] bool
+    n_v: int  # moves (the first n_v entries of x)
 
     @property
     def v(self) -> np.ndarray:
-        return self.x[:, :N_V]
+        return self.x[:, :self.n_v]
 
 
 def solve_clarabel(qp: CondensedQP, u_reg: float | None = None, tol: float = 1e-12) -> ReferenceSolution:
@@ -32,7 +33,7 @@ def solve_clarabel(qp: CondensedQP, u_reg: float | None = None, tol: float = 1e-
         Q, p, G, h = (t.detach().cpu().double().numpy() for t in dense(qp))
     if u_reg is not None:
         Q = Q.copy()
-        Q[:, np.arange(N_V), np.arange(N_V)] = u_reg
+        Q[:, np.arange(qp.n_v), np.arange(qp.n_v)] = u_reg
     settings = clarabel.DefaultSettings()
     settings.verbose = False
     settings.tol_gap_abs = settings.tol_gap_rel = settings.tol_feas = tol
@@ -48,4 +49,4 @@ def solve_clarabel(qp: CondensedQP, u_reg: float | None = None, tol: float = 1e-
         slack[i] = h[i] - G[i] @ xs[i]
         obj[i] = 0.5 * xs[i] @ Q[i] @ xs[i] + p[i] @ xs[i]
         ok[i] = str(sol.status) == "Solved"
-    return ReferenceSolution(xs, slack, obj, ok)
+    return ReferenceSolution(xs, slack, obj, ok, qp.n_v)

@@ -54,7 +54,7 @@ CSTR = register(Process(
     parameters=C.PLANT_PARAMETERS, nominal=C.NOMINAL_PARAMETERS,
     rhs=rhs, warp_rhs=warp_rhs,
     price_weights=(0.0, 1.0),
-    storage=Storage("S", "h", C.S_LB, C.S_UB, terminal_target=1.0,
-                    fill=lambda u: (u[..., 0] - C.rho_ss) / C.rho_ss * C.DT_CTRL),
+    # S in hours of nominal production: dS/dt = rho / rho_ss - 1 (SPEC 3)
+    storage=Storage("S", "h", C.S_LB, C.S_UB, terminal_target=1.0, rates=(1.0 / C.rho_ss, 0.0), demand=1.0),
     kernel_parameters=kernel_parameters,
 ))
