@@ -22,7 +22,10 @@ def from_dict(cls: type[T], data: dict[str, Any] | None, where: str = "config") 
         raise ConfigError(f"{where}: expected a mapping (a section of keys), got {data!r}")
     data = dict(data or {})
     if hasattr(cls, "fold_keys"):  # a config that takes keys written flat (MPCConfig's backoff_<variable>)
-        data = cls.fold_keys(data)
+        try:
+            data = cls.fold_keys(data)
+        except ValueError as e:
+            raise ConfigError(f"{where}: {e}") from None
     fields = {f.name: f for f in dataclasses.fields(cls)}
     unknown = sorted(set(data) - set(fields))
     if unknown:

@@ -87,6 +87,23 @@ class EnvConfig:
             raise ValueError(f"device must be 'cpu', 'cuda' or 'cuda:N', got {self.device!r}") from None
 
 
+def fold_process(data: dict) -> dict:
+    """A trainer config's top-level `process` key (`process=toy` on the command line) carried into its env section,
+    before the env's settings are checked against that process (what warp_cstr.config.from_dict calls first)."""
+    if "process" not in data:
+        return data
+    env = dict(data.get("env") or {})
+    if env.setdefault("process", data["process"]) != data["process"]:
+        raise ValueError(f"process {data['process']!r} and env.process {env['process']!r} disagree: set one of them")
+    return {**data, "env": env}
+
+
+def check_process(config) -> None:
+    """A trainer config's process and its env's are one (they disagree only where set apart in Python)."""
+    if config.env.process != config.process:
+        raise ValueError(f"process {config.process!r} and env.process {config.env.process!r} disagree")
+
+
 def check_plant_factor(mapping, process: Optional[Process] = None) -> dict[str, float]:
     """EnvConfig.plant_factor checked: the process's parameters (default the CSTR's), finite factors > 0."""
     return _check_parameter_map("plant_factor", mapping, lambda v: v > 0.0,

@@ -86,6 +86,9 @@ class Process:
     constrained: Optional[tuple[str, ...]] = None  # the states whose bounds count as violations (None: all)
     # the Warp kernel's parameter rows from the physical ones (e.g. the CSTR's 1 / V, so that the kernel multiplies)
     kernel_parameters: Optional[Callable] = None
+    # the right-hand side for CasADi, where it must differ from `rhs` in its rounding (None: `rhs` itself). The
+    # CSTR's keeps the NMPC's original association, (1 - c) rho / V, so that its committed results stay bit for bit.
+    casadi_rhs: Optional[Callable] = None
 
     def __post_init__(self):
         n_x, n_u = len(self.states), len(self.inputs)
@@ -220,8 +223,9 @@ class Process:
         import casadi as ca
 
         p = self.nominal if p is None else p
-        return ca.vertcat(*self.rhs([x[i] for i in range(self.n_x)], [u[j] for j in range(self.n_u)],
-                                    [p[j] for j in range(self.n_p)], ca.exp))
+        rhs = self.casadi_rhs or self.rhs
+        return ca.vertcat(*rhs([x[i] for i in range(self.n_x)], [u[j] for j in range(self.n_u)],
+                               [p[j] for j in range(self.n_p)], ca.exp))
 
 
 @dataclasses.dataclass(frozen=True)

@@ -46,8 +46,8 @@ from training.models.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
 from warp_cstr import EnvConfig
-from warp_cstr import constants as C
 from warp_cstr.config import check_ranges, to_dict
+from warp_cstr.env import check_process, fold_process
 from warp_cstr.prices import PriceSeries
 
 
@@ -56,6 +56,7 @@ class PPOConfig:
     """The algorithm's settings; where the run runs (name, out_dir, threads, init_model, prices) is its RunConfig."""
 
     seed: int = 0
+    process: str = "cstr"  # the plant (warp_cstr.processes; its env section follows it)
     num_envs: int = 64  # parallel environments
     rollout_steps: int = 2048  # transitions per update, all environments together (SPEC: n_steps 2048)
     batch_size: int = 256
@@ -76,7 +77,10 @@ class PPOConfig:
     mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
     validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
 
+    fold_keys = staticmethod(fold_process)  # `process` carried into env before env is checked
+
     def __post_init__(self):
+        check_process(self)
         self.mpc.check_trainable("ppo")
         for key in ("num_envs", "rollout_steps", "batch_size", "n_epochs", "total_timesteps", "checkpoint_every"):
             if getattr(self, key) < 1:
@@ -101,18 +105,18 @@ class KoopmanMPCPolicy(ActorCriticPolicy):
 
     def __init__(self, observation_space, action_space, lr_schedule, koopman: KoopmanModel,
                  mpc: Optional[MPCConfig] = None, noise_std: float = 0.05, critic_hidden=(64, 64),
-                 critic_lr: Optional[float] = None, **kwargs):
-        self._parts = (koopman, mpc, tuple(critic_hidden), critic_lr)  # for _build, called by the base __init__
+                 critic_lr: Optional[float] = None, process: str = "cstr", **kwargs):
+        self._parts = (koopman, mpc, tuple(critic_hidden), critic_lr, process)  # for _build (the base __init__'s)
         super().__init__(observation_space, action_space, lr_schedule, log_std_init=math.log(noise_std),
                          ortho_init=False, **kwargs)
 
     def _build(self, lr_schedule) -> None:
-        koopman, mpc, hidden, critic_lr = self._parts
+        koopman, mpc, hidden, critic_lr, process = self._parts
         del self._parts
         self.koopman = copy.deepcopy(koopman).to(torch.float64)
-        self.mpc = KoopmanMPC(self.koopman, mpc)
-        self.value_net = Critic(C.OBS_DIM, hidden, torch.float64)
-        self.log_std = torch.nn.Parameter(torch.full((2,), self.log_std_init, dtype=torch.float64),
+        self.mpc = KoopmanMPC(self.koopman, mpc, process)
+        self.value_net = Critic(self.mpc.process.obs_dim, hidden, torch.float64)
+        self.log_std = torch.nn.Parameter(torch.full((self.mpc.process.n_u,), self.log_std_init, dtype=torch.float64),
                                           requires_grad=False)
         critic = {"params": list(self.value_net.parameters()), "name": "critic"}
         if critic_lr is not None:
@@ -191,7 +195,7 @@ class RunCallback(BaseCallback):
         tr, buf, cfg = self.trainer, self.model.rollout_buffer, self.trainer.cfg
         rewards = buf.rewards  # [n_steps, num_envs], the parameters before this update
         avg_reward = float(rewards.mean())
-        obs = torch.as_tensor(buf.observations.reshape(-1, C.OBS_DIM), dtype=torch.float64)
+        obs = torch.as_tensor(buf.observations.reshape(-1, tr.env.env.obs_dim), dtype=torch.float64)
         tr.policy.value_net.obs_rms.update(obs)
         elapsed = time.perf_counter() - self._t_rollout
         stats = {"avg_reward": avg_reward, "violation_rate": tr.window_violation_rate(obs)}
@@ -232,7 +236,7 @@ class PPOTrainer:
         starts = self.validator.training_starts() if self.validator else None
         self.env = CSTRVecEnv(cfg.num_envs, prices, cfg.env, mode="train", seed=cfg.seed, starts=starts)
         policy_kwargs = {"koopman": model, "mpc": cfg.mpc, "noise_std": cfg.noise_std,
-                         "critic_hidden": cfg.critic_hidden, "critic_lr": cfg.critic_lr}
+                         "critic_hidden": cfg.critic_hidden, "critic_lr": cfg.critic_lr, "process": cfg.process}
         self.algo = KoopmanPPO(
             KoopmanMPCPolicy, self.env, learning_rate=cfg.learning_rate, n_steps=cfg.rollout_steps // cfg.num_envs,
             batch_size=cfg.batch_size, n_epochs=cfg.n_epochs, gamma=cfg.gamma, gae_lambda=cfg.gae_lambda,
@@ -244,9 +248,10 @@ class PPOTrainer:
         self.episodes: list[tuple[float, float, float]] = []
 
     def window_violation_rate(self, obs: torch.Tensor) -> float:
-        """Share of the rollout's states (each step's start) outside a bound of c, T or S."""
-        x = C.unscale_x(obs[:, :2])
-        return float((self.env.env.violation(x, obs[:, 2]) > 0).any(1).double().mean())
+        """Share of the rollout's states (each step's start) outside a bound (the CSTR's c, T or S)."""
+        process = self.env.env.process
+        x_scaled, S, _ = process.split_obs(obs)
+        return float((self.env.env.violation(process.unscale_x(x_scaled), S) > 0).any(1).double().mean())
 
     def state_dict(self) -> dict:
         a = self.algo

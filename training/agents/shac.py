@@ -40,8 +40,8 @@ from training.models.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
 from warp_cstr import CSTREnv, EnvConfig
-from warp_cstr import constants as C
 from warp_cstr.config import check_ranges, to_dict
+from warp_cstr.env import check_process, fold_process
 from warp_cstr.prices import PriceSeries
 
 
@@ -50,6 +50,7 @@ class SHACConfig:
     """The algorithm's settings; where the run runs (name, out_dir, threads, init_model, prices) is its RunConfig."""
 
     seed: int = 0
+    process: str = "cstr"  # the plant (warp_cstr.processes; its env section follows it)
     num_envs: int = 64  # N
     horizon: int = 32  # h, steps per window
     iterations: int = 1000  # windows (actor updates) in all
@@ -72,7 +73,10 @@ class SHACConfig:
     mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
     validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
 
+    fold_keys = staticmethod(fold_process)  # `process` carried into env before env is checked
+
     def __post_init__(self):
+        check_process(self)
         self.mpc.check_trainable("shac")
         for key in ("num_envs", "horizon", "iterations", "critic_iterations", "critic_minibatches",
                     "checkpoint_every", "max_nonfinite"):
@@ -109,13 +113,13 @@ def soft_update(target: torch.nn.Module, source: torch.nn.Module, alpha: float) 
 class Window:
     """What one rollout window leaves for the critic and the logs (all detached, [h, N])."""
 
-    obs: torch.Tensor  # [h, N, 12] observations the steps started from
+    obs: torch.Tensor  # [h, N, obs_dim] observations the steps started from
     rewards: torch.Tensor
     dones: torch.Tensor
     next_values: torch.Tensor  # V' of the observation each step reached (before an automatic reset)
     r_cost: torch.Tensor
     r_con: torch.Tensor
-    violated: torch.Tensor  # bool: some bound of c, T or S violated at the step's end
+    violated: torch.Tensor  # bool: some bound (the CSTR's c, T or S) violated at the step's end
     cost: torch.Tensor
     steady_state_cost: torch.Tensor
 
@@ -132,9 +136,9 @@ class SHAC:
         self.env = CSTREnv(cfg.num_envs, prices, cfg.env, mode="train", seed=cfg.seed, starts=starts)
         dtype = self.env.dtype
         self.model = model.to(device=device, dtype=dtype)
-        self.policy = KoopmanMPC(self.model, cfg.mpc)
+        self.policy = KoopmanMPC(self.model, cfg.mpc, self.env.process)
         torch.manual_seed(cfg.seed)  # the critic's initial weights
-        self.critic = Critic(C.OBS_DIM, cfg.critic_hidden, dtype).to(device)
+        self.critic = Critic(self.env.obs_dim, cfg.critic_hidden, dtype).to(device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
         self.actor_opt = torch.optim.Adam(self.model.parameters(), lr=cfg.actor_lr, betas=cfg.betas)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, betas=cfg.betas)

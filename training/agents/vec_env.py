@@ -17,13 +17,16 @@ import torch
 from stable_baselines3.common.vec_env.base_vec_env import VecEnv
 
 from warp_cstr import CSTREnv, EnvConfig
-from warp_cstr import constants as C
 from warp_cstr.prices import PriceSeries
+from warp_cstr.process import Process
+from warp_cstr.processes import get_process
 
 
-def spaces() -> tuple[gym.spaces.Box, gym.spaces.Box]:
-    obs = gym.spaces.Box(-np.inf, np.inf, shape=(C.OBS_DIM,), dtype=np.float32)
-    act = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+def spaces(process: Process | None = None) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+    """The observation and action spaces of a process (the CSTR's: 12 and 2)."""
+    process = process or get_process()
+    obs = gym.spaces.Box(-np.inf, np.inf, shape=(process.obs_dim,), dtype=np.float32)
+    act = gym.spaces.Box(-1.0, 1.0, shape=(process.n_u,), dtype=np.float32)
     return obs, act
 
 
@@ -32,7 +35,7 @@ class CSTRVecEnv(VecEnv):
                  seed: Optional[int] = None, starts=None):
         self.env = CSTREnv(num_envs, prices, config, mode=mode, seed=seed, starts=starts)
         self.render_mode = None
-        super().__init__(num_envs, *spaces())
+        super().__init__(num_envs, *spaces(self.env.process))
         self._actions: Optional[np.ndarray] = None
         self._episode = {k: np.zeros(num_envs) for k in ("reward", "cost", "ss_cost", "violations")}
         self._t0 = time.time()
@@ -47,8 +50,9 @@ class CSTRVecEnv(VecEnv):
 
     def step_async(self, actions: np.ndarray) -> None:
         a = np.asarray(actions, dtype=np.float64).reshape(self.num_envs, -1)
-        if a.shape[1] != 2:
-            raise ValueError(f"actions must have shape [{self.num_envs}, 2], got {list(np.shape(actions))}")
+        n_u = self.env.process.n_u
+        if a.shape[1] != n_u:
+            raise ValueError(f"actions must have shape [{self.num_envs}, {n_u}], got {list(np.shape(actions))}")
         self._actions = a
 
     def step_wait(self):
@@ -120,8 +124,8 @@ class CSTRGymEnv(gym.Env):
     metadata = {"render_modes": []}
 
     def __init__(self, prices: PriceSeries, config: Optional[EnvConfig] = None, mode: str = "train"):
-        self.observation_space, self.action_space = spaces()
         self._env = CSTREnv(1, prices, config, mode=mode, seed=0)
+        self.observation_space, self.action_space = spaces(self._env.process)
 
     def reset(self, *, seed: Optional[int] = None, options=None):
         super().reset(seed=seed)
@@ -129,7 +133,7 @@ class CSTRGymEnv(gym.Env):
         return CSTRVecEnv._np(self._env.reset(seed))[0], {}
 
     def step(self, action):
-        a = torch.as_tensor(np.asarray(action, dtype=np.float64).reshape(1, 2), dtype=self._env.dtype)
+        a = torch.as_tensor(np.asarray(action, dtype=np.float64).reshape(1, -1), dtype=self._env.dtype)
         with torch.no_grad():
             obs, reward, done, info = self._env.step(a)
         truncated = bool(done[0])

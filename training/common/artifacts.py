@@ -20,6 +20,6 @@ def save_selected(run_dir: pathlib.Path, model: torch.nn.Module, state: dict, al
     selected = copy.deepcopy(model)
     selected.load_state_dict(state)
     info = {"algorithm": algorithm, "selection": name, "iteration": iteration, **stats, "mpc": to_dict(cfg.mpc),
-            "seed": cfg.seed}
+            "seed": cfg.seed, "process": cfg.process}
     selected.save(run_dir / f"{name}.pt", **info)
     (run_dir / f"{name}.json").write_text(json.dumps(info, indent=2))

@@ -49,38 +49,62 @@ import yaml
 from training.common.progress import Progress
 from training.evaluation.nmpc import NMPC, NMPCConfig
 from training.evaluation.rollout import VIOLATION_THRESHOLDS, load_controller
-from training.evaluation.trajectories import plot_trajectories, synthetic_note
+from training.evaluation.trajectories import plot_trajectories, process_of, synthetic_note
 from training.mpc.policy import KoopmanMPC
 from training.mpc.problem import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
-from warp_cstr import constants as C
+from warp_cstr import grid as G
 from warp_cstr.env import check_noise, check_plant_factor
 from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, PriceSeries, resolve_prices
+from warp_cstr.process import Process
+from warp_cstr.processes import get_process
 
 CONTROLLERS = ("steady", "si", "shac", "ppo", "nmpc")
 DEFAULT_CHECKPOINTS = {"si": "runs/sysid/default/model.pt"}
-COLUMNS = ("hour", "utc_timestamp", "price", "rho", "F", "c", "T", "S")
+def columns(process: Process) -> tuple[str, ...]:
+    """trajectory.csv's columns: the hour, its time and price, the inputs applied during it and the states and the
+    storage at its end (the CSTR's: hour, utc_timestamp, price, rho, F, c, T, S)."""
+    storage = (process.storage.name,) if process.storage is not None else ()
+    return ("hour", "utc_timestamp", "price", *(v.name for v in process.inputs), *(v.name for v in process.states),
+            *storage)
+
+
+def controller_process(kind: str, checkpoint: str | None, process: str | None = None) -> str:
+    """The process a controller runs on: a Koopman controller's own (its file says; before issue 36 every one was
+    the CSTR's), else `process` (default the CSTR); a `process` that contradicts the file's is refused."""
+    own = None
+    if kind in ("si", "shac", "ppo"):
+        path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
+        if path is not None and pathlib.Path(path).is_file():
+            own = load_controller(path)[0].extra.get("process", "cstr")
+    if own is not None and process is not None and process != own:
+        raise ValueError(f"{checkpoint} is a controller of process {own}, not {process}")
+    name = own or process or "cstr"
+    get_process(name)  # an unknown name is refused here, with the known ones
+    return name
 
 
 def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, penalty: str | None = None,
-                    mpc_overrides: dict | None = None):
-    """(controller: obs [1, 12] -> scaled action [1, 2], the slack penalty its MPC uses or None). penalty
+                    mpc_overrides: dict | None = None, process: str | None = None):
+    """(controller: obs [1, obs_dim] -> scaled action [1, n_u], the slack penalty its MPC uses or None). penalty
     overrides the MPC's slack penalty (None: the controller's own; quadratic for the NMPC); mpc_overrides other
-    fields of a Koopman controller's MPCConfig (e.g. {"backoff_c": 0.05, "backend": "warp"})."""
+    fields of a Koopman controller's MPCConfig (e.g. {"backoff_c": 0.05, "backend": "warp"}); process: see
+    controller_process."""
     if mpc_overrides and kind in ("steady", "nmpc"):
         raise ValueError(f"MPC settings ({', '.join(mpc_overrides)}) apply to the Koopman controllers (si, shac, "
                          f"ppo), not to {kind}")
+    plant = get_process(controller_process(kind, checkpoint, process))
     if kind == "steady":
         if penalty is not None:
             raise ValueError("a penalty applies to the MPC controllers (si, shac, ppo, nmpc), not to steady")
-        u_ss = C.scale_u(torch.tensor([C.U_SS], dtype=dtype))
-        return (lambda obs: u_ss.expand(obs.shape[0], 2)), None
+        u_ss = plant.scale_u(torch.tensor([plant.u_ss], dtype=dtype))
+        return (lambda obs: u_ss.expand(obs.shape[0], plant.n_u)), None
     if kind == "nmpc":
         if checkpoint is not None:
             raise ValueError("--controller nmpc uses the mechanistic model and takes no --checkpoint")
         config = NMPCConfig(penalty=penalty or "quadratic")
-        return NMPC(config), config.penalty
+        return NMPC(config, plant), config.penalty
     path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
     if path is None:
         raise ValueError(f"--controller {kind} needs --checkpoint (e.g. runs/shac/<run>/selected.pt)")
@@ -96,7 +120,7 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
     if penalty is not None:
         mpc = dataclasses.replace(mpc, penalty=penalty)
     mpc = with_settings(mpc, mpc_overrides)
-    return KoopmanController(KoopmanMPC(model.to(dtype=dtype), mpc)), mpc.penalty
+    return KoopmanController(KoopmanMPC(model.to(dtype=dtype), mpc, plant)), mpc.penalty
 
 
 # MPC settings that change how the same QP is solved, not the controller: left out of the default label
@@ -124,13 +148,7 @@ def default_out(metrics: dict, window: str) -> pathlib.Path:
 def with_settings(mpc: MPCConfig, settings: dict | None) -> MPCConfig:
     """`mpc` with the fields in `settings` replaced; an unknown field is refused by name, and MPCConfig checks the
     values."""
-    if not settings:
-        return mpc
-    known = [f.name for f in dataclasses.fields(MPCConfig)]
-    unknown = sorted(set(settings) - set(known))
-    if unknown:
-        raise ValueError(f"unknown MPC setting(s) {', '.join(unknown)}; known: {', '.join(known)}")
-    return dataclasses.replace(mpc, **settings)
+    return mpc.with_settings(settings)
 
 
 class KoopmanController:
@@ -168,19 +186,20 @@ class PlantCase:
 
 def evaluate(kind: str, prices: PriceSeries, checkpoint: str | None = None, env_config: EnvConfig | None = None,
              penalty: str | None = None, label: str | None = None, progress: bool = False,
-             mpc_overrides: dict | None = None, case: PlantCase | None = None, noise_seed: int = 0):
+             mpc_overrides: dict | None = None, case: PlantCase | None = None, noise_seed: int = 0,
+             process: str | None = None):
     """Run the controller over the whole window; returns (metrics, trajectory rows). label names the row
     in training/report.py (default: the controller, with "_exact" where its MPC uses the exact penalty);
     `progress` shows the hours done on stderr; mpc_overrides: see make_controller; `case` the plant (default the
-    nominal one) and `noise_seed` the seed of its measurement noise."""
+    nominal one) and `noise_seed` the seed of its measurement noise; `process` see controller_process."""
     return evaluate_cases(kind, prices, [case or PlantCase()], checkpoint, env_config, penalty, [label], progress,
-                          mpc_overrides, noise_seed)[0]
+                          mpc_overrides, noise_seed, process=process)[0]
 
 
 def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], checkpoint: str | None = None,
                    env_config: EnvConfig | None = None, penalty: str | None = None, labels=None,
                    progress: bool = False, mpc_overrides: dict | None = None, noise_seed: int = 0,
-                   only: Sequence[int] | None = None):
+                   only: Sequence[int] | None = None, process: str | None = None):
     """:func:`evaluate` on several plants: [(metrics, rows)], one per case, all of them one batch of environments
     (the measurement noise of a case depends on the batch it is in: the same cases in the same order see the same
     noise). The Koopman controllers and the steady one solve the batch at once (the per-step times and MPC counts
@@ -193,16 +212,21 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
     chosen = list(range(len(cases))) if only is None else sorted(set(only))
     if not chosen or not all(isinstance(i, int) and 0 <= i < len(cases) for i in chosen):
         raise ValueError(f"only must name cases by index in 0..{len(cases) - 1}, got {only!r}")
-    env = CSTREnv(len(cases), prices, env_config or EnvConfig(), mode="test", seed=noise_seed,
+    process = controller_process(kind, checkpoint, process or (env_config.process if env_config else None))
+    env_config = env_config or EnvConfig(process=process)
+    if env_config.process != process:
+        raise ValueError(f"env.process {env_config.process} is not the controller's process {process}")
+    env = CSTREnv(len(cases), prices, env_config, mode="test", seed=noise_seed,
                   plant_factors=[c.plant for c in cases], measurement_noises=[c.noise for c in cases])
+    plant = env.process
     if kind == "nmpc":
-        steady = make_controller("steady", None, env.dtype)[0]
-        per_case = [make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)[0] if i in chosen
+        steady = make_controller("steady", None, env.dtype, process=process)[0]
+        per_case = [make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides, process)[0] if i in chosen
                     else steady for i in range(len(cases))]
         controller = lambda obs: torch.cat([c(obs[i:i + 1]) for i, c in enumerate(per_case)])  # noqa: E731
         mpc_penalty = per_case[chosen[0]].config.penalty
     else:
-        controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides)
+        controller, mpc_penalty = make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides, process)
         per_case = [controller] * len(cases)
     obs = env.observation()
     rows, seconds = [[] for _ in cases], []
@@ -217,11 +241,15 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
         seconds.append(time.perf_counter() - t0)
         obs, _, _, info = env.step(action)
         end = info["true_obs"]  # the true state reached (the controller saw it with its measurement noise)
-        x = C.unscale_x(end[:, :2])
+        x = plant.unscale_x(end[:, :plant.n_x])
         for i, r in enumerate(rows):
-            r.append({"hour": hour, "utc_timestamp": str(prices.timestamps[hour]) + ":00Z",
-                      "price": float(info["price"][i]), "rho": float(info["u"][i, 0]), "F": float(info["u"][i, 1]),
-                      "c": float(x[i, 0]), "T": float(x[i, 1]), "S": float(end[i, 2])})
+            row = {"hour": hour, "utc_timestamp": str(prices.timestamps[hour]) + ":00Z",
+                   "price": float(info["price"][i])}
+            row.update({v.name: float(info["u"][i, j]) for j, v in enumerate(plant.inputs)})
+            row.update({v.name: float(x[i, j]) for j, v in enumerate(plant.states)})
+            if plant.storage is not None:
+                row[plant.storage.name] = float(end[i, plant.n_x])
+            r.append(row)
         cost += float(info["cost"][chosen[0]])
         ss_cost += float(info["steady_state_cost"][chosen[0]])
         bar.update(note=f"economic cost so far {cost / ss_cost:.4f}" + (" (the first plant)" if len(chosen) > 1
@@ -230,8 +258,8 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
     out = []
     for i in chosen:
         case, label, case_rows, case_controller = cases[i], labels[i], rows[i], per_case[i]
-        metrics = metrics_from_rows(case_rows)
-        metrics.update({"controller": kind, "mpc_penalty": mpc_penalty,
+        metrics = metrics_from_rows(case_rows, plant)
+        metrics.update({"process": plant.name, "controller": kind, "mpc_penalty": mpc_penalty,
                         "label": label or default_label(kind, mpc_penalty, mpc_overrides) + case.label(),
                         "checkpoint": checkpoint, "prices": prices.source, "prices_sha256": prices.sha256,
                         "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
@@ -249,12 +277,17 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
     return out
 
 
-def metrics_from_rows(rows: list[dict]) -> dict:
-    """The SPEC 8 metrics from a trajectory (so that metrics.json can be recomputed from trajectory.csv)."""
-    a = {k: np.array([float(r[k]) for r in rows]) for k in ("price", "F", "c", "T", "S")}
-    cost = (a["price"] * a["F"] * C.DT_CTRL).sum()
-    ss_cost = (a["price"] * C.F_ss * C.DT_CTRL).sum()
-    distance = C.bound_distance(np.stack([a["c"], a["T"], a["S"]], 1))
+def metrics_from_rows(rows: list[dict], process: Process | None = None) -> dict:
+    """The SPEC 8 metrics from a trajectory (so that metrics.json can be recomputed from trajectory.csv) of
+    `process` (default the CSTR): the economic cost of its priced inputs over that of its steady state, and the
+    violations of its bounded variables (the CSTR's c, T and S)."""
+    process = process or get_process("cstr")
+    a = {k: np.array([float(r[k]) for r in rows]) for k in columns(process) if k != "utc_timestamp"}
+    u = np.stack([a[v.name] for v in process.inputs], 1)
+    cost = (a["price"] * process.priced(u) * G.DT_CTRL).sum()
+    ss_cost = (a["price"] * process.steady_state_priced * G.DT_CTRL).sum()
+    names = [v.name for v in process.bounded]
+    distance = process.violation(np.stack([a[n] for n in names], 1))
     violated = distance > 0
     metrics = {"economic_cost": float(cost / ss_cost), "violation_pct": float(100 * violated.any(1).mean()),
                "avg_violation_size": float(distance[violated].mean()) if violated.any() else None,
@@ -264,7 +297,7 @@ def metrics_from_rows(rows: list[dict]) -> dict:
     for name, threshold in VIOLATION_THRESHOLDS.items():
         above = distance > threshold
         metrics[f"violation_pct_gt_{name}"] = float(100 * above.any(1).mean())
-        metrics[f"violation_pct_gt_{name}_by_variable"] = dict(zip(("c", "T", "S"), (100 * above.mean(0)).tolist()))
+        metrics[f"violation_pct_gt_{name}_by_variable"] = dict(zip(names, (100 * above.mean(0)).tolist()))
     return metrics
 
 
@@ -272,7 +305,8 @@ def write_outputs(out: pathlib.Path, metrics: dict, rows: list[dict]) -> None:
     out.mkdir(parents=True, exist_ok=True)
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     with open(out / "trajectory.csv", "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w = csv.DictWriter(f, fieldnames=list(rows[0]) if rows else columns(get_process(metrics.get("process",
+                                                                                                     "cstr"))))
         w.writeheader()
         w.writerows(rows)
     plot(out / "trajectory.png", rows, metrics)
@@ -284,7 +318,7 @@ PLOT_HOURS = 336  # the figure shows the first two weeks (the whole half-year is
 def plot(path: pathlib.Path, rows: list[dict], metrics: dict) -> None:
     plot_trajectories(path, [(metrics["label"], rows)], f"{metrics['label']}: economic cost "
                       f"{metrics['economic_cost']:.3f}, violations {metrics['violation_pct']:.1f} %"
-                      + synthetic_note([metrics]), 0, PLOT_HOURS)
+                      + synthetic_note([metrics]), 0, PLOT_HOURS, process_of(metrics))
 
 
 
@@ -299,10 +333,11 @@ def parse_settings(items: list[str], flag: str = "--mpc", example: str = "KEY=VA
     return out
 
 
-def plant_case(items: list[str], noise: float, name: str = "cli") -> PlantCase:
-    """--plant k=1.05 T_f=0.99 and --noise as a PlantCase, checked as EnvConfig checks them (names, ranges)."""
+def plant_case(items: list[str], noise: float, name: str = "cli", process: str = "cstr") -> PlantCase:
+    """--plant k=1.05 T_f=0.99 and --noise as a PlantCase, checked as EnvConfig checks them (the process's parameter
+    names, ranges)."""
     plant = parse_settings(items, "--plant", "PARAM=FACTOR (e.g. k=1.05)")
-    plant = check_plant_factor(plant)
+    plant = check_plant_factor(plant, get_process(process))
     check_noise(noise)
     return PlantCase(name, plant, noise)
 
@@ -312,6 +347,8 @@ def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("--controller", choices=CONTROLLERS, required=True)
     p.add_argument("--checkpoint", default=None)
+    p.add_argument("--process", default=None,
+                   help="the process (default: a Koopman controller's own, from its file; else cstr)")
     p.add_argument("--prices", default="auto", help="price CSV (default: the shared data file, else synthetic)")
     p.add_argument("--window", default="test", help='"test", "train" or "START..END"')
     p.add_argument("--penalty", choices=("quadratic", "exact"), default=None,
@@ -334,17 +371,20 @@ def main(argv=None) -> None:
     a = p.parse_intermixed_args(argv)
     try:
         settings = parse_settings(a.mpc)
-        case = plant_case(a.plant, a.noise)
+        process = controller_process(a.controller, a.checkpoint, a.process)
+        case = plant_case(a.plant, a.noise, process=process)
         # the controller (cheap to build) first: its penalty names the default label and output folder, which are
         # checked before the evaluation runs
-        _, penalty = make_controller(a.controller, a.checkpoint, penalty=a.penalty, mpc_overrides=settings)
+        _, penalty = make_controller(a.controller, a.checkpoint, penalty=a.penalty, mpc_overrides=settings,
+                                     process=process)
         label = a.label or default_label(a.controller, penalty, settings) + case.label()
         out = a.out or default_out({"checkpoint": a.checkpoint, "label": label}, a.window)
         if (out / "metrics.json").is_file() and not a.overwrite:
             sys.exit(f"evaluate: {out} already holds an evaluation; pass --overwrite to replace it, or --out DIR")
         prices = resolve_prices(a.prices, a.window)
         metrics, rows = evaluate(a.controller, prices, a.checkpoint, penalty=a.penalty, label=label,
-                                 progress=True, mpc_overrides=settings, case=case, noise_seed=a.noise_seed)
+                                 progress=True, mpc_overrides=settings, case=case, noise_seed=a.noise_seed,
+                                 process=process)
     except (FileNotFoundError, ValueError, TypeError, PriceDataError) as e:
         sys.exit(f"evaluate: {e}")
     write_outputs(out, metrics, rows)

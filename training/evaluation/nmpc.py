@@ -21,13 +21,22 @@ import dataclasses
 import numpy as np
 import torch
 
-from training.mpc.problem import N_MOVES, N_TRANSITIONS, N_U, N_V, bounds, hour_of, quarter_counts, storage_matrix
-from warp_cstr import constants as C
+from training.mpc.problem import (
+    N_MOVES,
+    N_TRANSITIONS,
+    Layout,
+    bounds,
+    hour_of,
+    layout_of,
+    quarter_counts,
+    storage_matrix,
+)
+from warp_cstr import grid as G
 from warp_cstr.interrupt import deferred_interrupts
 from warp_cstr.plant import DEFAULT_SUBSTEPS
+from warp_cstr.process import Process
+from warp_cstr.processes import get_process
 
-N_X = 2
-N_Y = N_TRANSITIONS * N_X + N_TRANSITIONS  # 70 state rows and 35 storage rows, as in the Koopman QP
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 
@@ -50,20 +59,22 @@ class NMPCConfig:
             raise ValueError(f"NMPC: substeps must be in 1..16, got {self.substeps}")
 
 
-def _quarter_hour_model(substeps: int):
-    """CasADi function (x~, u~) -> x~ after 15 minutes (scaled in and out), SPEC 1's ODE with RK4."""
+def _quarter_hour_model(substeps: int, process: Process | None = None):
+    """CasADi function (x~, u~) -> x~ after 15 minutes (scaled in and out): the process's ODE (the CSTR's SPEC 1)
+    with RK4, as the simulator integrates it."""
     import casadi as ca  # (lazy: only the NMPC reference needs CasADi)
 
-    xs, us = ca.SX.sym("x", N_X), ca.SX.sym("u", N_U)
-    lb_x, ub_x = ca.DM(C.X_LB), ca.DM(C.X_UB)
+    process = process or get_process()
+    xs, us = ca.SX.sym("x", process.n_x), ca.SX.sym("u", process.n_u)
+    lb_x, ub_x = ca.DM(process.x_lb), ca.DM(process.x_ub)
     x = lb_x + 0.5 * (xs + 1) * (ub_x - lb_x)
-    rho, F = (C.U_LB[i] + 0.5 * (us[i] + 1) * (C.U_UB[i] - C.U_LB[i]) for i in range(N_U))
+    u_lb, u_ub = process.u_lb, process.u_ub
+    u = [u_lb[i] + 0.5 * (us[i] + 1) * (u_ub[i] - u_lb[i]) for i in range(process.n_u)]
 
     def rhs(x):
-        r = x[0] * C.k * ca.exp(-C.N / x[1])
-        return ca.vertcat((1 - x[0]) * rho / C.V - r, (C.T_f - x[1]) * rho / C.V + r - F * C.alpha_c * (x[1] - C.T_c))
+        return process.rhs_casadi(x, u)
 
-    h = C.DT_QUARTER / substeps
+    h = G.DT_QUARTER / substeps
     for _ in range(substeps):
         k1 = rhs(x)
         k2 = rhs(x + 0.5 * h * k1)
@@ -74,35 +85,50 @@ def _quarter_hour_model(substeps: int):
 
 
 class NMPC:
-    """obs [1, 12] (scaled c, T, storage, nine prices) -> first move u~ [1, 2]; keeps solver statistics."""
+    """obs [1, obs_dim] (the CSTR's [1, 12]: scaled c, T, storage, nine prices) -> first move u~ [1, n_u]; keeps
+    solver statistics. The process: `process` (default the default process, the CSTR)."""
 
-    def __init__(self, config: NMPCConfig | None = None):
+    def __init__(self, config: NMPCConfig | None = None, process: Process | str | None = None):
         import casadi as ca
 
         self.config = cfg = config or NMPCConfig()
-        f = _quarter_hour_model(cfg.substeps)
-        v = ca.SX.sym("v", N_V)  # moves (u~0, u~1) per hour
-        X = ca.SX.sym("X", N_X, N_TRANSITIONS)  # scaled states at k = 1..35
-        s = ca.SX.sym("s", N_Y)  # one slack per soft bound
-        x0, S0, p = ca.SX.sym("x0", N_X), ca.SX.sym("S0"), ca.SX.sym("p", N_MOVES)
-        move = lambda k: v[N_U * hour_of(k): N_U * hour_of(k) + N_U]  # noqa: E731
+        self.process = process = get_process(process or "cstr") if not isinstance(process, Process) else process
+        self.layout = layout = layout_of(process)
+        n_x, n_u, n_v, n_y = process.n_x, process.n_u, layout.n_v, layout.n_y
+        f = _quarter_hour_model(cfg.substeps, process)
+        v = ca.SX.sym("v", n_v)  # moves (the CSTR's u~0, u~1) per hour
+        X = ca.SX.sym("X", n_x, N_TRANSITIONS)  # scaled states at k = 1..35
+        s = ca.SX.sym("s", n_y)  # one slack per soft bound
+        x0, p = ca.SX.sym("x0", n_x), ca.SX.sym("p", N_MOVES)
+        S0 = ca.SX.sym("S0") if layout.storage_name is not None else None
+        move = lambda k: v[n_u * hour_of(k): n_u * hour_of(k) + n_u]  # noqa: E731
         defects = [f(x0 if k == 0 else X[:, k - 1], move(k)) - X[:, k] for k in range(N_TRANSITIONS)]
-        H = storage_matrix(torch.float64, torch.device("cpu")).numpy()
-        y = ca.vertcat(ca.reshape(X, -1, 1), S0 + ca.mtimes(ca.DM(H), v))  # ordered (k, output), then storages
+        outputs = X if layout.n_out == n_x else X[list(layout.outputs), :]
+        y = [ca.reshape(outputs, -1, 1)]  # ordered (k, output), then storages
+        if S0 is not None:
+            H = storage_matrix(layout, torch.float64, torch.device("cpu")).numpy()
+            S = S0 + ca.mtimes(ca.DM(H), v)
+            if layout.storage_drift != 0:
+                S = S + ca.DM(layout.storage_drift * np.arange(1, N_TRANSITIONS + 1))
+            y.append(S)
+        y = ca.vertcat(*y)
         counts = quarter_counts()
-        objective = (sum(counts[j] * p[j] * v[N_U * j + 1] for j in range(N_MOVES))
+        cost = [(j, i, w) for j in range(N_MOVES) for i, w in enumerate(layout.cost_weights) if w != 0]
+        objective = (sum(counts[j] * p[j] * v[n_u * j + i] if w == 1.0 else counts[j] * p[j] * v[n_u * j + i] * w
+                         for j, i, w in cost)
                      + 0.5 * cfg.u_reg * ca.dot(v, v) + cfg.M * ca.dot(s, s)
                      + (cfg.M * ca.sum1(s) if cfg.penalty == "exact" else 0))
         g = ca.vertcat(*defects, y + s, y - s)
-        n_defects = N_TRANSITIONS * N_X
-        lower, upper = (b.numpy() for b in bounds(torch.float64, torch.device("cpu")))  # the Koopman QP's rows
-        self._lbg = np.r_[np.zeros(n_defects), lower, np.full(N_Y, -np.inf)]
-        self._ubg = np.r_[np.zeros(n_defects), np.full(N_Y, np.inf), upper]
-        self._lbx = np.r_[-np.ones(N_V), np.full(N_X * N_TRANSITIONS, -np.inf), np.zeros(N_Y)]
-        self._ubx = np.r_[np.ones(N_V), np.full(N_X * N_TRANSITIONS + N_Y, np.inf)]
+        n_defects = N_TRANSITIONS * n_x
+        lower, upper = (b.numpy() for b in bounds(torch.float64, torch.device("cpu"), layout=layout))  # the QP's rows
+        self._lbg = np.r_[np.zeros(n_defects), lower, np.full(n_y, -np.inf)]
+        self._ubg = np.r_[np.zeros(n_defects), np.full(n_y, np.inf), upper]
+        self._lbx = np.r_[-np.ones(n_v), np.full(n_x * N_TRANSITIONS, -np.inf), np.zeros(n_y)]
+        self._ubx = np.r_[np.ones(n_v), np.full(n_x * N_TRANSITIONS + n_y, np.inf)]
         opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": cfg.tol,
                                                 "max_iter": cfg.max_iter}}
-        nlp = {"x": ca.vertcat(v, ca.reshape(X, -1, 1), s), "p": ca.vertcat(x0, S0, p), "f": objective, "g": g}
+        params = ca.vertcat(x0, p) if S0 is None else ca.vertcat(x0, S0, p)  # the observation, as it comes
+        nlp = {"x": ca.vertcat(v, ca.reshape(X, -1, 1), s), "p": params, "f": objective, "g": g}
         self._solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
         self._prev = None  # the last plan (primal solution)
         self.solves = self.failures = 0
@@ -110,8 +136,9 @@ class NMPC:
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         o = obs.detach().cpu().double().numpy()
-        if o.shape != (1, C.OBS_DIM) or not np.isfinite(o).all():
-            raise ValueError(f"NMPC: expects one finite observation of shape [1, {C.OBS_DIM}], got {tuple(o.shape)}")
+        if o.shape != (1, self.process.obs_dim) or not np.isfinite(o).all():
+            raise ValueError(f"NMPC: expects one finite observation of shape [1, {self.process.obs_dim}] (process "
+                             f"{self.process.name}), got {tuple(o.shape)}")
         param = o[0]
         warm = self._prev is not None and self.config.warm_start
         x_init = self._shift(self._prev) if warm else self._initial_guess(param)
@@ -126,7 +153,7 @@ class NMPC:
             if self._prev is not None:  # the previous plan, one hour on
                 x = self._shift(self._prev)
         self._prev = x
-        return torch.as_tensor(np.clip(x[:N_U], -1, 1), dtype=obs.dtype, device=obs.device)[None]
+        return torch.as_tensor(np.clip(x[:self.process.n_u], -1, 1), dtype=obs.dtype, device=obs.device)[None]
 
     def statistics(self) -> dict:
         it = np.array(self.iterations)
@@ -134,21 +161,24 @@ class NMPC:
                 "nmpc_iterations_mean": float(it.mean()) if it.size else None,
                 "nmpc_iterations_max": int(it.max()) if it.size else None}
 
-    @staticmethod
-    def _initial_guess(param: np.ndarray) -> np.ndarray:
+    def _initial_guess(self, param: np.ndarray) -> np.ndarray:
         """Steady-state moves; states held at the current one; zero slacks."""
-        u_ss = C.scale_u(np.array(C.U_SS))
-        return np.r_[np.tile(u_ss, N_MOVES), np.tile(param[:N_X], N_TRANSITIONS), np.zeros(N_Y)]
+        process = self.process
+        u_ss = process.scale_u(np.array(process.u_ss))
+        return np.r_[np.tile(u_ss, N_MOVES), np.tile(param[:process.n_x], N_TRANSITIONS), np.zeros(self.layout.n_y)]
 
-    @staticmethod
-    def _shift(x: np.ndarray) -> np.ndarray:
+    def _shift(self, x: np.ndarray) -> np.ndarray:
         """A plan one hour on: moves by one, points (states and their slacks) by four, the tail repeating the
         last entry."""
-        q, n = C.N_QUARTERS, N_X * N_TRANSITIONS
+        layout: Layout = self.layout
+        n_x, n_u, n_v = self.process.n_x, layout.n_u, layout.n_v
+        q, n, n_s = G.N_QUARTERS, n_x * N_TRANSITIONS, layout.n_out * N_TRANSITIONS
 
         def roll(block, width, by):
             b = block.reshape(-1, width)
             return np.concatenate([b[by:], np.repeat(b[-1:], by, 0)]).ravel()
 
-        s = x[N_V + n:]  # 70 state slacks (k, output), then 35 storage slacks
-        return np.r_[roll(x[:N_V], N_U, 1), roll(x[N_V:N_V + n], N_X, q), roll(s[:n], N_X, q), roll(s[n:], 1, q)]
+        s = x[n_v + n:]  # the bounded states' slacks (k, output), then the storage's
+        storage = [roll(s[n_s:], 1, q)] if layout.storage_name is not None else []
+        return np.concatenate([roll(x[:n_v], n_u, 1), roll(x[n_v:n_v + n], n_x, q), roll(s[:n_s], layout.n_out, q),
+                               *storage])

@@ -36,7 +36,8 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
     production), violation_pct (share of steps ending outside a bound of c, T or S), avg_violation_size (the
     distance outside a bound over the variable's feasible range, averaged over the violations; None without any)
     and solver counts. `progress`, if given, labels a progress line on stderr."""
-    env = CSTREnv(num_envs, prices, env_config or EnvConfig(), mode="train", seed=seed)
+    env_config = env_config or EnvConfig(process=getattr(model, "extra", {}).get("process", "cstr"))
+    env = CSTREnv(num_envs, prices, env_config, mode="train", seed=seed)
     return {**run_episode(env, model, mpc_config, hours, progress), "seed": seed}
 
 
@@ -53,7 +54,7 @@ def run_episode(env: CSTREnv, model: KoopmanModel, mpc_config: Optional[MPCConfi
     if hours > env.episode_length:
         raise ValueError(f"hours {hours} exceeds the episode length {env.episode_length}")
     model = model.to(device=env.device, dtype=env.dtype)
-    policy = KoopmanMPC(model, mpc_config)
+    policy = KoopmanMPC(model, mpc_config, env.process)
     obs = env.observation()
     reward = cost = ss_cost = violations = size_sum = size_count = 0.0
     above = dict.fromkeys(VIOLATION_THRESHOLDS, 0.0)  # steps violating by more than that share of the range

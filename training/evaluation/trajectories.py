@@ -1,5 +1,6 @@
-"""Test-episode trajectories of several controllers in one figure: price and coolant flow, c, T and the storage S
-with their bounds, over a chosen stretch of hours (evaluate.py's trajectory.csv files).
+"""Test-episode trajectories of several controllers in one figure: the price and the priced inputs, every state and
+the storage with their bounds (the CSTR's: price and coolant flow F, c, T and S), over a chosen stretch of hours
+(evaluate.py's trajectory.csv files; the process is the one their metrics.json names, else the CSTR).
 
     python training/plot_trajectories.py EVAL_DIR [EVAL_DIR ...] [--labels SI SHAC ...] [--start 0] [--hours 168]
                                          --out docs/figures/NAME.png
@@ -7,8 +8,8 @@ with their bounds, over a chosen stretch of hours (evaluate.py's trajectory.csv 
 Each EVAL_DIR holds a trajectory.csv (and a metrics.json, whose label, economic cost and violation share name the
 curve unless --labels is given); a CSV file may be given instead of its folder (the robustness grid's
 runs/robustness/<group>/<run>/<case>.csv). Writes the figure and, beside it, a .json with the plotted numbers, and
-prints per controller, over its whole trajectory, the storage it keeps, how often the coolant flow sits at a bound,
-where it keeps c (scaled: -1 and 1 at the bounds) and how far it shifts F and rho between the cheaper and the dearer
+prints per controller, over its whole trajectory, the storage it keeps, how often each input sits at a bound, where it
+keeps each state (scaled: -1 and 1 at the bounds) and how far it shifts each input between the cheaper and the dearer
 half of the hours (split at the median price).
 """
 from __future__ import annotations
@@ -21,9 +22,27 @@ import sys
 
 import numpy as np
 
-from warp_cstr import constants as C
+from warp_cstr.grid import to_scaled
+from warp_cstr.process import Process
+from warp_cstr.processes import get_process
 
-BOUNDS = {"c": (C.X_LB[0], C.X_UB[0]), "T": (C.X_LB[1], C.X_UB[1]), "S": (C.S_LB, C.S_UB)}
+
+def bounded_variables(process: Process) -> dict[str, tuple[float, float]]:
+    """{name: (lb, ub)} of what the figure plots with its bounds: every state, then the storage."""
+    out = {v.name: (v.lb, v.ub) for v in process.states}
+    if process.storage is not None:
+        out[process.storage.name] = (process.storage.lb, process.storage.ub)
+    return out
+
+
+def priced_inputs(process: Process) -> list[str]:
+    """The inputs the price applies to (the CSTR's coolant flow F): drawn beside the price."""
+    return [v.name for v, w in zip(process.inputs, process.price_weights) if w != 0]
+
+
+def process_of(metrics: dict) -> Process:
+    """The process an evaluation ran on (its metrics say; before issue 36, every one was the CSTR)."""
+    return get_process(metrics.get("process", "cstr"))
 
 
 def synthetic_note(metrics: list[dict]) -> str:
@@ -47,26 +66,38 @@ def read_trajectory(folder: pathlib.Path) -> tuple[list[dict], dict]:
     return rows, json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
 
 
-def trajectory_stats(rows: list[dict]) -> dict:
-    """How a controller runs the plant over a whole trajectory: the storage it keeps, how often the coolant flow
-    sits at a bound, where it keeps the scaled c (mean, 5th percentile) and how far F and rho differ between the
-    hours above and at or below the median price."""
+def trajectory_stats(rows: list[dict], process: Process | None = None) -> dict:
+    """How a controller runs the plant over a whole trajectory: the storage it keeps (mean, 95th percentile,
+    final), how often each input sits at a bound, where it keeps each scaled state (mean, 5th percentile) and how
+    far each input differs between the hours above and at or below the median price (the CSTR's: S_mean,
+    F_at_lower_pct, c_scaled_p5, F_cheap_minus_dear, ...)."""
+    process = process or get_process("cstr")
     get = lambda k: np.array([r[k] for r in rows])  # noqa: E731
-    S, F, rho, price = get("S"), get("F"), get("rho"), get("price")
-    c_scaled = C.to_scaled(get("c"), BOUNDS["c"][0], BOUNDS["c"][1])
-    span = C.U_UB[1] - C.U_LB[1]
-    dear = price > np.median(price)
-    return {"hours": len(rows), "S_mean": float(S.mean()), "S_p95": float(np.percentile(S, 95)),
-            "S_final": float(S[-1]), "F_at_lower_pct": float(100 * np.mean(F <= C.U_LB[1] + 1e-3 * span)),
-            "F_at_upper_pct": float(100 * np.mean(F >= C.U_UB[1] - 1e-3 * span)),
-            "c_scaled_mean": float(c_scaled.mean()), "c_scaled_p5": float(np.percentile(c_scaled, 5)),
-            "F_cheap_minus_dear": float(F[~dear].mean() - F[dear].mean()),
-            "rho_cheap_minus_dear": float(rho[~dear].mean() - rho[dear].mean())}
+    dear = get("price") > np.median(get("price"))
+    out = {"hours": len(rows)}
+    if process.storage is not None:
+        S = get(process.storage.name)
+        out.update({f"{process.storage.name}_mean": float(S.mean()),
+                    f"{process.storage.name}_p95": float(np.percentile(S, 95)),
+                    f"{process.storage.name}_final": float(S[-1])})
+    for v in process.inputs:
+        u, span = get(v.name), v.ub - v.lb
+        out[f"{v.name}_at_lower_pct"] = float(100 * np.mean(u <= v.lb + 1e-3 * span))
+        out[f"{v.name}_at_upper_pct"] = float(100 * np.mean(u >= v.ub - 1e-3 * span))
+        out[f"{v.name}_cheap_minus_dear"] = float(u[~dear].mean() - u[dear].mean())
+    for v in process.states:
+        scaled = to_scaled(get(v.name), v.lb, v.ub)
+        out[f"{v.name}_scaled_mean"] = float(scaled.mean())
+        out[f"{v.name}_scaled_p5"] = float(np.percentile(scaled, 5))
+    return out
 
 
 def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], title: str = "", start: int = 0,
-                      hours: int = 336) -> dict:
-    """One figure: the first series' price, every series' F, c, T and S over hours [start, start + hours)."""
+                      hours: int = 336, process: Process | None = None) -> dict:
+    """One figure: the first series' price, every series' priced inputs, states and storage (the CSTR's F, c, T
+    and S) over hours [start, start + hours)."""
+    process = process or get_process("cstr")
+    bounds, priced = bounded_variables(process), priced_inputs(process)
     for label, full in series:
         if not full[start:start + hours]:
             raise ValueError(f"{label}: no hours in [{start}, {start + hours})")
@@ -74,7 +105,7 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(4, 1, figsize=(9, 8), sharex=True)
+    fig, axes = plt.subplots(1 + len(bounds), 1, figsize=(9, 2 * (1 + len(bounds))), sharex=True)
     price_ax, flow_ax = axes[0], axes[0].twinx()
     blob = {"title": title, "start": start, "hours": hours, "series": {}, "whole_trajectory": {}}
     for i, (label, full) in enumerate(series):
@@ -84,15 +115,18 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
         if i == 0:
             price_ax.plot(h, get("price"), color="0.6", lw=0.8)
             blob["hour"], blob["price"] = h.tolist(), get("price").tolist()
-        flow_ax.step(h, get("F"), where="post", color=f"C{i}", lw=0.8, label=label)
-        for ax, key in zip(axes[1:], BOUNDS):
+        for j, name in enumerate(priced):
+            flow_ax.step(h, get(name), where="post", color=f"C{i}", lw=0.8, ls=("-", "--", ":")[j % 3],
+                         label=label if j == 0 else None)
+        for ax, key in zip(axes[1:], bounds):
             ax.plot(h, get(key), color=f"C{i}", lw=0.8)
-        blob["series"][label] = {k: get(k).tolist() for k in ("F", "c", "T", "S")}
-        blob["whole_trajectory"][label] = trajectory_stats(full)
+        blob["series"][label] = {k: get(k).tolist() for k in (*priced, *bounds)}
+        blob["whole_trajectory"][label] = trajectory_stats(full, process)
     price_ax.set_ylabel("price [EUR/MWh]")
-    flow_ax.set_ylabel("coolant flow F")
+    flow_ax.set_ylabel(", ".join(f"{v.description or v.name} {v.name}" for v in process.inputs if v.name in priced)
+                       if len(priced) == 1 else ", ".join(priced))
     flow_ax.legend(loc="upper right", fontsize=7)
-    for ax, (key, (lo, hi)) in zip(axes[1:], BOUNDS.items()):
+    for ax, (key, (lo, hi)) in zip(axes[1:], bounds.items()):
         ax.axhline(lo, color="k", ls="--", lw=0.6)
         ax.axhline(hi, color="k", ls="--", lw=0.6)
         ax.set_ylabel(key)
@@ -129,16 +163,16 @@ def main(argv=None) -> None:
             if label in (name for name, _ in series):
                 raise ValueError(f"two curves are named {label!r}; name them with --labels")
             series.append((label, rows))
-        blob = plot_trajectories(a.out, series, a.title + synthetic_note(metrics), a.start, a.hours)
+        processes = {process_of(m).name for m in metrics}
+        if len(processes) > 1:
+            raise ValueError(f"the trajectories are of different processes ({', '.join(sorted(processes))})")
+        blob = plot_trajectories(a.out, series, a.title + synthetic_note(metrics), a.start, a.hours,
+                                 process_of(metrics[0]))
     except (FileNotFoundError, ValueError) as e:
         sys.exit(f"plot_trajectories: {e}")
     a.out.with_suffix(".json").write_text(json.dumps(blob))
-    print(f"{'whole trajectory':<40} {'hours':>6} {'mean S':>7} {'p95 S':>6} {'final S':>8} {'F at 0 [%]':>11} "
-          f"{'F at max [%]':>13} {'mean c~':>8} {'p5 c~':>6} {'F shift':>8} {'rho shift':>10}")
-    for label, st in blob["whole_trajectory"].items():
-        print(f"{label[:40]:<40} {st['hours']:>6} {st['S_mean']:>7.2f} {st['S_p95']:>6.2f} {st['S_final']:>8.2f} "
-              f"{st['F_at_lower_pct']:>11.1f} {st['F_at_upper_pct']:>13.1f} {st['c_scaled_mean']:>8.3f} "
-              f"{st['c_scaled_p5']:>6.3f} {st['F_cheap_minus_dear']:>8.1f} {st['rho_cheap_minus_dear']:>10.3f}")
+    for label, st in blob["whole_trajectory"].items():  # (what each key means: trajectory_stats)
+        print(f"{label}: " + ", ".join(f"{k} {v:.3g}" if isinstance(v, float) else f"{k} {v}" for k, v in st.items()))
     print(f"wrote {a.out} and {a.out.with_suffix('.json')}")
 
 

@@ -20,7 +20,7 @@ from training.evaluation.rollout import run_episode
 from training.models.koopman import KoopmanModel
 from training.mpc import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
-from warp_cstr import constants as C
+from warp_cstr import grid as G
 from warp_cstr.prices import PriceSeries
 
 
@@ -38,14 +38,14 @@ def held_out_starts(n_hours: int, episode_length: int, weeks: int) -> list[int]:
     """Start hours of `weeks` episodes evenly spaced over a window of `n_hours` (each in the middle of its share)."""
     span = n_hours - episode_length
     starts = [round((k + 0.5) * span / weeks) for k in range(weeks)]
-    if weeks > 1 and starts[1] - starts[0] < episode_length + C.PRICE_HORIZON:
+    if weeks > 1 and starts[1] - starts[0] < episode_length + G.PRICE_HORIZON:
         raise ValueError(f"{weeks} validation episodes of {episode_length} h do not fit apart in {n_hours} h")
     return starts
 
 
 def training_starts(n_hours: int, episode_length: int, held_out: list[int]) -> torch.Tensor:
     """Every start hour of a training episode whose prices (with the forecast) do not overlap a held-out one."""
-    reach = episode_length + C.PRICE_HORIZON  # hours of prices an episode observes
+    reach = episode_length + G.PRICE_HORIZON  # hours of prices an episode observes
     t = torch.arange(n_hours - episode_length + 1)
     ok = torch.ones_like(t, dtype=torch.bool)
     for s in held_out:

@@ -21,7 +21,8 @@ import numpy as np
 import torch
 
 from warp_cstr import DEFAULT_SUBSTEPS, integrate
-from warp_cstr import constants as C
+from warp_cstr import grid as G
+from warp_cstr.processes import get_process
 
 
 @dataclasses.dataclass
@@ -36,8 +37,10 @@ class DataConfig:
     controls: str = "around_ss"  # "uniform" | "around_ss"
     restart: bool = True  # restart at the steady state after an hour ending with x~^2 - 1 > 1
     path: Optional[str] = None  # default: runs/sysid/data/sysid_data_<config hash>.npz
+    process: str = "cstr"  # the plant simulated (SysIdConfig.process sets it)
 
     def __post_init__(self):
+        get_process(self.process)  # (an unknown name is refused, with the known ones)
         if self.controls not in CONTROLS:
             raise ValueError(f"controls must be one of {CONTROLS}, got {self.controls!r}")
         if not 0 < self.num_train < self.num_trajectories:
@@ -51,6 +54,8 @@ class DataConfig:
         they differ from the first version, so that its files keep their names)."""
         d = dataclasses.asdict(self)
         d.pop("path")
+        if d["process"] == "cstr":  # (the CSTR's files were named before there were other processes)
+            d.pop("process")
         if d["controls"] == "uniform" and not d["restart"]:
             d.pop("controls"), d.pop("restart")
         return d
@@ -61,13 +66,13 @@ class DataConfig:
 
 
 CONTROLS = ("uniform", "around_ss")
-RESTART_EXCESS = 1.0  # restart once x~^2 - 1 exceeds this in c or T (the authors' rule)
+RESTART_EXCESS = 1.0  # restart once x~^2 - 1 exceeds this in a state (the CSTR's c or T: the authors' rule)
 
 
 @dataclasses.dataclass
 class SysIdData:
-    x: np.ndarray  # [n_traj, 4 * hours + 1, 2] scaled states, 15-minute grid, x[:, 0] the steady state
-    u: np.ndarray  # [n_traj, 4 * hours, 2] scaled control over each quarter hour (held for 4 quarters)
+    x: np.ndarray  # [n_traj, 4 * hours + 1, n_x] scaled states, 15-minute grid, x[:, 0] the steady state
+    u: np.ndarray  # [n_traj, 4 * hours, n_u] scaled control over each quarter hour (held for 4 quarters)
     config: DataConfig
     valid: Optional[np.ndarray] = None  # [n_traj, 4 * hours] bool: transition k is the plant's (None: all are)
 
@@ -87,13 +92,15 @@ class SysIdData:
 
 
 def hourly_controls(config: DataConfig, g: torch.Generator) -> torch.Tensor:
-    """The scaled controls of every trajectory and hour [n, hours, 2] of the configured scheme."""
+    """The scaled controls of every trajectory and hour [n, hours, n_u] of the configured scheme."""
     n, hours = config.num_trajectories, config.hours
+    process = get_process(config.process)
     if config.controls == "uniform":
-        return 2 * torch.rand(n, hours, 2, generator=g, dtype=torch.float64) - 1
-    u_ss = C.scale_u(torch.tensor(C.U_SS, dtype=torch.float64))
+        return 2 * torch.rand(n, hours, process.n_u, generator=g, dtype=torch.float64) - 1
+    u_ss = process.scale_u(torch.tensor(process.u_ss, dtype=torch.float64))
     amplitude = 0.2 + 0.8 * torch.rand(n, 1, generator=g, dtype=torch.float64)
-    levels = u_ss + amplitude[..., None] * (2 * torch.rand(n, hours, 2, generator=g, dtype=torch.float64) - 1)
+    draw = 2 * torch.rand(n, hours, process.n_u, generator=g, dtype=torch.float64) - 1
+    levels = u_ss + amplitude[..., None] * draw
     holds = torch.randint(1, 5, (n, hours), generator=g)  # hours each level is held
     out = torch.empty_like(levels)
     for i in range(n):  # a new level when the previous one's hold is over
@@ -108,25 +115,26 @@ def generate(config: DataConfig) -> SysIdData:
     """Simulate all trajectories at once from the steady state with the configured scheme, seeded."""
     g = torch.Generator().manual_seed(config.seed)
     n = config.num_trajectories
+    process = get_process(config.process)
     u_hourly = hourly_controls(config, g)
-    x_ss = torch.tensor(C.X_SS, dtype=torch.float64).expand(n, 2)
+    x_ss = torch.tensor(process.x_ss, dtype=torch.float64).expand(n, process.n_x)
     x = x_ss.clone()
-    states = [C.scale_x(x)[:, None]]
-    valid = torch.ones(n, config.hours, C.N_QUARTERS, dtype=torch.bool)
+    states = [process.scale_x(x)[:, None]]
+    valid = torch.ones(n, config.hours, G.N_QUARTERS, dtype=torch.bool)
     for h in range(config.hours):
-        quarters = integrate(x, C.unscale_u(u_hourly[:, h]), config.substeps)
-        scaled = C.scale_x(quarters)
+        quarters = integrate(x, process.unscale_u(u_hourly[:, h]), config.substeps, process=process)
+        scaled = process.scale_x(quarters)
         x = quarters[:, -1]
         if config.restart and h < config.hours - 1:
             out = (scaled[:, -1] ** 2 - 1 > RESTART_EXCESS).any(-1)
             # the hour's last state is replaced by the steady state the next hour starts from
             x = torch.where(out[:, None], x_ss, x)
             scaled = scaled.clone()
-            scaled[out, -1] = C.scale_x(x_ss[out])
+            scaled[out, -1] = process.scale_x(x_ss[out])
             valid[out, h, -1] = False
         states.append(scaled)
     xs = torch.cat(states, 1)
-    us = u_hourly.repeat_interleave(C.N_QUARTERS, dim=1)
+    us = u_hourly.repeat_interleave(G.N_QUARTERS, dim=1)
     if not torch.isfinite(xs).all():
         raise RuntimeError("system-identification data: the simulation produced non-finite states")
     return SysIdData(xs.numpy(), us.numpy(), config, valid.reshape(n, -1).numpy())
@@ -157,8 +165,9 @@ def load(path: str | pathlib.Path, config: DataConfig) -> SysIdData:
         raise ValueError(f"{path} was generated with a different config: "
                          + ", ".join(f"{k}: file {a!r}, config {b!r}" for k, (a, b) in diff.items())
                          + " (remove the file, or point data.path elsewhere, to regenerate)")
-    expected = (config.num_trajectories, C.N_QUARTERS * config.hours + 1, 2)
-    if x.shape != expected or u.shape != (expected[0], expected[1] - 1, 2):
+    process = get_process(config.process)
+    expected = (config.num_trajectories, G.N_QUARTERS * config.hours + 1, process.n_x)
+    if x.shape != expected or u.shape != (expected[0], expected[1] - 1, process.n_u):
         raise ValueError(f"{path}: arrays of shape {x.shape} and {u.shape} do not match the config "
                          f"(expected {expected})")
     return SysIdData(x, u, config, valid)

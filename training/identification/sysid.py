@@ -27,6 +27,7 @@ from training.identification.loss import LossConfig, prediction_rmse, sysid_loss
 from training.models.koopman import KoopmanConfig, KoopmanModel
 from warp_cstr.config import ConfigError, load_config, to_dict
 from warp_cstr.interrupt import exit_on_interrupt
+from warp_cstr.processes import get_process
 
 HORIZONS = {"1h": 4, "3h": 12, "9h": 36}  # in 15-minute model steps; 9 h is the MPC horizon
 
@@ -56,12 +57,37 @@ class SysIdConfig:
     num_seeds: int = 10
     first_seed: int = 0  # seeds first_seed .. first_seed + num_seeds - 1
     threads: int = 0  # torch CPU threads (0: torch's default)
+    process: str = "cstr"  # the plant identified (warp_cstr.processes): sets data.process and the model's sizes
     data: DataConfig = dataclasses.field(default_factory=DataConfig)
     model: KoopmanConfig = dataclasses.field(default_factory=KoopmanConfig)
     loss: LossConfig = dataclasses.field(default_factory=LossConfig)
     train: TrainConfig = dataclasses.field(default_factory=TrainConfig)
 
+    @staticmethod
+    def fold_keys(data: dict) -> dict:
+        """`process` carried into the data section and the model's sizes (before they are built and checked)."""
+        if "process" not in data:
+            return data
+        process = get_process(data["process"])
+        sections = {"data": {"process": process.name}, "model": {"state_dim": process.n_x,
+                                                                  "control_dim": process.n_u}}
+        out = dict(data)
+        for section, values in sections.items():
+            given = dict(out.get(section) or {})
+            for key, value in values.items():
+                if given.setdefault(key, value) != value:
+                    raise ValueError(f"{section}.{key}={given[key]!r} does not fit process {process.name} "
+                                     f"({value!r}): leave it out")
+            out[section] = given
+        return out
+
     def __post_init__(self):
+        process = get_process(self.process)
+        if self.data.process != self.process or (self.model.state_dim, self.model.control_dim) != (
+                process.n_x, process.n_u):
+            raise ValueError(f"process {self.process}: data.process {self.data.process!r} and the model's sizes "
+                             f"({self.model.state_dim} states, {self.model.control_dim} inputs) must be its own "
+                             f"({process.n_x}, {process.n_u})")
         if self.num_seeds < 1:
             raise ValueError(f"num_seeds must be >= 1, got {self.num_seeds}")
         if self.first_seed < 0 or self.threads < 0:
@@ -187,7 +213,8 @@ def run(cfg: SysIdConfig, log=print) -> dict:
         "data": str(data_path),
         "seconds": time.perf_counter() - t0,
     }
-    best_model.save(run_dir / "model.pt", seed=best_seed, val_loss=metrics["val_loss"], data=str(data_path))
+    best_model.save(run_dir / "model.pt", seed=best_seed, val_loss=metrics["val_loss"], data=str(data_path),
+                    process=cfg.process)
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
     plot_prediction(best_model, data, run_dir / "prediction.png")
     rm = metrics["prediction_rmse_scaled"]

@@ -1,7 +1,7 @@
 """Choose a back-off of the MPC's predicted c (and T) bounds for trained controllers, on training prices only.
 
     python training/backoff.py results/table1/shac_seed* [--values 0 0.01 0.02 0.05 0.1] [--weeks 26]
-        [--controller validated|selected] [--penalty exact|quadratic] [--variable c|T|both|S]
+        [--controller validated|selected] [--penalty exact|quadratic] [--variable NAME|states|NAME_lower]
         [--windows START..END ...] [--mpc KEY=VALUE ...] [--json results/backoff/validation.json]
 
 What is left of the SHAC controllers' violations on the test episode are isolated hours of c outside its bounds
@@ -14,6 +14,8 @@ runs of the economic cost and of the shares of hours violating at all and by mor
 storage model is exact, so what it removes are the QP's planned dips below empty, not prediction errors.
 `--windows` replays training-price windows as single long episodes like the test episode (steady-state start,
 empty storage) instead of weeks: weekly episodes start with the storage at U[1, 2] h and rarely run it empty.
+`--variable` names any bounded variable of the run's process (the CSTR's c, T, S), `states` (alias `both`) all its
+bounded states at once, NAME_lower the extra margin at a state's lower bound only (`mpc.backoff_c_lower_extra`).
 The choice: the smallest back-off with no hour above 1e-3 in any run; if none has that, the one with the fewest
 such hours (the lower cost breaks ties). The test window is never used: evaluate the choice on it with
 `python training/evaluate.py --controller shac --checkpoint RUN/validated.pt --penalty exact --mpc backoff_c=X`.
@@ -35,14 +37,28 @@ from training.evaluation.evaluate import evaluate, parse_settings, with_settings
 from training.evaluation.rollout import load_controller, run_episode
 from training.evaluation.validation import held_out_starts
 from training.mpc import MPCConfig
+from training.mpc.problem import layout_of
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr.config import from_dict
-from warp_cstr.constants import PRICE_HORIZON
+from warp_cstr.grid import PRICE_HORIZON
 from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, resolve_prices, resolve_window
+from warp_cstr.processes import get_process
 
-BOUND_FIELDS = {"c": ("backoff_c",), "T": ("backoff_T",), "both": ("backoff_c", "backoff_T"), "S": ("backoff_S",),
-                "c_lower": ("backoff_c_lower_extra",)}
+
+def bound_fields(variable: str, process: str = "cstr") -> tuple[str, ...]:
+    """The MPC margins (flat keys) that `--variable` backs off, for a process: a bounded variable's name
+    (backoff_<name>), "states" or "both" (every bounded state), or <state>_lower (backoff_<state>_lower_extra)."""
+    layout = layout_of(get_process(process))
+    if variable in ("states", "both"):
+        return tuple(f"backoff_{n}" for n in layout.output_names)
+    if variable in layout.bounded_names:
+        return (f"backoff_{variable}",)
+    if variable.endswith("_lower") and variable[:-len("_lower")] in layout.output_names:
+        return (f"backoff_{variable[:-len('_lower')]}_lower_extra",)
+    known = [*layout.bounded_names, "states", *(f"{n}_lower" for n in layout.output_names)]
+    raise ValueError(f"--variable {variable}: not a bounded variable of process {layout.process}; choose from "
+                     f"{', '.join(known)}")
 
 
 def run_files(run_dir: pathlib.Path, controller: str) -> tuple[pathlib.Path, dict, EnvConfig]:
@@ -68,7 +84,7 @@ def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: s
     starts = held_out_starts(prices.n_hours, env_cfg.episode_length, weeks)
     out = []
     for value in values:
-        cfg = dataclasses.replace(mpc, **{f: value for f in BOUND_FIELDS[variable]})
+        cfg = dataclasses.replace(mpc, **{f: value for f in bound_fields(variable, env_cfg.process)})
         env = CSTREnv(weeks, prices, env_cfg, mode="validate", starts=starts)
         env.reset()
         with torch.no_grad():
@@ -101,7 +117,7 @@ def replay_windows(run_dir: pathlib.Path, values: list[float], windows: list[str
                              f"end it by {test_start - np.timedelta64(PRICE_HORIZON + 1, 'h')}")
         prices = resolve_prices(run_cfg.get("prices", "auto"), window)
         for value in values:
-            overrides = {**(settings or {}), **{f: value for f in BOUND_FIELDS[variable]}}
+            overrides = {**(settings or {}), **{f: value for f in bound_fields(variable, env_cfg.process)}}
             stats, _ = evaluate(kind, prices, str(path), env_cfg, penalty, mpc_overrides=overrides)
             stats.update({"run": run_dir.name, "backoff": value, "window": window, "settings": dict(settings or {})})
             log(f"  {run_dir.name} {window} backoff {value:g}: cost {stats['economic_cost']:.4f}, violations "
@@ -144,7 +160,9 @@ def main(argv=None) -> None:
                         "episode (e.g. 2017-03-27T00..2017-10-01T23, the test's season a year before)")
     p.add_argument("--controller", choices=("validated", "selected"), default="validated")
     p.add_argument("--penalty", choices=("quadratic", "exact"), default="exact")
-    p.add_argument("--variable", choices=sorted(BOUND_FIELDS), default="c", help="which predicted bounds back off")
+    p.add_argument("--variable", default="c", help="which predicted bounds back off: a bounded variable of the "
+                   "process (the CSTR's c, T, S), states (all bounded states; alias both) or STATE_lower (the extra "
+                   "margin at its lower bound)")
     p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
                    help="further MPC settings for every value, e.g. storage_weight=10")
     p.add_argument("--threads", type=int, default=1)

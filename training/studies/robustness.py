@@ -30,7 +30,7 @@ import shutil
 import sys
 import time
 
-from training.evaluation.evaluate import COLUMNS, CONTROLLERS, PlantCase, evaluate_cases, with_settings
+from training.evaluation.evaluate import CONTROLLERS, PlantCase, evaluate_cases, with_settings
 from training.mpc.problem import MPCConfig
 from training.reporting.robustness import write_report
 from warp_cstr.config import ConfigError, read_yaml
@@ -186,7 +186,7 @@ def done_cases(grid: Grid, row: Row, results: pathlib.Path) -> dict[str, dict]:
 def _write_trajectory(path: pathlib.Path, trajectory: list[dict]) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     with open(path, "w", newline="") as f:
-        w = csv.DictWriter(f, fieldnames=COLUMNS)
+        w = csv.DictWriter(f, fieldnames=list(trajectory[0]))  # (evaluate.columns of the controller's process)
         w.writeheader()
         w.writerows(trajectory)
 

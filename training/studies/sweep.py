@@ -49,7 +49,7 @@ from training.identification import sysid
 from training.identification.sysid import SysIdConfig, make_default_model
 from training.reporting import report
 from training.reporting.curves import read_scalar
-from warp_cstr.config import ConfigError, load_config, to_dict
+from warp_cstr.config import ConfigError, from_dict, load_config, to_dict
 from warp_cstr.prices import resolve_prices
 
 ALGORITHMS = ("sysid", "shac", "ppo")
@@ -396,6 +396,17 @@ class Paths:
     results: pathlib.Path = pathlib.Path("results")  # finished runs' artifacts (committed)
 
 
+def canonical_config(algorithm: str, config: dict) -> dict:
+    """A run record's config as today's config class writes it (a setting whose spelling changed, such as the MPC
+    margins of issue 36, backoff_c -> backoff: {c: ...}, compares by its meaning); as it is where it does not load."""
+    run_keys = {k: config[k] for k in ("prices",) if k in config}
+    try:
+        loaded = from_dict(config_class(algorithm), {k: v for k, v in config.items() if k not in run_keys})
+    except (ConfigError, ValueError):
+        return config
+    return {**to_dict(loaded), **run_keys}
+
+
 def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
     """'finished' if the run's results are there, None if not; raises if a run of that name was made with
     another configuration (in the results folder or the run directory)."""
@@ -406,6 +417,8 @@ def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
         if not where.is_file():
             continue
         have = json.loads(where.read_text())
+        if "config" in have and run.algorithm != "sysid":
+            have["config"] = canonical_config(run.algorithm, have["config"])
         committed = where.parent.parent.parent == paths.results
         # (records made before the prices' provenance was kept lack prices_used: nothing to compare there)
         diff = differences({k: have[k] for k in want if k in have},

@@ -20,6 +20,16 @@ def rhs(x, u, p, exp):
     return [(1.0 - c) * dilution - r, (T_f - T) * dilution + r - F * alpha_c * (T - T_c)]
 
 
+def casadi_rhs(x, u, p, exp):
+    """rhs() as the NMPC has always written it ((1 - c) rho / V: a division, associated left to right), so that the
+    NMPC's committed results stay bit for bit; it agrees with rhs() to round-off (tests/test_processes.py)."""
+    c, T = x
+    rho, F = u
+    V, k, N, T_f, T_c, alpha_c = p
+    r = c * k * exp(-N / T)
+    return [(1 - c) * rho / V - r, (T_f - T) * rho / V + r - F * alpha_c * (T - T_c)]
+
+
 def warp_rhs(t: WarpTypes):
     # (no `from __future__ import annotations` in a module of Warp functions: Warp reads the annotations as types)
     scalar, vec_x, vec_u, vec_p = t.scalar, t.vec_x, t.vec_u, t.vec_p
@@ -49,10 +59,10 @@ CSTR = register(Process(
     states=(Variable("c", "-", C.X_LB[0], C.X_UB[0], "product concentration"),
             Variable("T", "-", C.X_LB[1], C.X_UB[1], "reactor temperature")),
     inputs=(Variable("rho", "-", C.U_LB[0], C.U_UB[0], "production rate"),
-            Variable("F", "-", C.U_LB[1], C.U_UB[1], "coolant flow (bought as electricity)")),
+            Variable("F", "-", C.U_LB[1], C.U_UB[1], "coolant flow")),
     x_ss=C.X_SS, u_ss=C.U_SS,
     parameters=C.PLANT_PARAMETERS, nominal=C.NOMINAL_PARAMETERS,
-    rhs=rhs, warp_rhs=warp_rhs,
+    rhs=rhs, warp_rhs=warp_rhs, casadi_rhs=casadi_rhs,
     price_weights=(0.0, 1.0),
     # S in hours of nominal production: dS/dt = rho / rho_ss - 1 (SPEC 3)
     storage=Storage("S", "h", C.S_LB, C.S_UB, terminal_target=1.0, rates=(1.0 / C.rho_ss, 0.0), demand=1.0),
