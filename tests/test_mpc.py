@@ -369,7 +369,7 @@ def test_warp_ipm_threads_and_per_instance_models_give_the_same_answer(model, pr
     # the kernel reads no scratch word it has not written: a GPU's allocator hands back old values, not zeros
     n_r = 3 if qp.config.penalty == "exact" else 2
     for layout in (False, True):
-        for array in ipm_warp._scratch(qp.batch, n_r, "cpu", layout)[0]:
+        for array in ipm_warp._scratch(qp.batch, n_r, qp.n_v, qp.y0.shape[1], "cpu", layout)[0]:
             array.fill_(float("nan") if array.dtype == torch.float64 else -7)
         assert torch.equal(one.v, ipm_warp.solve(qp, threads=1, instance_minor=layout).v)
 

@@ -4,12 +4,12 @@ import numpy as np
 import pytest
 import torch
 
-from training.evaluation.nmpc import N_X, N_Y, NMPC, NMPCConfig, _quarter_hour_model
+from training.evaluation.nmpc import NMPC, NMPCConfig, _quarter_hour_model
 from training.mpc.problem import N_TRANSITIONS, hour_of, layout_of
 from warp_cstr import constants as C
 from warp_cstr import integrate
 
-N_V = layout_of("cstr").n_v
+N_V, N_Y, N_X = layout_of("cstr").n_v, layout_of("cstr").n_y, 2  # the CSTR's 18 moves, 105 bounds, 2 states
 
 
 def test_prediction_model_is_the_plant():

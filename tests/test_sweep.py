@@ -216,7 +216,26 @@ def test_a_field_added_after_a_run_counts_as_unchanged_only_at_its_default(tmp_p
     assert check_identity(run, identity(*cfg, sweep, blob), paths) == "finished"  # both at their defaults
     changed = resolve(type(run)(**{**run.__dict__, "overrides": run.overrides + ["mpc.u_reg=1e-5"]}), sweep,
                       paths.runs)
-    with pytest.raises(ConfigError, match=r"mpc.u_reg: None -> 1e-05"):
+    # (the record is read as today's config class reads it: the missing field at the default it was made under)
+    with pytest.raises(ConfigError, match=r"mpc.u_reg: 1e-06 -> 1e-05"):
+        check_identity(run, identity(*changed, sweep, blob), paths)
+
+
+def test_a_record_of_a_renamed_setting_compares_by_its_meaning(tmp_path, init_model):
+    """Issue 36: the margins were flat fields (backoff_c: 0.05) and are now a mapping (backoff: {c: 0.05}); a record
+    of either spelling is the same run, and a changed margin is still a change."""
+    def old_spelling(recorded):
+        mpc = recorded["config"]["mpc"]
+        del mpc["backoff"], mpc["backoff_lower_extra"]
+        mpc.update(backoff_c=0.05, backoff_T=0.0, backoff_S=0.0, backoff_c_lower_extra=0.0)
+
+    sweep, run, paths, cfg, blob = finished_run(tmp_path, init_model, old_spelling)
+    with_margin = resolve(type(run)(**{**run.__dict__, "overrides": run.overrides + ["mpc.backoff_c=0.05"]}), sweep,
+                          paths.runs)
+    assert check_identity(run, identity(*with_margin, sweep, blob), paths) == "finished"
+    changed = resolve(type(run)(**{**run.__dict__, "overrides": run.overrides + ["mpc.backoff_c=0.1"]}), sweep,
+                      paths.runs)
+    with pytest.raises(ConfigError, match=r"mpc.backoff.c: 0.05 -> 0.1"):
         check_identity(run, identity(*changed, sweep, blob), paths)
 
 

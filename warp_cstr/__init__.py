@@ -16,6 +16,21 @@ __all__ = [
 ]
 
 
+def _register_gym_ids() -> None:
+    """The Gymnasium ids of the package's processes (gymnasium.make_vec("warp_cstr/CSTR-v0", num_envs=64)), by
+    name only: nothing of Warp is imported before an environment is made (warp_cstr.gym_env)."""
+    try:
+        import gymnasium
+    except ImportError:  # (the RL parts are optional for the plant alone)
+        return
+    if "warp_cstr/CSTR-v0" not in gymnasium.registry:
+        gymnasium.register("warp_cstr/CSTR-v0", entry_point="warp_cstr.gym_env:WarpGymEnv",
+                           vector_entry_point="warp_cstr.gym_env:WarpVectorEnv", kwargs={"process": "cstr"})
+
+
+_register_gym_ids()
+
+
 def __getattr__(name):
     if name in _LAZY:
         return getattr(importlib.import_module(f".{_LAZY[name]}", __name__), name)

@@ -78,7 +78,7 @@ def controller_process(kind: str, checkpoint: str | None, process: str | None = 
         path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
         if path is not None and pathlib.Path(path).is_file():
             own = load_controller(path)[0].extra.get("process", "cstr")
-    if own is not None and process is not None and process != own:
+    if own is not None and process is not None and get_process(process) is not get_process(own):
         raise ValueError(f"{checkpoint} is a controller of process {own}, not {process}")
     name = own or process or "cstr"
     get_process(name)  # an unknown name is refused here, with the known ones
@@ -282,11 +282,12 @@ def metrics_from_rows(rows: list[dict], process: Process | None = None) -> dict:
     `process` (default the CSTR): the economic cost of its priced inputs over that of its steady state, and the
     violations of its bounded variables (the CSTR's c, T and S)."""
     process = process or get_process("cstr")
-    a = {k: np.array([float(r[k]) for r in rows]) for k in columns(process) if k != "utc_timestamp"}
-    u = np.stack([a[v.name] for v in process.inputs], 1)
+    names = [v.name for v in process.bounded]
+    priced = [v.name for v, w in zip(process.inputs, process.price_weights) if w != 0]  # (only these are read)
+    a = {k: np.array([float(r[k]) for r in rows]) for k in ("price", *priced, *names)}
+    u = np.stack([a.get(v.name, np.zeros(len(rows))) for v in process.inputs], 1)
     cost = (a["price"] * process.priced(u) * G.DT_CTRL).sum()
     ss_cost = (a["price"] * process.steady_state_priced * G.DT_CTRL).sum()
-    names = [v.name for v in process.bounded]
     distance = process.violation(np.stack([a[n] for n in names], 1))
     violated = distance > 0
     metrics = {"economic_cost": float(cost / ss_cost), "violation_pct": float(100 * violated.any(1).mean()),

@@ -27,14 +27,15 @@ def window_mask(valid: np.ndarray, steps: int) -> np.ndarray:
 
 
 def windows(x: np.ndarray, u: np.ndarray, valid: np.ndarray | None, steps: int) -> tuple[torch.Tensor, torch.Tensor]:
-    """All windows of `steps` transitions that cross no restart: x [n, T+1, 2], u [n, T, 2], valid [n, T] (None:
-    every transition is the plant's) -> [W, steps+1, 2], [W, steps, 2]."""
+    """All windows of `steps` transitions that cross no restart: x [n, T+1, n_x], u [n, T, n_u], valid [n, T] (None:
+    every transition is the plant's) -> [W, steps+1, n_x], [W, steps, n_u]."""
     n, T = u.shape[:2]
     if steps > T:
         raise ValueError(f"rollout of {steps} steps is longer than the trajectories ({T} steps)")
-    xw = np.lib.stride_tricks.sliding_window_view(x, steps + 1, axis=1)  # [n, T-steps+1, 2, steps+1]
+    xw = np.lib.stride_tricks.sliding_window_view(x, steps + 1, axis=1)  # [n, T-steps+1, n_x, steps+1]
     uw = np.lib.stride_tricks.sliding_window_view(u, steps, axis=1)[:, : T - steps + 1]
-    to = lambda a: torch.as_tensor(np.ascontiguousarray(a.transpose(0, 1, 3, 2).reshape(-1, a.shape[-1], 2)))  # noqa: E731
+    to = lambda a: torch.as_tensor(  # noqa: E731
+        np.ascontiguousarray(a.transpose(0, 1, 3, 2).reshape(-1, a.shape[-1], a.shape[-2])))
     xw, uw = to(xw), to(uw)
     if valid is not None:
         keep = torch.as_tensor(window_mask(valid, steps))
@@ -43,7 +44,7 @@ def windows(x: np.ndarray, u: np.ndarray, valid: np.ndarray | None, steps: int) 
 
 
 def sysid_loss(model: KoopmanModel, x: torch.Tensor, u: torch.Tensor, cfg: LossConfig) -> dict[str, torch.Tensor]:
-    """Weighted SPEC loss on windows x [B, K+1, 2], u [B, K, 2]; the terms are means over windows and steps."""
+    """Weighted SPEC loss on windows x [B, K+1, n_x], u [B, K, n_u]; the terms are means over windows and steps."""
     z_true = model.encode(x)  # psi of every state in the window
     z_pred = model.rollout_latent(z_true[:, 0], u)
     terms = {
@@ -59,10 +60,10 @@ def sysid_loss(model: KoopmanModel, x: torch.Tensor, u: torch.Tensor, cfg: LossC
 @torch.no_grad()
 def prediction_rmse(model: KoopmanModel, x: np.ndarray, u: np.ndarray, valid: np.ndarray | None,
                     horizons: dict[str, int], start_every: int = 4,
-                    in_bounds_only: bool = False) -> dict[str, dict[str, float]]:
+                    in_bounds_only: bool = False, names: tuple[str, ...] = ("c", "T")) -> dict[str, dict[str, float]]:
     """Open-loop prediction error: from every `start_every`-th state whose rollout crosses no restart, encode and
-    roll out with the true controls; scaled RMSE of c and T at each horizon (in model steps). `in_bounds_only`
-    keeps starts with |x~| <= 1."""
+    roll out with the true controls; scaled RMSE of each state (`names`: the process's, the CSTR's c and T) at each
+    horizon (in model steps). `in_bounds_only` keeps starts with |x~| <= 1."""
     K = max(horizons.values())
     xw, uw = windows(x, u, None, K)
     n_starts = u.shape[1] - K + 1
@@ -79,5 +80,5 @@ def prediction_rmse(model: KoopmanModel, x: np.ndarray, u: np.ndarray, valid: np
     for name, k in horizons.items():
         err = pred[:, k - 1] - xw[:, k]
         rmse = err.pow(2).mean(0).sqrt()
-        out[name] = {"c": float(rmse[0]), "T": float(rmse[1])}
+        out[name] = {state: float(rmse[i]) for i, state in enumerate(names)}
     return out

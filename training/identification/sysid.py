@@ -69,7 +69,7 @@ class SysIdConfig:
         if "process" not in data:
             return data
         process = get_process(data["process"])
-        sections = {"data": {"process": process.name}, "model": {"state_dim": process.n_x,
+        sections = {"data": {"process": data["process"]}, "model": {"state_dim": process.n_x,
                                                                   "control_dim": process.n_u}}
         out = dict(data)
         for section, values in sections.items():
@@ -199,27 +199,29 @@ def run(cfg: SysIdConfig, log=print) -> dict:
     seeds = {str(s): info for s, (_, info) in zip(seed_list, results)}
     (run_dir / "seeds.json").write_text(json.dumps(seeds, indent=2))
     i_best = int(np.argmin([info["val_loss"] for _, info in results]))
+    names = tuple(v.name for v in get_process(cfg.process).states)
     best_model, best_seed = results[i_best][0], seed_list[i_best]
     metrics = {
         "best_seed": best_seed,
         "val_loss": seeds[str(best_seed)]["val_loss"],
         "rollout_steps": cfg.loss.rollout_steps,
-        # SPEC 4: how much of the data lies in the operating region (|c~|, |T~| <= 1.2), and restarts
+        # SPEC 4: how much of the data lies in the operating region (the CSTR's |c~|, |T~| <= 1.2), and restarts
         "share_within_1.2_bounds": float((np.abs(data.x) <= 1.2).all(-1).mean()),
         "restarts": int((~data.valid).sum()),
-        "prediction_rmse_scaled": prediction_rmse(best_model, *data.val, HORIZONS),
+        "prediction_rmse_scaled": prediction_rmse(best_model, *data.val, HORIZONS, names=names),
         "prediction_rmse_scaled_in_bounds_starts": prediction_rmse(best_model, *data.val, HORIZONS,
-                                                                   in_bounds_only=True),
+                                                                   in_bounds_only=True, names=names),
         "data": str(data_path),
         "seconds": time.perf_counter() - t0,
     }
     best_model.save(run_dir / "model.pt", seed=best_seed, val_loss=metrics["val_loss"], data=str(data_path),
                     process=cfg.process)
     (run_dir / "metrics.json").write_text(json.dumps(metrics, indent=2))
-    plot_prediction(best_model, data, run_dir / "prediction.png")
+    plot_prediction(best_model, data, run_dir / "prediction.png", names)
     rm = metrics["prediction_rmse_scaled"]
     log(f"best seed {best_seed}: val loss {metrics['val_loss']:.4e}; open-loop RMSE (scaled) "
-        + ", ".join(f"{h}: c {rm[h]['c']:.3f} T {rm[h]['T']:.3f}" if rm[h] else f"{h}: no window" for h in HORIZONS))
+        + ", ".join(f"{h}: " + " ".join(f"{n} {rm[h][n]:.3f}" for n in names) if rm[h] else f"{h}: no window"
+                    for h in HORIZONS))
     log(f"wrote {run_dir}/ (model.pt, seeds.json, metrics.json, prediction.png, tb/) in {metrics['seconds']:.0f} s")
     return metrics
 
@@ -244,8 +246,10 @@ def make_default_model(path, log=print) -> None:
 
 
 @torch.no_grad()
-def plot_prediction(model: KoopmanModel, data: SysIdData, path: pathlib.Path, traj: int = 0) -> None:
-    """Simulated c~ and T~ of one validation trajectory against 9-hour open-loop predictions restarted every 9 h."""
+def plot_prediction(model: KoopmanModel, data: SysIdData, path: pathlib.Path, names: tuple[str, ...] = ("c", "T"),
+                    traj: int = 0) -> None:
+    """The simulated scaled states (`names`: the CSTR's c~ and T~) of one validation trajectory against 9-hour
+    open-loop predictions restarted every 9 h."""
     import matplotlib  # (lazy: slow to import, and only the figures need it)
 
     matplotlib.use("Agg")
@@ -254,8 +258,9 @@ def plot_prediction(model: KoopmanModel, data: SysIdData, path: pathlib.Path, tr
     x, u, _ = (a[traj] for a in data.val)
     K = HORIZONS["9h"]
     t = np.arange(len(x)) / 4.0
-    fig, axes = plt.subplots(2, 1, figsize=(11, 5.5), sharex=True)
-    for ax, i, name in zip(axes, (0, 1), ("c~ (scaled)", "T~ (scaled)")):
+    fig, axes = plt.subplots(len(names), 1, figsize=(11, 2.75 * len(names)), sharex=True, squeeze=False)
+    axes = axes[:, 0]
+    for ax, i, name in zip(axes, range(len(names)), (f"{n}~ (scaled)" for n in names)):
         ax.plot(t, x[:, i], color="k", lw=1.2, label="simulated (Warp plant)")
         for s in range(0, len(u) - K + 1, K):
             pred = model.rollout(torch.as_tensor(x[None, s]), torch.as_tensor(u[None, s:s + K]))[0].numpy()
@@ -264,7 +269,7 @@ def plot_prediction(model: KoopmanModel, data: SysIdData, path: pathlib.Path, tr
         ax.axhspan(-1, 1, color="tab:green", alpha=0.08, label="bounds")
         ax.set_ylabel(name)
     axes[0].legend(loc="upper right", fontsize=8)
-    axes[1].set_xlabel("time [h]")
+    axes[-1].set_xlabel("time [h]")
     fig.suptitle("Koopman-SI model on a validation trajectory (random controls)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)

@@ -298,11 +298,12 @@ def quarter_counts() -> list[int]:
 
 
 def model_terms(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor,
-                layout: Layout) -> tuple[torch.Tensor, torch.Tensor]:
+                layout: Layout | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """What the QP takes from the model alone: CP = C A^k (k = 0..35) of the bounded outputs [36, n_out, nz] (the
     CSTR's [36, 2, 8]) and Phi [1, n_y, n_v]. Without
     autograd (evaluation, deployment) the last model's terms are reused while A, B and C are unchanged (same
     tensors, same versions): the same numbers, without a dozen small products per controller step."""
+    layout = layout or layout_of()
     key = tuple((x, x._version) for x in (A, B, C_out)) + (layout,)
     cached = _MODEL_TERMS.get("last")
     if not torch.is_grad_enabled() and cached is not None and all(

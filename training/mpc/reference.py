@@ -17,7 +17,7 @@ class ReferenceSolution:
     row_slack: np.ndarray  # [B, m] h - G x
     objective: np.ndarray  # [B] (without the constant sum of prices)
     solved: np.ndarray  # [B] bool
-    n_v: int  # moves (the first n_v entries of x)
+    n_v: int = 18  # moves (the first n_v entries of x; the CSTR's 18)
 
     @property
     def v(self) -> np.ndarray:

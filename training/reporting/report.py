@@ -54,8 +54,10 @@ def collect(root: pathlib.Path, window_start: str) -> dict[str, list[dict]]:
             continue
         m["run"] = str(path.parent)
         m["price_source"] = source_id(m.get("prices"), m.get("prices_sha256"))
-        # Files written before evaluate.py's --label carry only the controller name.
-        groups.setdefault(m.get("label", m["controller"]), []).append(m)
+        # Files written before evaluate.py's --label carry only the controller name; a process other than the
+        # CSTR names its rows (and so they never mix with the CSTR's, nor take the paper's numbers)
+        label, process = m.get("label", m["controller"]), m.get("process", "cstr")
+        groups.setdefault(label if process == "cstr" else f"{label} ({process})", []).append(m)
     for label, runs in groups.items():
         one_source(runs, f"the runs labelled {label}")
     return groups

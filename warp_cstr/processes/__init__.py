@@ -1,6 +1,8 @@
 """The registry of processes: `get_process("cstr")`. A process module registers its :class:`~warp_cstr.process.Process`
-with :func:`register`; the package's own are loaded on first lookup, a user's by importing their module (or
-calling `register` from anywhere) before the lookup."""
+with :func:`register`; the package's own are loaded on first lookup. A user's process is named `module:name`
+(e.g. `process=my_plants.tank:heated_tank` on the command line): the module is imported, which registers it, and
+`name` is looked up; a run records that spec, so that evaluating its controller later imports the module again.
+Registering from anywhere before the lookup works as well (then the plain name suffices)."""
 from __future__ import annotations
 
 import difflib
@@ -24,8 +26,17 @@ def register(process: Process, replace: bool = False) -> Process:
 
 
 def get_process(name: str = DEFAULT) -> Process:
-    """The registered process `name` (the package's own loaded on demand); an unknown name is an error that lists
-    the known ones."""
+    """The registered process `name` (the package's own loaded on demand; `module:name` imports the module first);
+    an unknown name is an error that lists the known ones."""
+    if not isinstance(name, str):
+        raise ValueError(f"a process is named by a string (e.g. 'cstr' or 'my_module:my_process'), got {name!r}")
+    if ":" in name:
+        module, _, name = name.partition(":")
+        try:
+            importlib.import_module(module)
+        except ImportError as e:
+            raise ValueError(f"process {module}:{name}: cannot import module {module!r} ({e}); it must be importable "
+                             "(installed, or on PYTHONPATH)") from None
     if name not in _REGISTRY and name in BUILT_IN:
         importlib.import_module(BUILT_IN[name])
     if name not in _REGISTRY:
