@@ -7,8 +7,8 @@ import gymnasium
 import numpy as np
 import pytest
 import torch
-
 import toy_process  # noqa: F401  (registers heated_tank)
+
 import warp_cstr  # noqa: F401  (registers warp_cstr/CSTR-v0)
 from training.agents.vec_env import CSTRVecEnv
 from warp_cstr import CSTREnv, EnvConfig, synthetic_prices

@@ -9,8 +9,8 @@ import json
 
 import pytest
 import torch
-
 import toy_process  # noqa: F401  (registers heated_tank, as importing their module does for a user)
+
 from training.agents import ppo, shac
 from training.evaluation import evaluate
 from training.identification import sysid
@@ -71,7 +71,7 @@ def test_a_process_defined_outside_the_package_runs_through_every_stage(toy_mode
     report.main(["--runs", str(evals), "--window-start", "2018-03-26T00", "--out", str(root / "table.md")])
     table = (root / "table.md").read_text()
     for controller in ("shac", "ppo", "si", "nmpc", "steady"):
-        assert f"| {controller} (heated_tank) |" in table or f"(heated_tank) |" in table
+        assert f"| {controller} (heated_tank) |" in table
     assert table.count("(heated_tank)") == 5  # one row each, apart from any CSTR row
 
 

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import concurrent.futures
 import functools
-import warnings
 
 import torch
 import warp as wp
@@ -374,13 +373,9 @@ def row_widths(Phi: torch.Tensor) -> torch.Tensor:
     return torch.where(nonzero.any(-1), Phi.shape[-1] - nonzero.int().argmax(-1), 0).to(torch.int32)
 
 
-# The one check on a GPU so far (H100, 2026-12-17) disagreed with the CPU, in a process whose earlier CUDA-graph
-# capture had failed and left torch on a side stream (docs/mpc.md, GPU section; both fixed since, unverified there);
-# until a check on a GPU agrees, say so wherever it runs on CUDA.
-CUDA_UNVERIFIED = ("the Warp IPM on CUDA is not verified: its one check on a GPU disagreed with the CPU "
-                   "(docs/mpc.md); prefer backend 'ipm' (auto's choice on CUDA), or run "
-                   "benchmarks/check_mpc_device.py --rows warp first")
-
+# On a GPU the kernel agrees with the CPU (H200, 2026-12-19: moves 4.8e-13, gradients 2.4e-10, also right after a
+# failed CUDA-graph capture in the same process; docs/mpc.md), so it runs there without a warning; `auto` still takes
+# the torch IPM on CUDA, the faster one there.
 MIN_CHUNK = 8  # instances per CPU thread: below this, a thread costs more than it saves
 
 
@@ -400,8 +395,6 @@ def solve(qp: CondensedQP, threads: int | None = None, instance_minor: bool | No
     ipm_kernel = _kernel(n_v, n_y)
     warp_init()
     B, device = qp.batch, qp.y0.device
-    if device.type == "cuda":
-        warnings.warn(CUDA_UNVERIFIED, RuntimeWarning, stacklevel=2)
     wp_device = wp.device_from_torch(device)
     n_r = 3 if cfg.penalty == "exact" else 2
     if instance_minor is None:
