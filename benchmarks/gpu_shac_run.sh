@@ -6,7 +6,9 @@
 #
 # Stops at $LIMIT_S (default 540 s; one lent-GPU call is 600 s at most) and keeps what it has: the log, the
 # checkpoint, selected.pt/validated.pt and their JSON land in $OUT (a second call with RESUME=1 and the checkpoint
-# carried back goes on from it). Evaluate them on the CPU afterwards, with the margins of Table 1, e.g.
+# carried back goes on from it; FROM=results/gpu_shac_4096 RESUME=1 resumes from the committed copy of a run, e.g. on a
+# fresh machine: the checkpoint holds CUDA tensors, so resume it on a GPU). Evaluate them on the CPU afterwards, with
+# the margins of Table 1, e.g.
 #   python training/evaluate.py --controller shac --checkpoint $OUT/selected.pt --penalty exact \
 #       --mpc backend=warp backoff_c=0.05 backoff_S=0.05
 # No qpth on the lent machine: fallback none (an unconverged instance keeps the IPM's last iterate).
@@ -17,6 +19,7 @@ export PYTHONPATH=$PWD${PYTHONPATH:+:$PYTHONPATH} PYTHONUNBUFFERED=1
 RUNS=/tmp/gpu_runs
 INIT=${INIT:-results/table1/init_models/6f6de124e4b912f65d6db6f77200997fe4f2eb7d5a5a82d0bd086ba26402249b.pt}
 NAME=gpu${NUM_ENVS:-4096}
+if [ -n "${FROM:-}" ] && [ ! -f "$RUNS/$NAME/checkpoint.pt" ]; then mkdir -p "$RUNS/$NAME" && cp -r "$FROM"/. "$RUNS/$NAME/"; fi
 if [ -n "${RESUME:-}" ]; then ARGS=(--resume "$RUNS/$NAME"); else
     ARGS=(--num-envs "${NUM_ENVS:-4096}" --name "$NAME" out_dir=$RUNS init_model="$INIT" env.device=cuda
           mpc.fallback=none); fi

@@ -22,7 +22,8 @@ existing evaluation is replaced only with --overwrite):
                   null if none), violation_pct_gt_1e-4, _gt_1e-3, _gt_1e-2 (the share of steps violating by more
                   than that share of the range; with _by_variable: per c, T, S), hours, controller time per step
                   (median and 95th percentile), prices (the file or synthetic(seed)) and prices_sha256 (the file's)
-  trajectory.csv  one row per hour: hour, utc_timestamp, price, rho, F (applied during the hour), c, T, S (at its end)
+  trajectory.csv  one row per hour: hour, utc_timestamp, price, the inputs (applied during the hour), the states and
+                  the storage (at its end); the CSTR's: rho, F, c, T, S
   trajectory.png  price against coolant flow, the states with their bounds, the storage (first two weeks)
 
 Controllers: steady (steady-state controls), si (a Koopman-SI model, default runs/sysid/default/model.pt), shac and

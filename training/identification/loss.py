@@ -60,10 +60,10 @@ def sysid_loss(model: KoopmanModel, x: torch.Tensor, u: torch.Tensor, cfg: LossC
 @torch.no_grad()
 def prediction_rmse(model: KoopmanModel, x: np.ndarray, u: np.ndarray, valid: np.ndarray | None,
                     horizons: dict[str, int], start_every: int = 4,
-                    in_bounds_only: bool = False, names: tuple[str, ...] = ("c", "T")) -> dict[str, dict[str, float]]:
+                    in_bounds_only: bool = False, names: tuple[str, ...] | None = None) -> dict[str, dict[str, float]]:
     """Open-loop prediction error: from every `start_every`-th state whose rollout crosses no restart, encode and
-    roll out with the true controls; scaled RMSE of each state (`names`: the process's, the CSTR's c and T) at each
-    horizon (in model steps). `in_bounds_only` keeps starts with |x~| <= 1."""
+    roll out with the true controls; scaled RMSE of each state (`names`: the process's, the CSTR's c and T; default
+    x0, x1, ...) at each horizon (in model steps). `in_bounds_only` keeps starts with |x~| <= 1."""
     K = max(horizons.values())
     xw, uw = windows(x, u, None, K)
     n_starts = u.shape[1] - K + 1
@@ -80,5 +80,5 @@ def prediction_rmse(model: KoopmanModel, x: np.ndarray, u: np.ndarray, valid: np
     for name, k in horizons.items():
         err = pred[:, k - 1] - xw[:, k]
         rmse = err.pow(2).mean(0).sqrt()
-        out[name] = {state: float(rmse[i]) for i, state in enumerate(names)}
+        out[name] = {state: float(rmse[i]) for i, state in enumerate(names or [f"x{i}" for i in range(len(rmse))])}
     return out

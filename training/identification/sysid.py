@@ -246,7 +246,7 @@ def make_default_model(path, log=print) -> None:
 
 
 @torch.no_grad()
-def plot_prediction(model: KoopmanModel, data: SysIdData, path: pathlib.Path, names: tuple[str, ...] = ("c", "T"),
+def plot_prediction(model: KoopmanModel, data: SysIdData, path: pathlib.Path, names: tuple[str, ...],
                     traj: int = 0) -> None:
     """The simulated scaled states (`names`: the CSTR's c~ and T~) of one validation trajectory against 9-hour
     open-loop predictions restarted every 9 h."""

@@ -160,9 +160,9 @@ def main(argv=None) -> None:
                         "episode (e.g. 2017-03-27T00..2017-10-01T23, the test's season a year before)")
     p.add_argument("--controller", choices=("validated", "selected"), default="validated")
     p.add_argument("--penalty", choices=("quadratic", "exact"), default="exact")
-    p.add_argument("--variable", default="c", help="which predicted bounds back off: a bounded variable of the "
+    p.add_argument("--variable", default=None, help="which predicted bounds back off: a bounded variable of the "
                    "process (the CSTR's c, T, S), states (all bounded states; alias both) or STATE_lower (the extra "
-                   "margin at its lower bound)")
+                   "margin at its lower bound); default: the process's first bounded state (the CSTR's c)")
     p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
                    help="further MPC settings for every value, e.g. storage_weight=10")
     p.add_argument("--threads", type=int, default=1)
@@ -174,6 +174,8 @@ def main(argv=None) -> None:
     rows = []
     try:
         settings = parse_settings(a.mpc)
+        if a.variable is None:  # the first run's process's first bounded state (the CSTR's c)
+            a.variable = layout_of(get_process(run_files(a.runs[0], a.controller)[2].process)).output_names[0]
         for run_dir in a.runs:
             if a.windows:
                 rows += replay_windows(run_dir, a.values, a.windows, a.controller, a.penalty, a.variable,
