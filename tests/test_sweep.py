@@ -1,5 +1,6 @@
 """Sweeps on Ray (training/sweep.py): the sweep file, run names and identities, a tiny sweep under a local Ray
 with its summary, and a sweep killed after its first finished run and started again."""
+import contextlib
 import json
 import os
 import pathlib
@@ -376,6 +377,7 @@ def test_a_parked_run_resumes_on_a_fresh_clone_and_ends_bit_identical(init_model
     sweep_file.write_text(json.dumps(body))
     first, fresh = tmp_path / "first", tmp_path / "fresh"
     ckpt = first / "runs" / "park" / "p_seed0" / "checkpoint.pt"
+    before = _ray_processes(workers=True)
     proc = subprocess.Popen(sweep_cmd(sweep_file, first), preexec_fn=die_with_parent, cwd=ROOT, stdout=subprocess.DEVNULL,
                             stderr=subprocess.DEVNULL, start_new_session=True)
     try:
@@ -383,7 +385,12 @@ def test_a_parked_run_resumes_on_a_fresh_clone_and_ends_bit_identical(init_model
         while not ckpt.is_file() and time.monotonic() < deadline:
             time.sleep(0.05)
     finally:
-        os.killpg(proc.pid, signal.SIGKILL)  # the machine goes away mid-run
+        # the machine goes away mid-run: the driver and every Ray process it started (a worker can outlive its
+        # driver by seconds, long enough to finish this tiny run)
+        os.killpg(proc.pid, signal.SIGKILL)
+        for pid in _ray_processes(workers=True) - before:
+            with contextlib.suppress(ProcessLookupError):
+                os.kill(pid, signal.SIGKILL)
         proc.wait()
     killed_at = torch.load(ckpt, weights_only=False)["iteration"]
     assert 0 < killed_at < 24 and not (first / "results" / "park" / "p_seed0").exists()
@@ -452,15 +459,16 @@ def test_the_readmes_report_command_writes_under_runs(tmp_path, monkeypatch):
     assert (tmp_path / "results" / "smoke" / "runs.md").is_file()
 
 
-def _ray_processes() -> set[int]:
-    """pids of local Ray daemons (raylet, GCS server) on this machine."""
+def _ray_processes(workers: bool = False) -> set[int]:
+    """pids of local Ray daemons (raylet, GCS server) on this machine, and with `workers` its worker processes."""
     found = set()
     for proc in pathlib.Path("/proc").glob("[0-9]*"):
         try:
             cmd = (proc / "cmdline").read_bytes().replace(b"\0", b" ")
         except OSError:
             continue
-        if b"/raylet/raylet" in cmd or b"/gcs/gcs_server" in cmd:
+        if b"/raylet/raylet" in cmd or b"/gcs/gcs_server" in cmd or (workers and (
+                cmd.startswith(b"ray::") or b"default_worker.py" in cmd)):
             found.add(int(proc.name))
     return found
 
