@@ -83,3 +83,18 @@ def test_a_process_named_by_module_is_imported_and_a_bad_one_is_refused():
         get_process("no_such_module:tank")
     with pytest.raises(ValueError, match="unknown process 'tank'"):
         get_process("toy_process:tank")
+
+
+def test_a_process_brings_its_own_si_data_settings_and_a_run_overrides_them():
+    import dataclasses
+
+    from training.identification.sysid import SysIdConfig
+    from warp_cstr.config import load_config
+    from warp_cstr.processes import get_process, register
+
+    short = dataclasses.replace(get_process(SPEC), name="heated_tank_short", sysid_data={"hours": 12, "seed": 3})
+    register(short, replace=True)
+    cfg = load_config(SysIdConfig, None, ["process=heated_tank_short", "data.seed=5"])
+    assert (cfg.data.hours, cfg.data.seed, cfg.data.process) == (12, 5, "heated_tank_short")
+    assert (cfg.model.state_dim, cfg.model.control_dim) == (1, 1)
+    assert load_config(SysIdConfig, None, []).data.hours == 120  # the CSTR's defaults, untouched

@@ -14,7 +14,6 @@ import time
 
 import torch
 
-from . import constants as C
 from .config import ConfigError, load_config
 from .env import CSTREnv, EnvConfig
 from .interrupt import exit_on_interrupt
@@ -56,15 +55,16 @@ def main(argv=None) -> None:
     except (ConfigError, PriceDataError, ValueError, FileNotFoundError) as e:
         sys.exit(f"warp_cstr: {e}")
     dtype, device = env.dtype, env.device
-    steady = C.scale_u(torch.tensor(C.U_SS, dtype=dtype, device=device)).expand(a.num_envs, 2)
+    process = env.process  # (process=NAME among the overrides picks another than the CSTR)
+    steady = process.scale_u(torch.tensor(process.u_ss, dtype=dtype, device=device)).expand(a.num_envs, process.n_u)
     g = torch.Generator(device=device).manual_seed(a.seed)
     reward = cost = ss_cost = 0.0
     violated = 0
     start = time.perf_counter()
     with torch.no_grad():
         for _ in range(a.hours):
-            action = steady if a.policy == "steady" else 2 * torch.rand(a.num_envs, 2, generator=g, dtype=dtype,
-                                                                       device=device) - 1
+            action = steady if a.policy == "steady" else 2 * torch.rand(a.num_envs, process.n_u, generator=g,
+                                                                       dtype=dtype, device=device) - 1
             _, r, _, info = env.step(action)
             reward += float(r.sum())
             cost += float(info["cost"].sum())
@@ -73,7 +73,8 @@ def main(argv=None) -> None:
     elapsed = time.perf_counter() - start
     steps = a.hours * a.num_envs
     print(f"prices: {prices.source}, {a.mode} window from {prices.start}, {prices.n_hours} h")
-    print(f"{a.num_envs} envs x {a.hours} h, policy {a.policy}, plant {cfg.plant} ({cfg.dtype}, {cfg.device})")
+    print(f"{a.num_envs} envs x {a.hours} h of {process.name}, policy {a.policy}, plant {cfg.plant} ({cfg.dtype}, "
+          f"{cfg.device})")
     print(f"mean reward per step {reward / steps:+.4f}  economic cost {cost / ss_cost:.4f}  "
           f"violating steps {100 * violated / steps:.2f} %")
     print(f"{steps / elapsed:,.0f} env-steps/s")

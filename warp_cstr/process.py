@@ -86,6 +86,9 @@ class Process:
     constrained: Optional[tuple[str, ...]] = None  # the states whose bounds count as violations (None: all)
     # the Warp kernel's parameter rows from the physical ones (e.g. the CSTR's 1 / V, so that the kernel multiplies)
     kernel_parameters: Optional[Callable] = None
+    # the system-identification data settings of this process (DataConfig fields, e.g. {"hours": 48}); a run's own
+    # data.* settings win. Empty: the defaults (chosen for the CSTR, docs/sysid.md)
+    sysid_data: dict = dataclasses.field(default_factory=dict, hash=False, compare=False)
     # the right-hand side for CasADi, where it must differ from `rhs` in its rounding (None: `rhs` itself). The
     # CSTR's keeps the NMPC's original association, (1 - c) rho / V, so that its committed results stay bit for bit.
     casadi_rhs: Optional[Callable] = None

@@ -72,6 +72,7 @@ class SysIdConfig:
         sections = {"data": {"process": data["process"]}, "model": {"state_dim": process.n_x,
                                                                   "control_dim": process.n_u}}
         out = dict(data)
+        out["data"] = {**process.sysid_data, **(out.get("data") or {})}  # the process's SI data settings, then the run's
         for section, values in sections.items():
             given = dict(out.get(section) or {})
             for key, value in values.items():
