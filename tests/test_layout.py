@@ -12,7 +12,7 @@ SCRIPTS = sorted(p.stem for p in (ROOT / "training").glob("*.py") if p.stem != "
 
 
 def test_every_script_is_thin_and_answers_help():
-    assert len(SCRIPTS) == 14, SCRIPTS
+    assert len(SCRIPTS) == 15, SCRIPTS
     code = ("import runpy, sys; sys.argv = [{path!r}, '--help']\n"
             "try:\n    runpy.run_path({path!r}, run_name='__main__')\nexcept SystemExit as e:\n    assert not e.code\n"
             "copies = [n for n, m in list(sys.modules.items())\n"

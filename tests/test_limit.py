@@ -38,3 +38,26 @@ def test_the_limit_of_a_process_without_storage():
     metrics, rows = limit(synthetic_prices(WINDOW), get_process("heated_tank"), log=lambda *_: None)
     assert metrics["violation_pct"] == 0.0 and abs(metrics["replay_minus_nlp"]) < 1e-9
     assert metrics["economic_cost"] < 1.0 and set(rows[0]) == {"hour", "utc_timestamp", "price", "Q", "T"}
+
+
+def test_the_report_puts_the_limit_last_and_gives_every_controllers_share_of_its_saving(tmp_path, cstr_limit):
+    import json
+
+    from training.reporting.report import sweep_table
+
+    metrics = cstr_limit[0]
+    refs = tmp_path / "reference"
+    for name, m in (("limit_test", metrics), ("steady_test", {**metrics, "controller": "steady", "label": "steady",
+                                                              "economic_cost": 1.0})):
+        (refs / name).mkdir(parents=True)
+        (refs / name / "metrics.json").write_text(json.dumps(m))
+    source = metrics["prices"]
+    stat = {"mean": 1 - 0.5 * (1 - metrics["economic_cost"]), "std": 0.0, "n": 2}
+    summary = {"configs": {"shac": {"algorithm": "shac", "seeds": [0, 1], "rollout": {"avg_reward": None,
+                                                                                    "violation_pct": None},
+                                    "validation": {"n": 0},
+                                    "evaluations": {"test": {"n": 2, "prices": source, "economic_cost": stat}}}}}
+    text = sweep_table(summary, refs)
+    rows = [line for line in text.splitlines() if line.startswith("| ")]
+    assert rows.index(next(r for r in rows if r.startswith("| the limit"))) == 3  # after steady, shac: the bottom row
+    assert "| shac | test | 50.0% |" in text and "| steady state | reference | 0.0% |" in text

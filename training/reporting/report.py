@@ -41,6 +41,7 @@ NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "nmpc_exact": "N
          "shac+exact": "Koopman-SHAC, run with the exact penalty",
          "shac_trained_exact": "Koopman-SHAC, trained and run with the exact penalty",
          "ppo_trained_exact": "Koopman-PPO, trained and run with the exact penalty",
+         "limit": "the limit (perfect foresight, true model, no violation)",
          "shac_trained_exact_w100": "Koopman-SHAC, exact penalty, linear violation weight 100"}
 TEST_START, TEST_HOURS = "2018-03-26T00", 4536  # the test episode (SPEC 2)
 PAPER = {"si": (0.88, 19.88, 5.1e-2), "ppo": (0.90, 17.57, 1.3e-2), "shac": (0.90, 0.0, None)}
@@ -179,19 +180,30 @@ def _evaluation_cells(stat) -> list[str]:
             _ms(stat("avg_violation_size"), ".1e"), _ms(stat("time_per_step_median_s"), ".1f", 1e3)]
 
 
-def reference_rows(root: pathlib.Path | None) -> list[str]:
-    """Table rows for single evaluations outside the sweep (evaluate.py's metrics.json under `root`, e.g. the
-    steady state and the true-model NMPC), in ORDER."""
-    if root is None:
-        return []
+def references_found(root: pathlib.Path | None) -> dict[str, dict]:
+    """{label: metrics} of the single evaluations under `root` (evaluate.py's and training/limit.py's metrics.json)."""
     found = {}
-    for path in sorted(root.rglob("metrics.json")):
+    for path in sorted(root.rglob("metrics.json")) if root is not None else []:
         m = json.loads(path.read_text())
         if "controller" in m:
             found[m.get("label", m["controller"])] = m
+    return found
+
+
+def reference_rows(root: pathlib.Path | None, limit_last: bool = False) -> list[str]:
+    """Table rows for single evaluations outside the sweep (evaluate.py's metrics.json under `root`, e.g. the
+    steady state and the true-model NMPC), in ORDER; the limit (training/limit.py) left out with `limit_last` (it
+    is the table's bottom row)."""
+    found = references_found(root)
+    if limit_last:
+        found.pop("limit", None)
+    return reference_rows_of({k: found[k] for k in [k for k in ORDER if k in found] + sorted(set(found) - set(ORDER))})
+
+
+def reference_rows_of(found: dict[str, dict]) -> list[str]:
+    """The table rows of single evaluations already read, in the order given."""
     rows = []
-    for label in [k for k in ORDER if k in found] + sorted(set(found) - set(ORDER)):
-        m = found[label]
+    for label, m in found.items():
         one = lambda key: {"mean": m[key], "std": 0.0, "n": 1} if m.get(key) is not None else None  # noqa: E731
         window = ("test" if m.get("window_start") == TEST_START and m.get("hours") == TEST_HOURS
                   else str(m.get("window_start", "-")))
@@ -202,11 +214,32 @@ def reference_rows(root: pathlib.Path | None) -> list[str]:
     return rows
 
 
+def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -> str:
+    """Every controller's share of the limit's saving, (1 - cost) / (1 - limit), on the limit's window and prices
+    (issue 41): the steady state has 0, the limit 1."""
+    saving = 1.0 - limit["economic_cost"]
+    source = source_id(limit.get("prices"), limit.get("prices_sha256"))
+    lines = [f"Share of the limit's saving, (1 - cost) / (1 - limit), with the limit {limit['economic_cost']:.4f} "
+             f"({limit.get('limit_bounds', 'hours')} bounds, {source}):", "",
+             "| configuration | evaluation | share of the limit's saving |", "|---|---|---|"]
+    for label, m in references.items():
+        if label != "limit" and m.get("window_start") == limit.get("window_start") and m.get("hours") == limit.get(
+                "hours") and source_id(m.get("prices"), m.get("prices_sha256")) == source:
+            lines.append(f"| {NAMES.get(label, label)} | reference | {(1 - m['economic_cost']) / saving:.1%} |")
+    for name, c in sorted(summary["configs"].items()):
+        for v, e in c["evaluations"].items():
+            if v.startswith("test") and e and e.get("prices") == source and e.get("economic_cost"):
+                mean = e["economic_cost"]["mean"]
+                lines.append(f"| {name} | {v} | {(1 - mean) / saving:.1%} |")
+    return "\n".join(lines)
+
+
 def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
+    limit = references_found(references).get("limit")
     lines = ["| configuration | evaluation | prices | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] "
              "| avg. size | time per step [ms] | train-dist. reward | train-dist. viols. [%] "
              "| paper: cost / viols. / size |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"] \
-        + reference_rows(references)
+        + reference_rows(references, limit_last=limit is not None)
     synthetic = False
     rank = lambda item: (list(PAPER_ALGORITHMS).index(item[1]["algorithm"]), item[0])  # noqa: E731  (SI, PPO, SHAC)
     for name, c in sorted(summary["configs"].items(), key=rank):
@@ -220,6 +253,9 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
             paper_s = _paper_cell(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" and not on_synthetic else ""
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
+    if limit is not None:
+        lines += reference_rows_of({"limit": limit})
+        lines += ["", limit_share_table(summary, references_found(references), limit)]
     validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
     if validated:
         lines += ["", "| configuration | seeds | validated at iteration | validation reward (own reward) "
