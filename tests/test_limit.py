@@ -61,3 +61,9 @@ def test_the_report_puts_the_limit_last_and_gives_every_controllers_share_of_its
     rows = [line for line in text.splitlines() if line.startswith("| ")]
     assert rows.index(next(r for r in rows if r.startswith("| the limit"))) == 3  # after steady, shac: the bottom row
     assert "| shac | test | 50.0% |" in text and "| steady state | reference | 0.0% |" in text
+
+
+@pytest.mark.skipif(__import__("shutil").which("gcc") is None, reason="needs a C compiler for CasADi's jit")
+def test_the_compiled_model_gives_the_same_limit(cstr_limit):
+    compiled = limit(synthetic_prices(WINDOW), get_process("cstr"), "hours", jit=True, log=lambda *_: None)[0]
+    assert abs(compiled["nlp_economic_cost"] - cstr_limit[0]["nlp_economic_cost"]) < 1e-12

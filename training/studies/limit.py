@@ -37,15 +37,28 @@ from warp_cstr.processes import get_process
 BOUNDS = ("hours", "quarters")
 
 
+def quarter_hour_function(substeps: int, process: Process, jit: bool = False):
+    """The NMPC's quarter-hour step (CasADi), compiled with the system's C compiler if `jit` (the same numbers, about
+    3x faster over four weeks: 51 s against 140 s, measured 2026-12-19)."""
+    import casadi as ca
+
+    f = _quarter_hour_model(substeps, process)
+    if not jit:
+        return f
+    xs, us = f.sx_in()
+    return ca.Function(f.name(), [xs, us], [f(xs, us)],
+                       {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
+
+
 def solve_limit(prices: np.ndarray, process: Process, bounds: str = "hours", substeps: int = 4, tol: float = 1e-9,
-                max_iter: int = 3000, log=print) -> dict:
+                max_iter: int = 3000, jit: bool = False, log=print) -> dict:
     """The NLP over len(prices) hours; returns the scaled moves [H, n_u], its cost and IPOPT's statistics."""
     import casadi as ca  # (lazy: only the NMPC and this study need CasADi)
 
     if bounds not in BOUNDS:
         raise ValueError(f"bounds must be one of {BOUNDS}, got {bounds!r}")
     H, q, n_x, n_u = len(prices), G.N_QUARTERS, process.n_x, process.n_u
-    f = _quarter_hour_model(substeps, process).map(H * q)
+    f = quarter_hour_function(substeps, process, jit).map(H * q)
     U = ca.MX.sym("U", n_u, H)  # scaled hourly moves
     X = ca.MX.sym("X", n_x, H * q)  # scaled states at the quarter hours 1 .. 4H
     x0 = ca.DM(process.scale_x(np.array(process.x_ss)))
@@ -115,9 +128,10 @@ def replay(moves: np.ndarray, prices: PriceSeries, process: Process) -> list[dic
     return rows
 
 
-def limit(prices: PriceSeries, process: Process, bounds: str = "hours", log=print) -> tuple[dict, list[dict]]:
+def limit(prices: PriceSeries, process: Process, bounds: str = "hours", jit: bool = False,
+          log=print) -> tuple[dict, list[dict]]:
     """(metrics, trajectory rows) of the limit on `prices`, checked by the replay."""
-    result = solve_limit(np.asarray(prices.prices[:prices.n_hours], dtype=float), process, bounds, log=log)
+    result = solve_limit(np.asarray(prices.prices[:prices.n_hours], dtype=float), process, bounds, jit=jit, log=log)
     if not result["success"]:
         raise RuntimeError(f"limit: IPOPT did not succeed ({result['status']} after {result['iterations']} "
                            "iterations)")
@@ -129,7 +143,7 @@ def limit(prices: PriceSeries, process: Process, bounds: str = "hours", log=prin
                     "window_start": str(prices.start), "limit_bounds": bounds,
                     "nlp_economic_cost": result["economic_cost"], "replay_minus_nlp": gap,
                     "ipopt_status": result["status"], "ipopt_iterations": result["iterations"],
-                    "ipopt_seconds": result["seconds"]})
+                    "ipopt_seconds": result["seconds"], "jit": jit})
     log(f"limit: IPOPT {result['status']} in {result['iterations']} iterations, {result['seconds']:.0f} s; NLP cost "
         f"{result['economic_cost']:.6f}, on the Warp plant {metrics['economic_cost']:.6f} (difference {gap:.1e}), "
         f"violations {metrics['violation_pct']:.2f} %")
@@ -144,12 +158,14 @@ def main(argv=None) -> None:
     p.add_argument("--process", default="cstr")
     p.add_argument("--bounds", choices=BOUNDS, default="hours",
                    help="where the states are bounded: at the hour ends (SPEC 8's violations) or every quarter hour")
+    p.add_argument("--jit", action="store_true", help="compile the model with the system's C compiler (gcc; about "
+                   "3x faster: the test episode's NLP takes tens of minutes without)")
     p.add_argument("--out", type=pathlib.Path, default=None, help="default runs/limit/<window>_<bounds>")
     a = p.parse_intermixed_args(argv)
     try:
         process = get_process(a.process)
         prices = resolve_prices(a.prices, a.window)
-        metrics, rows = limit(prices, process, a.bounds)
+        metrics, rows = limit(prices, process, a.bounds, a.jit)
     except (FileNotFoundError, ValueError, RuntimeError, PriceDataError) as e:
         sys.exit(f"limit: {e}")
     out = a.out or pathlib.Path("runs/limit") / f"{a.window.replace('..', '_')}_{a.bounds}"
