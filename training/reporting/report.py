@@ -42,6 +42,7 @@ NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "nmpc_exact": "N
          "shac_trained_exact": "Koopman-SHAC, trained and run with the exact penalty",
          "ppo_trained_exact": "Koopman-PPO, trained and run with the exact penalty",
          "limit": "the limit (perfect foresight, true model, no violation)",
+         "limit_quarters": "the limit, bounded at every quarter hour",
          "shac_trained_exact_w100": "Koopman-SHAC, exact penalty, linear violation weight 100"}
 TEST_START, TEST_HOURS = "2018-03-26T00", 4536  # the test episode (SPEC 2)
 PAPER = {"si": (0.88, 19.88, 5.1e-2), "ppo": (0.90, 17.57, 1.3e-2), "shac": (0.90, 0.0, None)}
@@ -219,16 +220,18 @@ def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -
     (issue 41): the steady state has 0, the limit 1."""
     saving = 1.0 - limit["economic_cost"]
     source = source_id(limit.get("prices"), limit.get("prices_sha256"))
+    # the same prices: by the file's hash, or by its name where a record was written before the hash was kept
+    same = {source, source_id(limit.get("prices"))}
     lines = [f"Share of the limit's saving, (1 - cost) / (1 - limit), with the limit {limit['economic_cost']:.4f} "
              f"({limit.get('limit_bounds', 'hours')} bounds, {source}):", "",
              "| configuration | evaluation | share of the limit's saving |", "|---|---|---|"]
     for label, m in references.items():
         if label != "limit" and m.get("window_start") == limit.get("window_start") and m.get("hours") == limit.get(
-                "hours") and source_id(m.get("prices"), m.get("prices_sha256")) == source:
+                "hours") and source_id(m.get("prices"), m.get("prices_sha256")) in same:
             lines.append(f"| {NAMES.get(label, label)} | reference | {(1 - m['economic_cost']) / saving:.1%} |")
     for name, c in sorted(summary["configs"].items()):
         for v, e in c["evaluations"].items():
-            if v.startswith("test") and e and e.get("prices") == source and e.get("economic_cost"):
+            if v.startswith("test") and e and e.get("prices") in same and e.get("economic_cost"):
                 mean = e["economic_cost"]["mean"]
                 lines.append(f"| {name} | {v} | {(1 - mean) / saving:.1%} |")
     return "\n".join(lines)

@@ -71,14 +71,15 @@ def solve_limit(prices: np.ndarray, process: Process, bounds: str = "hours", sub
     cost = ca.dot(ca.DM(prices).T, priced) * G.DT_CTRL
     g, lbg, ubg = [defects], [np.zeros(n_x * H * q)], [np.zeros(n_x * H * q)]
     st = process.storage
-    if st is not None:  # S_t = S_0 + sum of the hours' fills, within its bounds, ending no lower than it started
-        fill = sum(r * U_phys[j, :] for j, r in enumerate(st.rates) if r != 0) - st.demand
-        S = ca.cumsum(fill * G.DT_CTRL, 1)  # S_1 .. S_H above S_0 = 0 (the test episode starts empty)
-        g.append(S.T)
-        lower = np.full(H, st.lb)
-        lower[-1] = max(st.lb, 0.0)
-        lbg.append(lower)
-        ubg.append(np.full(H, st.ub))
+    S = ca.MX.sym("S", 1, H if st is not None else 0)  # the storage at the hour ends 1 .. H (empty at the start)
+    if st is not None:
+        # S_t = S_(t-1) + fill_t as sparse constraints (a cumulative sum of the moves would make the KKT matrix's
+        # storage block dense: 4536^2 / 2 entries, and the solve hours long), within its bounds, ending no lower
+        # than it started
+        fill = (sum(r * U_phys[j, :] for j, r in enumerate(st.rates) if r != 0) - st.demand) * G.DT_CTRL
+        g.append((S - ca.horzcat(ca.DM.zeros(1, 1), S[:, :-1]) - fill).T)
+        lbg.append(np.zeros(H))
+        ubg.append(np.zeros(H))
     # the bounded states within [-1, 1] (scaled), at the hour ends or at every quarter hour
     constrained = list(process.constrained_states)
     x_lb = np.full((n_x, H * q), -np.inf)
@@ -87,20 +88,23 @@ def solve_limit(prices: np.ndarray, process: Process, bounds: str = "hours", sub
     for i in constrained:
         x_lb[i, points], x_ub[i, points] = -1.0, 1.0
     ss_cost = float(np.sum(prices) * process.steady_state_priced * G.DT_CTRL)
-    nlp = {"x": ca.vertcat(ca.vec(U), ca.vec(X)), "f": cost / ss_cost, "g": ca.vertcat(*g)}
+    nlp = {"x": ca.vertcat(ca.vec(U), ca.vec(X), ca.vec(S)), "f": cost / ss_cost, "g": ca.vertcat(*g)}
     opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": tol, "max_iter": max_iter,
                                             "bound_relax_factor": 0.0, "honor_original_bounds": "yes"}}
     solver = ca.nlpsol("limit", "ipopt", nlp, opts)
     u_ss = process.scale_u(np.array(process.u_ss))
-    guess = np.r_[np.tile(u_ss, H), np.zeros(n_x * H * q)]
-    n_var = n_u * H + n_x * H * q
+    n_s = S.numel()
+    guess = np.r_[np.tile(u_ss, H), np.zeros(n_x * H * q), np.zeros(n_s)]
+    s_lb, s_ub = (np.full(n_s, st.lb), np.full(n_s, st.ub)) if st is not None else (np.zeros(0), np.zeros(0))
+    if n_s:
+        s_lb[-1] = max(st.lb, 0.0)  # the storage ends no lower than its start, empty (the test episode's)
+    n_var = n_u * H + n_x * H * q + n_s
     log(f"limit: one NLP over {H} h ({n_var} unknowns, {sum(len(a) for a in lbg)} constraints), bounds at the "
         f"{bounds}")
     t0 = time.perf_counter()
     with deferred_interrupts():
-        sol = solver(x0=guess, lbx=np.r_[-np.ones(n_u * H), x_lb.T.ravel()], ubx=np.r_[np.ones(n_u * H),
-                                                                                      x_ub.T.ravel()],
-                     lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
+        sol = solver(x0=guess, lbx=np.r_[-np.ones(n_u * H), x_lb.T.ravel(), s_lb],
+                     ubx=np.r_[np.ones(n_u * H), x_ub.T.ravel(), s_ub], lbg=np.concatenate(lbg), ubg=np.concatenate(ubg))
     stats = solver.stats()
     x = np.asarray(sol["x"]).ravel()
     return {"moves": x[:n_u * H].reshape(H, n_u), "economic_cost": float(sol["f"]),
@@ -138,7 +142,8 @@ def limit(prices: PriceSeries, process: Process, bounds: str = "hours", jit: boo
     rows = replay(np.clip(result["moves"], -1.0, 1.0), prices, process)
     metrics = metrics_from_rows(rows, process)
     gap = metrics["economic_cost"] - result["economic_cost"]
-    metrics.update({"process": process.name, "controller": "limit", "mpc_penalty": None, "label": "limit",
+    label = "limit" if bounds == "hours" else "limit_quarters"  # (Table 1's limit: SPEC 8 counts at the hour ends)
+    metrics.update({"process": process.name, "controller": "limit", "mpc_penalty": None, "label": label,
                     "checkpoint": None, "prices": prices.source, "prices_sha256": prices.sha256,
                     "window_start": str(prices.start), "limit_bounds": bounds,
                     "nlp_economic_cost": result["economic_cost"], "replay_minus_nlp": gap,
