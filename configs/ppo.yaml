@@ -10,6 +10,11 @@ prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/d
 prices_used: null        # what prices gave at the start (sha256:<file hash> or synthetic(seed=0)), written by the run
 # --- the algorithm (training.agents.ppo.PPOConfig) ---
 seed: 0
+policy: koopman_mpc      # the actor: koopman_mpc (the Koopman model inside the eNMPC, started from SI) or
+                         # mlp (a plain network obs -> tanh moves, no MPC; issue 40, docs/shac.md)
+mlp:                     # the MLP policy's layers (policy=mlp only; training.models.mlp.MLPConfig)
+  hidden: [64, 64]
+  activation: elu
 num_envs: 64             # parallel environments (the vectorised Warp plant behind SB3's VecEnv)
 rollout_steps: 2048      # transitions per update, all environments together (SPEC n_steps 2048; 32 per env)
 batch_size: 256

@@ -10,6 +10,11 @@ prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/d
 prices_used: null        # what prices gave at the start (sha256:<file hash> or synthetic(seed=0)), written by the run
 # --- the algorithm (training.agents.shac.SHACConfig) ---
 seed: 0
+policy: koopman_mpc      # the actor: koopman_mpc (the Koopman model inside the eNMPC, started from SI) or
+                         # mlp (a plain network obs -> tanh moves, no MPC; issue 40, docs/shac.md)
+mlp:                     # the MLP policy's layers (policy=mlp only; training.models.mlp.MLPConfig)
+  hidden: [64, 64]
+  activation: elu
 num_envs: 64             # N parallel environments
 horizon: 32              # h, steps per window (one actor update per window)
 iterations: 1000         # windows in all (64 x 32 x 1000 = 2.0M environment hours; about 20 min on 2 cores)

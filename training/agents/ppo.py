@@ -34,21 +34,22 @@ from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch.utils.tensorboard import SummaryWriter
 
-from training.agents.start import start_run
+from training.agents.start import check_policy, initial_actor, start_run
 from training.agents.vec_env import CSTRVecEnv
 from training.common import run_cli
 from training.common.artifacts import save_selected
 from training.common.checkpoint import atomic_save
 from training.common.run_config import RunConfig, run_dict, training_prices
+from training.evaluation.rollout import Actor, policy_for
 from training.evaluation.validation import ValidationConfig, Validator
 from training.models.critic import Critic
-from training.models.koopman import KoopmanModel
+from training.models.mlp import MLPConfig, MLPPolicy
 from training.mpc import MPCConfig
-from training.mpc.policy import KoopmanMPC
 from warp_cstr import EnvConfig
 from warp_cstr.config import check_ranges, to_dict
 from warp_cstr.env import check_process, fold_process
 from warp_cstr.prices import PriceSeries
+from warp_cstr.processes import get_process
 
 
 @dataclasses.dataclass
@@ -73,6 +74,8 @@ class PPOConfig:
     critic_hidden: tuple[int, ...] = (64, 64)
     total_timesteps: int = 2_048_000  # 1000 updates; SHAC's default run sees as many environment hours
     checkpoint_every: int = 10  # updates
+    policy: str = "koopman_mpc"  # the actor: the Koopman model inside the eNMPC, or "mlp" (issue 40: no MPC)
+    mlp: MLPConfig = dataclasses.field(default_factory=MLPConfig)  # the MLP policy's layers (policy=mlp only)
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
     validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
@@ -81,6 +84,7 @@ class PPOConfig:
 
     def __post_init__(self):
         check_process(self)
+        check_policy(self)
         self.mpc.check_trainable("ppo")
         for key in ("num_envs", "rollout_steps", "batch_size", "n_epochs", "total_timesteps", "checkpoint_every"):
             if getattr(self, key) < 1:
@@ -101,9 +105,11 @@ class PPOConfig:
 
 class KoopmanMPCPolicy(ActorCriticPolicy):
     """SB3 actor-critic whose action mean is the Koopman-eNMPC first move (float64 inside) with a fixed log std,
-    and whose value function is an MLP critic on normalised observations (training/models/critic.py)."""
+    and whose value function is an MLP critic on normalised observations (training/models/critic.py). With an MLP
+    policy as `koopman` (policy=mlp) the mean is that network's output instead: `mpc` is then the MLP itself (the
+    same name, so that the rest is one code path) and there is no `koopman`; `actor` is the trained module."""
 
-    def __init__(self, observation_space, action_space, lr_schedule, koopman: KoopmanModel,
+    def __init__(self, observation_space, action_space, lr_schedule, koopman: Actor,
                  mpc: Optional[MPCConfig] = None, noise_std: float = 0.05, critic_hidden=(64, 64),
                  critic_lr: Optional[float] = None, process: str = "cstr", **kwargs):
         self._parts = (koopman, mpc, tuple(critic_hidden), critic_lr, process)  # for _build (the base __init__'s)
@@ -113,17 +119,27 @@ class KoopmanMPCPolicy(ActorCriticPolicy):
     def _build(self, lr_schedule) -> None:
         koopman, mpc, hidden, critic_lr, process = self._parts
         del self._parts
-        self.koopman = copy.deepcopy(koopman).to(torch.float64)
-        self.mpc = KoopmanMPC(self.koopman, mpc, process)
-        self.value_net = Critic(self.mpc.process.obs_dim, hidden, torch.float64)
-        self.log_std = torch.nn.Parameter(torch.full((self.mpc.process.n_u,), self.log_std_init, dtype=torch.float64),
+        process = get_process(process)
+        actor = copy.deepcopy(koopman).to(torch.float64)
+        if isinstance(actor, MLPPolicy):
+            self.mpc = actor
+        else:
+            self.koopman = actor
+            self.mpc = policy_for(actor, mpc, process)
+        self.value_net = Critic(process.obs_dim, hidden, torch.float64)
+        self.log_std = torch.nn.Parameter(torch.full((process.n_u,), self.log_std_init, dtype=torch.float64),
                                           requires_grad=False)
         critic = {"params": list(self.value_net.parameters()), "name": "critic"}
         if critic_lr is not None:
             critic["lr"] = critic["fixed_lr"] = critic_lr
         self.optimizer = self.optimizer_class(
-            [{"params": list(self.koopman.parameters()), "name": "actor"}, critic], lr=lr_schedule(1),
+            [{"params": list(actor.parameters()), "name": "actor"}, critic], lr=lr_schedule(1),
             **self.optimizer_kwargs)
+
+    @property
+    def actor(self) -> Actor:
+        """The trained module: the Koopman model, or the MLP policy."""
+        return self.mpc if isinstance(self.mpc, MLPPolicy) else self.koopman
 
     def _distribution(self, obs: torch.Tensor):
         mean, _ = self.mpc(obs.to(torch.float64))
@@ -201,15 +217,15 @@ class RunCallback(BaseCallback):
         stats = {"avg_reward": avg_reward, "violation_rate": tr.window_violation_rate(obs)}
         if avg_reward > tr.best_reward:
             tr.best_reward = avg_reward
-            save_selected(tr.run_dir, tr.policy.koopman, tr.policy.koopman.state_dict(), "ppo", cfg, tr.updates,
-                          stats)
+            save_selected(tr.run_dir, tr.policy.actor, tr.policy.actor.state_dict(), "ppo", cfg, tr.updates, stats)
         rec = self.logger.record
         rec("charts/avg_reward", avg_reward)
         rec("charts/violation_rate", stats["violation_rate"])
         rec("charts/rollout_sps", rewards.size / elapsed)
-        rec("charts/solver_not_converged", tr.policy.mpc.stats["not_converged"])
-        rec("charts/solver_fallbacks", tr.policy.mpc.stats["fallbacks"])
-        rec("charts/solver_fallback_rejected", tr.policy.mpc.stats["fallback_rejected"])
+        if cfg.policy == "koopman_mpc":  # (an MLP policy has no solver)
+            rec("charts/solver_not_converged", tr.policy.mpc.stats["not_converged"])
+            rec("charts/solver_fallbacks", tr.policy.mpc.stats["fallbacks"])
+            rec("charts/solver_fallback_rejected", tr.policy.mpc.stats["fallback_rejected"])
         if tr.episodes:
             cost, viol, ret = np.mean(np.array(tr.episodes), 0)
             rec("charts/episode_economic_cost", cost)
@@ -218,7 +234,7 @@ class RunCallback(BaseCallback):
             tr.episodes.clear()
         if tr.validator and tr.validator.due(tr.updates):
             # the parameters that made this rollout, i.e. after `updates` updates
-            tr.validator.keep_best(tr.policy.koopman, tr.run_dir, "ppo", cfg, tr.updates, rec, self.log)
+            tr.validator.keep_best(tr.policy.actor, tr.run_dir, "ppo", cfg, tr.updates, rec, self.log)
         tr.updates += 1
         total = cfg.total_timesteps // cfg.rollout_steps
         self.log(f"[{tr.updates:>5}/{total}] steps {self.num_timesteps} reward {avg_reward:+.4f} viol "
@@ -229,12 +245,14 @@ class RunCallback(BaseCallback):
 class PPOTrainer:
     """The SB3 model, the vectorised environment and the run's bookkeeping (selection, checkpoints)."""
 
-    def __init__(self, cfg: PPOConfig, model: KoopmanModel, prices: PriceSeries, run_dir: pathlib.Path, log=print):
+    def __init__(self, cfg: PPOConfig, model: Optional[Actor], prices: PriceSeries, run_dir: pathlib.Path,
+                 log=print):
         self.cfg, self.run_dir, self.log = cfg, run_dir, log
         # the held-out validation weeks, out of the training episodes
         self.validator = Validator(prices, cfg.env, cfg.mpc, cfg.validation) if cfg.validation.every else None
         starts = self.validator.training_starts() if self.validator else None
         self.env = CSTRVecEnv(cfg.num_envs, prices, cfg.env, mode="train", seed=cfg.seed, starts=starts)
+        model = initial_actor(cfg, model, self.env.env.process, prices)  # (model None: a new MLP policy)
         policy_kwargs = {"koopman": model, "mpc": cfg.mpc, "noise_std": cfg.noise_std,
                          "critic_hidden": cfg.critic_hidden, "critic_lr": cfg.critic_lr, "process": cfg.process}
         self.algo = KoopmanPPO(
@@ -290,7 +308,7 @@ class PPOTrainer:
                     reset_num_timesteps=a._last_obs is None)
         if self.validator and self.validator.due(self.updates, self.updates):  # the final parameters
             # (after SB3's last update its logger writes no more: the line only)
-            self.validator.keep_best(self.policy.koopman, self.run_dir, "ppo", cfg, self.updates, None, self.log)
+            self.validator.keep_best(self.policy.actor, self.run_dir, "ppo", cfg, self.updates, None, self.log)
         self.save_checkpoint()
 
 
@@ -306,7 +324,8 @@ def logger(run_dir: pathlib.Path, purge_step: Optional[int]) -> Logger:
 
 def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None, resume: bool = False,
           log=print) -> PPOTrainer:
-    run, blob, model = start_run(run, run_dir, "ppo_checkpoint", "PPO checkpoint", resume, log)
+    run, blob, model = start_run(run, run_dir, "ppo_checkpoint", "PPO checkpoint", resume, log,
+                                 needs_model=cfg.policy == "koopman_mpc")
     if blob is not None and cfg.total_timesteps < blob["num_timesteps"]:
         raise ValueError(f"total_timesteps={cfg.total_timesteps} is fewer than the {blob['num_timesteps']} steps the "
                          f"run has done (a resume can only go on: total_timesteps >= {blob['num_timesteps']})")
@@ -317,7 +336,7 @@ def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None
         log(f"resumed {run_dir} at update {trainer.updates} ({trainer.algo.num_timesteps} steps)")
     (run_dir / "config.yaml").write_text(yaml.safe_dump(run_dict(run, cfg), sort_keys=False))
     trainer.algo.set_logger(logger(run_dir, trainer.algo.num_timesteps + 1 if blob is not None else None))
-    log(f"PPO: {cfg.num_envs} environments, {cfg.rollout_steps} transitions per update, "
+    log(f"PPO{' (MLP policy)' if cfg.policy == 'mlp' else ''}: {cfg.num_envs} environments, {cfg.rollout_steps} transitions per update, "
         f"{cfg.total_timesteps} steps in all, run directory {run_dir}")
     t0, first = time.perf_counter(), trainer.algo.num_timesteps
     trainer.learn()

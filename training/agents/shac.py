@@ -29,16 +29,16 @@ import torch
 import yaml
 from torch.utils.tensorboard import SummaryWriter
 
-from training.agents.start import start_run
+from training.agents.start import check_policy, initial_actor, start_run
 from training.common import run_cli
 from training.common.artifacts import save_selected
 from training.common.checkpoint import atomic_save
 from training.common.run_config import RunConfig, run_dict, training_prices
+from training.evaluation.rollout import Actor, policy_for
 from training.evaluation.validation import ValidationConfig, Validator
 from training.models.critic import Critic, td_lambda_targets
-from training.models.koopman import KoopmanModel
+from training.models.mlp import MLPConfig
 from training.mpc import MPCConfig
-from training.mpc.policy import KoopmanMPC
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr.config import check_ranges, to_dict
 from warp_cstr.env import check_process, fold_process
@@ -69,6 +69,8 @@ class SHACConfig:
     target_critic_alpha: float = 0.2  # target <- alpha * target + (1 - alpha) * critic
     checkpoint_every: int = 10
     max_nonfinite: int = 5  # consecutive skipped updates (NaN or inf loss or gradient) before the run stops
+    policy: str = "koopman_mpc"  # the actor: the Koopman model inside the eNMPC, or "mlp" (issue 40: no MPC)
+    mlp: MLPConfig = dataclasses.field(default_factory=MLPConfig)  # the MLP policy's layers (policy=mlp only)
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
     validation: ValidationConfig = dataclasses.field(default_factory=ValidationConfig)  # validated.pt (SPEC 7)
@@ -77,6 +79,7 @@ class SHACConfig:
 
     def __post_init__(self):
         check_process(self)
+        check_policy(self)
         self.mpc.check_trainable("shac")
         for key in ("num_envs", "horizon", "iterations", "critic_iterations", "critic_minibatches",
                     "checkpoint_every", "max_nonfinite"):
@@ -127,7 +130,7 @@ class Window:
 class SHAC:
     """The trainer's state (actor, critics, optimisers, environment, generators) and its iteration."""
 
-    def __init__(self, cfg: SHACConfig, model: KoopmanModel, prices: PriceSeries, log=print):
+    def __init__(self, cfg: SHACConfig, model: Optional[Actor], prices: PriceSeries, log=print):
         self.cfg, self.log = cfg, log
         device = torch.device(cfg.env.device)  # the environment's device holds everything
         # the held-out validation weeks, out of the training episodes
@@ -135,8 +138,9 @@ class SHAC:
         starts = self.validator.training_starts() if self.validator else None
         self.env = CSTREnv(cfg.num_envs, prices, cfg.env, mode="train", seed=cfg.seed, starts=starts)
         dtype = self.env.dtype
-        self.model = model.to(device=device, dtype=dtype)
-        self.policy = KoopmanMPC(self.model, cfg.mpc, self.env.process)
+        # the actor's parameters: the Koopman model's (its MPC around it) or the MLP's (model None: a new one)
+        self.model = initial_actor(cfg, model, self.env.process, prices).to(device=device, dtype=dtype)
+        self.policy = policy_for(self.model, cfg.mpc, self.env.process)
         torch.manual_seed(cfg.seed)  # the critic's initial weights
         self.critic = Critic(self.env.obs_dim, cfg.critic_hidden, dtype).to(device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
@@ -273,9 +277,8 @@ class SHAC:
         stats.update({
             "avg_reward": avg_reward, "reward_cost": float(w.r_cost.mean()), "reward_constraint": float(w.r_con.mean()),
             "violation_rate": float(w.violated.float().mean()),
-            "solver_not_converged": self.policy.stats["not_converged"] - solves0["not_converged"],
-            "solver_fallbacks": self.policy.stats["fallbacks"] - solves0["fallbacks"],
-            "solver_fallback_rejected": self.policy.stats["fallback_rejected"] - solves0["fallback_rejected"],
+            **{f"solver_{k}": self.policy.stats.get(k, 0) - solves0.get(k, 0)  # (an MLP policy has no solver)
+               for k in ("not_converged", "fallbacks", "fallback_rejected")},
             "nonfinite_skips": self.counters["nonfinite_skips"], "sps": steps / elapsed, "iteration_s": elapsed,
             **{f"time_{k}": v for k, v in timers.items()},
         })
@@ -356,7 +359,8 @@ def log_scalars(writer, stats: dict, step: int) -> None:
 def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None, resume: bool = False,
           log=print) -> SHAC:
     ckpt_path = run_dir / "checkpoint.pt"
-    run, blob, model = start_run(run, run_dir, "shac_checkpoint", "SHAC checkpoint", resume, log)
+    run, blob, model = start_run(run, run_dir, "shac_checkpoint", "SHAC checkpoint", resume, log,
+                                 needs_model=cfg.policy == "koopman_mpc")
     if blob is not None and cfg.iterations < blob["iteration"]:
         raise ValueError(f"iterations={cfg.iterations} is fewer than the {blob['iteration']} the run has done "
                          f"(a resume can only go on: iterations >= {blob['iteration']})")
@@ -368,9 +372,9 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = Non
     (run_dir / "config.yaml").write_text(yaml.safe_dump(run_dict(run, cfg), sort_keys=False))
     # a resume repeats the iterations after the checkpoint: their old scalars (from iteration + 1 on) are purged
     writer = SummaryWriter(str(run_dir), purge_step=trainer.iteration + 1 if resume else None)
-    if cfg.mpc.compile and trainer.iteration == 0:
+    if cfg.policy == "koopman_mpc" and cfg.mpc.compile and trainer.iteration == 0:
         log("the QP layer compiles its IPM step on first use (about 30 s on a cold cache, cached afterwards)")
-    log(f"SHAC: {cfg.num_envs} environments, windows of {cfg.horizon} h, iterations {trainer.iteration}.."
+    log(f"SHAC{' (MLP policy)' if cfg.policy == 'mlp' else ''}: {cfg.num_envs} environments, windows of {cfg.horizon} h, iterations {trainer.iteration}.."
         f"{cfg.iterations}, run directory {run_dir}")
     t_start, first = time.perf_counter(), trainer.iteration
     try:

@@ -1,5 +1,5 @@
 """The start of a SHAC or PPO run, the same for both: its threads and folder, the checkpoint of a resumed run,
-and the Koopman model its actor starts from."""
+and the actor it trains (the Koopman model inside the eNMPC, started from SI, or an MLP policy, issue 40)."""
 from __future__ import annotations
 
 import pathlib
@@ -9,19 +9,41 @@ import torch
 
 from training.common.checkpoint import load_checkpoint
 from training.common.run_config import RunConfig
+from training.evaluation.rollout import Actor
 from training.identification.sysid import initial_model
 from training.models.koopman import KoopmanModel
+from training.models.mlp import initial_policy
+
+POLICIES = ("koopman_mpc", "mlp")
+
+
+def check_policy(cfg) -> None:
+    """A clear error for an unknown `policy` setting."""
+    if cfg.policy not in POLICIES:
+        raise ValueError(f"policy must be one of {', '.join(POLICIES)}, got {cfg.policy!r}")
 
 
 def start_run(run: Optional[RunConfig], run_dir: pathlib.Path, kind: str, what: str, resume: bool,
-              log=print) -> tuple[RunConfig, Optional[dict], KoopmanModel]:
-    """(run settings, the checkpoint of a resumed run or None, the initial model); `kind` and `what` name the
-    checkpoint's kind for load_checkpoint."""
+              log=print, needs_model: bool = True) -> tuple[RunConfig, Optional[dict], Optional[KoopmanModel]]:
+    """(run settings, the checkpoint of a resumed run or None, the initial Koopman model or None where the run
+    needs none: an MLP policy); `kind` and `what` name the checkpoint's kind for load_checkpoint."""
     run = run or RunConfig()
     if run.threads:
         torch.set_num_threads(run.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
     blob = load_checkpoint(run_dir / "checkpoint.pt", kind, what, log) if resume else None
+    if not needs_model:
+        return run, blob, None
     model = KoopmanModel.load(run.init_model) if resume else initial_model(run.init_model, run.make_sysid_if_missing,
                                                                             log)
     return run, blob, model
+
+
+def initial_actor(cfg, model: Optional[KoopmanModel], process, prices) -> Actor:
+    """The actor a run starts from: the Koopman model (policy koopman_mpc) or a new MLP policy for `process`,
+    normalised on the training prices and drawn from the run's seed (policy mlp)."""
+    if cfg.policy == "mlp":
+        return initial_policy(cfg.mlp, process, prices, seed=cfg.seed)
+    if model is None:
+        raise ValueError("policy koopman_mpc needs the initial Koopman model")
+    return model

@@ -21,5 +21,8 @@ def save_selected(run_dir: pathlib.Path, model: torch.nn.Module, state: dict, al
     selected.load_state_dict(state)
     info = {"algorithm": algorithm, "selection": name, "iteration": iteration, **stats, "mpc": to_dict(cfg.mpc),
             "seed": cfg.seed, "process": cfg.process}
+    if getattr(cfg, "policy", "koopman_mpc") == "mlp":  # no MPC around it (Koopman files keep their keys)
+        del info["mpc"]
+        info.update(policy="mlp", mlp=to_dict(cfg.mlp))
     selected.save(run_dir / f"{name}.pt", **info)
     (run_dir / f"{name}.json").write_text(json.dumps(info, indent=2))

@@ -51,6 +51,7 @@ from training.common.progress import Progress
 from training.evaluation.nmpc import NMPC, NMPCConfig
 from training.evaluation.rollout import VIOLATION_THRESHOLDS, load_controller
 from training.evaluation.trajectories import plot_trajectories, process_of, synthetic_note
+from training.models.mlp import MLPPolicy
 from training.mpc.policy import KoopmanMPC
 from training.mpc.problem import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
@@ -117,6 +118,14 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
     if kind == "si" and algorithm in ("shac", "ppo"):
         raise ValueError(f"{path} is a {algorithm.upper()} controller, not a Koopman-SI model: evaluate it with "
                          f"--controller {algorithm}")
+    if isinstance(model, MLPPolicy):
+        if kind == "si":
+            raise ValueError(f"{path} is an MLP policy, not a Koopman-SI model")
+        if penalty is not None or mpc_overrides:
+            given = ", ".join(([f"--penalty {penalty}"] if penalty is not None else []) + list(mpc_overrides or ()))
+            raise ValueError(f"{path} is an MLP policy (policy=mlp): it has no MPC, so {given} does not apply (no "
+                             "slack penalty, no margins to narrow)")
+        return KoopmanController(model.to(dtype=dtype)), None
     mpc = mpc or MPCConfig()
     if penalty is not None:
         mpc = dataclasses.replace(mpc, penalty=penalty)
@@ -128,9 +137,11 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
 SOLVER_SETTINGS = ("backend", "compile", "cuda_graphs", "fallback")
 
 
-def default_label(kind: str, penalty: str | None, settings: dict | None = None) -> str:
-    """The report's row of an evaluation: the controller, "_exact" for the exact penalty, and each MPC setting
-    given with --mpc that changes the controller (e.g. shac_exact_backoff_c-0.05_backoff_S-0.05)."""
+def default_label(kind: str, penalty: str | None, settings: dict | None = None, policy: str | None = None) -> str:
+    """The report's row of an evaluation: the controller ("_mlp" after it for an MLP policy), "_exact" for the
+    exact penalty, and each MPC setting given with --mpc that changes the controller (e.g.
+    shac_exact_backoff_c-0.05_backoff_S-0.05)."""
+    kind = f"{kind}_mlp" if policy == "mlp" else kind
     label = f"{kind}_exact" if penalty == "exact" else kind
     defaults = MPCConfig()
     for key, value in sorted((settings or {}).items()):
@@ -153,17 +164,26 @@ def with_settings(mpc: MPCConfig, settings: dict | None) -> MPCConfig:
 
 
 class KoopmanController:
-    """A Koopman-eNMPC policy as a controller; statistics() reports its QP solves and fallbacks."""
+    """A trained policy as a controller: the Koopman eNMPC (statistics() reports its QP solves and fallbacks) or an
+    MLP policy (policy=mlp; nothing to report)."""
 
-    def __init__(self, policy: KoopmanMPC):
+    def __init__(self, policy: KoopmanMPC | MLPPolicy):
         self.policy = policy
+        self.policy_kind = "mlp" if isinstance(policy, MLPPolicy) else "koopman_mpc"
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():
             return self.policy(obs)[0]
 
     def statistics(self) -> dict:
+        if self.policy_kind == "mlp":
+            return {}
         return {f"mpc_{k}": v for k, v in self.policy.stats.items()}
+
+
+def policy_kind_of(controller) -> str | None:
+    """koopman_mpc or mlp for a trained controller, None for the steady state and the NMPC."""
+    return getattr(controller, "policy_kind", None)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -261,7 +281,8 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
         case, label, case_rows, case_controller = cases[i], labels[i], rows[i], per_case[i]
         metrics = metrics_from_rows(case_rows, plant)
         metrics.update({"process": plant.name, "controller": kind, "mpc_penalty": mpc_penalty,
-                        "label": label or default_label(kind, mpc_penalty, mpc_overrides) + case.label(),
+                        "label": label or default_label(kind, mpc_penalty, mpc_overrides,
+                                                        policy_kind_of(case_controller)) + case.label(),
                         "checkpoint": checkpoint, "prices": prices.source, "prices_sha256": prices.sha256,
                         "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
                         "time_per_step_p95_s": float(np.percentile(seconds, 95))})
@@ -272,6 +293,8 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
             metrics["batch_of_cases"] = len(cases)
         if hasattr(case_controller, "statistics"):
             metrics.update(case_controller.statistics())
+        if policy_kind_of(case_controller) == "mlp":
+            metrics["policy"] = "mlp"  # (a Koopman controller's files keep the keys they had before issue 40)
         if mpc_overrides:
             metrics["mpc_overrides"] = dict(mpc_overrides)
         out.append((metrics, case_rows))
@@ -377,9 +400,9 @@ def main(argv=None) -> None:
         case = plant_case(a.plant, a.noise, process=process)
         # the controller (cheap to build) first: its penalty names the default label and output folder, which are
         # checked before the evaluation runs
-        _, penalty = make_controller(a.controller, a.checkpoint, penalty=a.penalty, mpc_overrides=settings,
-                                     process=process)
-        label = a.label or default_label(a.controller, penalty, settings) + case.label()
+        controller, penalty = make_controller(a.controller, a.checkpoint, penalty=a.penalty, mpc_overrides=settings,
+                                              process=process)
+        label = a.label or default_label(a.controller, penalty, settings, policy_kind_of(controller)) + case.label()
         out = a.out or default_out({"checkpoint": a.checkpoint, "label": label}, a.window)
         if (out / "metrics.json").is_file() and not a.overwrite:
             sys.exit(f"evaluate: {out} already holds an evaluation; pass --overwrite to replace it, or --out DIR")

@@ -17,6 +17,7 @@ import torch
 
 from training.common.progress import Progress
 from training.models.koopman import KoopmanModel
+from training.models.mlp import MLPPolicy
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
 from warp_cstr import CSTREnv, EnvConfig
@@ -54,7 +55,7 @@ def run_episode(env: CSTREnv, model: KoopmanModel, mpc_config: Optional[MPCConfi
     if hours > env.episode_length:
         raise ValueError(f"hours {hours} exceeds the episode length {env.episode_length}")
     model = model.to(device=env.device, dtype=env.dtype)
-    policy = KoopmanMPC(model, mpc_config, env.process)
+    policy = policy_for(model, mpc_config, env.process)
     obs = env.observation()
     reward = cost = ss_cost = violations = size_sum = size_count = 0.0
     above = dict.fromkeys(VIOLATION_THRESHOLDS, 0.0)  # steps violating by more than that share of the range
@@ -81,11 +82,38 @@ def run_episode(env: CSTREnv, model: KoopmanModel, mpc_config: Optional[MPCConfi
             "num_envs": num_envs, "hours": hours, **{f"solver_{k}": v for k, v in policy.stats.items()}}
 
 
-def load_controller(path) -> tuple[KoopmanModel, Optional[MPCConfig]]:
-    """A saved Koopman model and the MPC settings stored beside it (None: the defaults)."""
+Actor = KoopmanModel | MLPPolicy  # what a SHAC or PPO run trains (its `policy` setting) and a controller file holds
+
+
+def policy_for(actor: Actor, mpc_config: Optional[MPCConfig], process) -> torch.nn.Module:
+    """The policy obs -> (u~, info) of a trained actor: the Koopman model inside its eNMPC, or the MLP itself."""
+    if isinstance(actor, MLPPolicy):
+        return actor
+    return KoopmanMPC(actor, mpc_config, process)
+
+
+def policy_kind(actor: Actor) -> str:
+    """The `policy` setting that trained the actor: koopman_mpc or mlp."""
+    return "mlp" if isinstance(actor, MLPPolicy) else "koopman_mpc"
+
+
+def load_controller(path) -> tuple[Actor, Optional[MPCConfig]]:
+    """A saved controller and the MPC settings stored beside it (None: the defaults, or no MPC): a Koopman model
+    (an SI model, a Koopman-SHAC or -PPO controller) or an MLP policy (policy=mlp)."""
+    if _kind(path) == "mlp_policy":
+        return MLPPolicy.load(path), None
     model = KoopmanModel.load(path)
     mpc = model.extra.get("mpc")
     return model, from_dict(MPCConfig, mpc) if mpc else None
+
+
+def _kind(path) -> Optional[str]:
+    """The kind a controller file says it holds (None where it cannot be read: the loader then says why)."""
+    try:
+        blob = torch.load(path, map_location="cpu", weights_only=True)
+    except Exception:  # noqa: BLE001 (a missing or damaged file: KoopmanModel.load names the problem)
+        return None
+    return blob.get("kind") if isinstance(blob, dict) else None
 
 
 def evaluate_file(path, prices: PriceSeries, env_config=None, **kw) -> dict:

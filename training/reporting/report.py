@@ -33,7 +33,7 @@ RUN_INFO = "sweep_run.json"  # (training/sweep.py)
 # (docs/results.md's exact-penalty experiments: "+exact" = trained with M s^2, run with M (s + s^2); "trained_exact"
 # = trained and run with M (s + s^2).)
 ORDER = ("steady", "nmpc", "nmpc_exact", "si", "si_exact", "ppo", "ppo+exact", "ppo_exact", "ppo_trained_exact",
-         "shac", "shac+exact", "shac_exact", "shac_trained_exact", "shac_trained_exact_w100")
+         "shac", "shac+exact", "shac_exact", "shac_trained_exact", "shac_trained_exact_w100", "ppo_mlp", "shac_mlp")
 NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "nmpc_exact": "NMPC (true model, exact penalty)",
          "si": "Koopman-SI", "si_exact": "Koopman-SI, exact penalty", "shac": "Koopman-SHAC",
          "shac_exact": "Koopman-SHAC, exact penalty", "ppo": "Koopman-PPO", "ppo_exact": "Koopman-PPO, exact penalty",
@@ -43,7 +43,8 @@ NAMES = {"steady": "steady state", "nmpc": "NMPC (true model)", "nmpc_exact": "N
          "ppo_trained_exact": "Koopman-PPO, trained and run with the exact penalty",
          "limit": "the limit (perfect foresight, true model, no violation)",
          "limit_quarters": "the limit, bounded at every quarter hour",
-         "shac_trained_exact_w100": "Koopman-SHAC, exact penalty, linear violation weight 100"}
+         "shac_trained_exact_w100": "Koopman-SHAC, exact penalty, linear violation weight 100",
+         "ppo_mlp": "MLP-PPO (no MPC)", "shac_mlp": "MLP-SHAC (no MPC)"}
 TEST_START, TEST_HOURS = "2018-03-26T00", 4536  # the test episode (SPEC 2)
 PAPER = {"si": (0.88, 19.88, 5.1e-2), "ppo": (0.90, 17.57, 1.3e-2), "shac": (0.90, 0.0, None)}
 
@@ -136,6 +137,7 @@ def sweep_runs(root: pathlib.Path) -> list[dict]:
         evals = {p.parent.name[len("eval_"):]: json.loads(p.read_text()) for p in sorted(d.glob("eval_*/metrics.json"))}
         read = lambda name: json.loads((d / name).read_text()) if (d / name).is_file() else None  # noqa: E731
         runs.append({"run": info["run"], "config": info["config_name"], "algorithm": info["algorithm"],
+                     "policy": info.get("config", {}).get("policy", "koopman_mpc"),
                      "seed": info["seed"], "finished": info.get("finished"), "evaluations": evals,
                      "rollout": read("rollout.json"), "curve": read("curve.json"),
                      "validated": read("validated.json"), "selected": read("selected.json")})
@@ -147,6 +149,8 @@ def sweep_summary(root: pathlib.Path) -> dict:
     configs: dict[str, dict] = {}
     for r in runs:
         c = configs.setdefault(r["config"], {"algorithm": r["algorithm"], "seeds": [], "runs": []})
+        if r["policy"] != "koopman_mpc":
+            c["policy"] = r["policy"]  # (a Koopman group's summary keeps the keys it had before issue 40)
         c["seeds"].append(r["seed"])
         c["runs"].append(r["run"])
     for name, c in configs.items():
@@ -253,7 +257,9 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
             on_synthetic = bool(e) and str(e.get("prices")).startswith("synthetic")
             synthetic |= on_synthetic
             # the paper's numbers beside its own setting: the test episode, its selection rule and penalty, real prices
-            paper_s = _paper_cell(PAPER_ALGORITHMS.get(c["algorithm"])) if v == "test" and not on_synthetic else ""
+            # (an MLP policy is none of the paper's rows)
+            paper_s = (_paper_cell(PAPER_ALGORITHMS.get(c["algorithm"]))
+                       if v == "test" and not on_synthetic and "policy" not in c else "")
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
     if limit is not None:

@@ -306,7 +306,7 @@ def execute(run: Run, sweep: Sweep, runs_root: str, init_model: Optional[bytes] 
                 report(phase="train")
                 controller = _train(run, rc, cfg, run_dir)
                 report(phase="evaluate")
-                _evaluate(run, sweep, controller, run_dir)
+                _evaluate(run, sweep, controller, run_dir, getattr(cfg, "policy", "koopman_mpc"))
                 _write_curve(run, cfg, run_dir)
             except BaseException:
                 traceback.print_exc()  # into the run's log, where the failure report points
@@ -331,14 +331,16 @@ def _train(run: Run, rc: Optional[RunConfig], cfg, run_dir: pathlib.Path) -> pat
     return run_dir / "selected.pt"
 
 
-def _evaluate(run: Run, sweep: Sweep, controller: pathlib.Path, run_dir: pathlib.Path) -> None:
+def _evaluate(run: Run, sweep: Sweep, controller: pathlib.Path, run_dir: pathlib.Path,
+              policy: str = "koopman_mpc") -> None:
     ev = sweep.evaluate
     kind = "si" if run.algorithm == "sysid" else run.algorithm
     prices = resolve_prices(ev.prices, ev.window) if ev.test else None
     # both selections (SPEC 7): the paper's (selected.pt) and the validation's (validated.pt), where there is one
     controllers = {"": controller, "_validated": controller.with_name("validated.pt")}
     for selection, path in controllers.items() if ev.test else ():
-        for penalty in (None, "exact") if ev.exact else (None,):
+        # (an MLP policy has no MPC, so no slack penalty to make exact: its one evaluation stands for both)
+        for penalty in (None, "exact") if ev.exact and policy != "mlp" else (None,):
             out = run_dir / (f"eval_{_value_name(ev.window)}{selection}" + ("_exact" if penalty else ""))
             if not path.is_file() or (out / "metrics.json").is_file():
                 continue
@@ -452,7 +454,7 @@ def ensure_init_models(runs: list[tuple[Run, Optional[RunConfig], Any]], sweep: 
     index_path = store / "index.json"
     index = json.loads(index_path.read_text()) if index_path.is_file() else {}
     contents: dict[str, bytes] = {}
-    for path in sorted({rc.init_model for run, rc, cfg in runs if rc is not None}):
+    for path in sorted({rc.init_model for run, rc, cfg in runs if needs_init_model(rc, cfg)}):
         target, recorded = pathlib.Path(path), store / f"{index.get(path)}.pt"
         if path in index and recorded.is_file():
             contents[path] = recorded.read_bytes()
@@ -474,7 +476,13 @@ def ensure_init_models(runs: list[tuple[Run, Optional[RunConfig], Any]], sweep: 
         (store / f"{sha}.pt").write_bytes(contents[path])
         index[path] = sha
         index_path.write_text(json.dumps(index, indent=2))
-    return {run.name: contents[rc.init_model] for run, rc, cfg in runs if rc is not None}
+    return {run.name: contents[rc.init_model] for run, rc, cfg in runs if needs_init_model(rc, cfg)}
+
+
+def needs_init_model(rc: Optional[RunConfig], cfg) -> bool:
+    """Whether a run starts from a Koopman-SI model: SHAC and PPO with the Koopman eNMPC, not an MLP policy (issue
+    40), nor SI itself."""
+    return rc is not None and getattr(cfg, "policy", "koopman_mpc") == "koopman_mpc"
 
 
 # --- parking unfinished runs in the repository -------------------------------------------------------------------
@@ -542,7 +550,7 @@ def dry_run(sweep: Sweep, paths: Paths) -> list[tuple[Run, str]]:
     for run in expand(sweep):
         rc, cfg = resolve(run, sweep, paths.runs)  # (refuses bad overrides)
         init_model = None
-        if rc is not None:
+        if needs_init_model(rc, cfg):
             target, kept = pathlib.Path(rc.init_model), store / f"{index.get(rc.init_model)}.pt"
             source = kept if rc.init_model in index and kept.is_file() else target if target.is_file() else None
             if source is None:  # no initial model yet: the sweep would make it first
