@@ -3,8 +3,10 @@ fit), split by phase, for several N.
 
     python benchmarks/bench_shac.py [--num-envs 16 64 256] [--device cpu] [--iterations 3] [KEY=VALUE ...]
     python benchmarks/bench_shac.py --num-envs 64 --backends ipm warp      # the QP backends side by side
+    python benchmarks/bench_shac.py --num-envs 64 --policies koopman_mpc mlp   # the MLP policy beside the eNMPC
 
-The actor starts from runs/sysid/default/model.pt if present, else from a seeded untrained Koopman model. One
+The Koopman actor starts from runs/sysid/default/model.pt if present, else from a seeded untrained Koopman model
+(an MLP policy, policy=mlp, from its seeded initial network: it needs no MPC, so the backend does not apply). One
 warm-up iteration (kernel and QP-step compilation) precedes the timed ones. Prints a table and writes JSON
 (default runs/bench/bench_shac_<device>.json).
 """
@@ -34,26 +36,32 @@ def main() -> None:
     p.add_argument("--json", default=None)
     p.add_argument("--backends", nargs="+", default=[None],
                    help="QP backends side by side (mpc.backend; default: the config's), e.g. ipm warp")
+    p.add_argument("--policies", nargs="+", default=[None], choices=["koopman_mpc", "mlp"],
+                   help="actors side by side (policy; default: the config's)")
     p.add_argument("overrides", nargs="*", help="SHAC config overrides, e.g. horizon=16")
     a = p.parse_intermixed_args()
     path = pathlib.Path(a.model)
     rows = []
-    print(f"{'N':>6} {'backend':>8} {'iteration [s]':>14} " + " ".join(f"{k + ' [s]':>16}" for k in PHASES)
+    print(f"{'N':>6} {'policy':>12} {'backend':>8} {'iteration [s]':>14} " + " ".join(f"{k + ' [s]':>16}" for k in PHASES)
           + f" {'env steps/s':>12} {'solver fallbacks':>17}")
-    for n, backend in ((n, b) for n in a.num_envs for b in a.backends):
-        chosen = [f"mpc.backend={backend}"] if backend else []
+    for n, backend, policy in ((n, b, q) for n in a.num_envs for b in a.backends for q in a.policies):
+        chosen = ([f"mpc.backend={backend}"] if backend else []) + ([f"policy={policy}"] if policy else [])
         rc, cfg = load_run(SHACConfig, None, [*a.overrides, *chosen, f"num_envs={n}", f"env.device={a.device}"])
-        model = KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)
+        if cfg.policy == "mlp":
+            model = None  # (SHAC draws the network from its seed)
+        else:
+            model = KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)
         trainer = SHAC(cfg, model, resolve_prices(rc.prices, log=lambda *_: None), log=lambda *_: None)
         trainer.iterate()  # warm-up
         stats = [trainer.iterate() for _ in range(a.iterations)]
-        row = {"num_envs": n, "device": a.device, "backend": cfg.mpc.backend, "horizon": cfg.horizon,
+        row = {"num_envs": n, "device": a.device, "policy": cfg.policy,
+               "backend": cfg.mpc.backend if cfg.policy == "koopman_mpc" else "-", "horizon": cfg.horizon,
                "iteration_s": statistics.median(s["iteration_s"] for s in stats),
                **{k: statistics.median(s[f"time_{k}"] for s in stats) for k in PHASES},
                "sps": statistics.median(s["sps"] for s in stats),
                "solver_fallbacks": sum(s["solver_fallbacks"] for s in stats)}
         rows.append(row)
-        print(f"{n:>6} {row['backend']:>8} {row['iteration_s']:>14.3f} " + " ".join(f"{row[k]:>16.3f}" for k in PHASES)
+        print(f"{n:>6} {row['policy']:>12} {row['backend']:>8} {row['iteration_s']:>14.3f} " + " ".join(f"{row[k]:>16.3f}" for k in PHASES)
               + f" {row['sps']:>12.0f} {row['solver_fallbacks']:>17}", flush=True)
     out = pathlib.Path(a.json or f"runs/bench/bench_shac_{a.device}.json")
     out.parent.mkdir(parents=True, exist_ok=True)

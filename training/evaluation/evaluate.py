@@ -122,7 +122,8 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
         if kind == "si":
             raise ValueError(f"{path} is an MLP policy, not a Koopman-SI model")
         if penalty is not None or mpc_overrides:
-            given = ", ".join(([f"--penalty {penalty}"] if penalty is not None else []) + list(mpc_overrides or ()))
+            given = ", ".join(([f"--penalty {penalty}"] if penalty is not None else [])
+                              + [f"--mpc {k}={v}" for k, v in (mpc_overrides or {}).items()])
             raise ValueError(f"{path} is an MLP policy (policy=mlp): it has no MPC, so {given} does not apply (no "
                              "slack penalty, no margins to narrow)")
         return KoopmanController(model.to(dtype=dtype)), None

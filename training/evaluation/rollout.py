@@ -100,14 +100,14 @@ def policy_kind(actor: Actor) -> str:
 def load_controller(path) -> tuple[Actor, Optional[MPCConfig]]:
     """A saved controller and the MPC settings stored beside it (None: the defaults, or no MPC): a Koopman model
     (an SI model, a Koopman-SHAC or -PPO controller) or an MLP policy (policy=mlp)."""
-    if _kind(path) == "mlp_policy":
+    if controller_kind(path) == "mlp_policy":
         return MLPPolicy.load(path), None
     model = KoopmanModel.load(path)
     mpc = model.extra.get("mpc")
     return model, from_dict(MPCConfig, mpc) if mpc else None
 
 
-def _kind(path) -> Optional[str]:
+def controller_kind(path) -> Optional[str]:
     """The kind a controller file says it holds (None where it cannot be read: the loader then says why)."""
     try:
         blob = torch.load(path, map_location="cpu", weights_only=True)

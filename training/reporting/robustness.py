@@ -30,11 +30,16 @@ def summarise(case_names: list[str], groups: list[str], records: list[dict]) -> 
 
 
 def table(summary: dict, case_names: list[str], name: str, window: str = "test", source: str = "",
-          reference: str | None = None) -> str:
+          reference: str | None = None, no_mpc: list[str] | None = None) -> str:
+    """The grid's tables; `no_mpc`: the groups of MLP policies (policy=mlp), named in a note: they run without
+    margins or a slack penalty, since they have no MPC and no bounds to narrow."""
     where = "the test episode" if window == "test" else f"the window {window} (one episode)"
     lines = [f"# {name}: {where} on perturbed plants", "",
              "Mean over each group's controllers (n rows; `clean`: rows with no hour above 1e-3 of the range)."
              + (f" Made by `python training/robustness.py {source}`." if source else ""), ""]
+    if no_mpc:
+        lines += [f"MLP policies (policy=mlp): {', '.join(no_mpc)}. They have no MPC, so no margins (no bounds to "
+                  "narrow) and no slack penalty: each is evaluated as it was trained.", ""]
     lines += ["## economic cost / hours above 1e-3 [%] (means)", "", compact_table(summary, case_names), ""]
     if reference in summary:  # the issue's yardstick: cheaper than the true-model NMPC on the same plant?
         ref = summary[reference]
@@ -129,7 +134,9 @@ def write_report(name: str, case_names: list[str], groups: list[str], records: l
     results.mkdir(parents=True, exist_ok=True)
     (results / "summary.json").write_text(json.dumps(summary, indent=1))
     nmpc = [r["group"] for r in records if r.get("spec", {}).get("controller") == "nmpc"]
-    text = table(summary, case_names, name, window, source, reference=nmpc[0] if nmpc else None)
+    mlp = list(dict.fromkeys(r["group"] for r in records
+                             if any(m.get("policy") == "mlp" for m in r.get("cases", {}).values())))
+    text = table(summary, case_names, name, window, source, reference=nmpc[0] if nmpc else None, no_mpc=mlp)
     (results / "table.md").write_text(text)
     print(text)
     if figure is not None:

@@ -34,7 +34,7 @@ import torch
 import yaml
 
 from training.evaluation.evaluate import evaluate, parse_settings, with_settings
-from training.evaluation.rollout import load_controller, run_episode
+from training.evaluation.rollout import controller_kind, load_controller, run_episode
 from training.evaluation.validation import held_out_starts
 from training.mpc import MPCConfig
 from training.mpc.problem import layout_of
@@ -66,6 +66,9 @@ def run_files(run_dir: pathlib.Path, controller: str) -> tuple[pathlib.Path, dic
     path = run_dir / f"{controller}.pt"
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found (a SHAC or PPO run directory holds selected.pt and validated.pt)")
+    if controller_kind(path) == "mlp_policy":
+        raise ValueError(f"{path} is an MLP policy (policy=mlp): it has no MPC, so there are no bounds to narrow "
+                         "and no margins to choose")
     config_file = run_dir / "config.yaml"
     run_cfg = yaml.safe_load(config_file.read_text()) if config_file.is_file() else {}
     return path, run_cfg, dataclasses.replace(from_dict(EnvConfig, run_cfg.get("env", {})), device="cpu")
