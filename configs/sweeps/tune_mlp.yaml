@@ -11,6 +11,11 @@
 # (Before the grid was set, two 200-update SHAC probes at 3e-4 and 3e-3 showed that both learn: validation
 # economic cost 0.969 and 0.885 at update 200; the grid brackets them.)
 #
+# Extension (2026-12-19, committed after the first three rates of each had run and before the fourth): both winners
+# lay on the grid's top edge (validation rewards SHAC 0.0314 / 0.0382 / 0.0403 at 3e-4 / 1e-3 / 3e-3, PPO 0.0237 /
+# 0.0301 / 0.0333 at 1e-4 / 3e-4 / 1e-3), so the grid goes one step further up for each (SHAC 1e-2, PPO 3e-3) and
+# the same rule picks among all four points; a fresh network's baseline must not be handicapped by an untried rate.
+#
 #   python training/sweep.py configs/sweeps/tune_mlp.yaml       # about 25 min on 2 cores
 #   python training/report.py results/tune_mlp
 name: tune_mlp
@@ -23,11 +28,11 @@ groups:
     algorithm: shac
     seeds: [0]
     grid:
-      actor_lr: [3.0e-4, 1.0e-3, 3.0e-3]
+      actor_lr: [3.0e-4, 1.0e-3, 3.0e-3, 1.0e-2]
     overrides: [policy=mlp]
   - name: ppo_mlp
     algorithm: ppo
     seeds: [0]
     grid:
-      learning_rate: [1.0e-4, 3.0e-4, 1.0e-3]
+      learning_rate: [1.0e-4, 3.0e-4, 1.0e-3, 3.0e-3]
     overrides: [policy=mlp]
