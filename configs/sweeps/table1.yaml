@@ -30,3 +30,15 @@ groups:
     algorithm: ppo
     seeds: 10
     overrides: [mpc.backend=ipm]
+# MLP policies (issue 40): the same algorithms with a plain network instead of the Koopman eNMPC (policy=mlp), the
+# same training prices, reward, noise, critic and selection rules; learning rates chosen on training prices by the
+# rule of configs/sweeps/tune_mlp.yaml (SHAC 3e-3, PPO 3e-3: the highest validation reward on seed 0). No MPC, so
+# one test evaluation each (no exact penalty) and no initial model. About 5 min a run (two at a time).
+  - name: shac_mlp
+    algorithm: shac
+    seeds: 10
+    overrides: [policy=mlp, actor_lr=3.0e-3]
+  - name: ppo_mlp
+    algorithm: ppo
+    seeds: 10
+    overrides: [policy=mlp, learning_rate=3.0e-3]
