@@ -64,6 +64,8 @@ def test_the_report_puts_the_limit_last_and_gives_every_controllers_share_of_its
 
 
 @pytest.mark.skipif(__import__("shutil").which("gcc") is None, reason="needs a C compiler for CasADi's jit")
-def test_the_compiled_model_gives_the_same_limit(cstr_limit):
+def test_the_compiled_model_gives_the_same_limit(cstr_limit, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
     compiled = limit(synthetic_prices(WINDOW), get_process("cstr"), "hours", jit=True, log=lambda *_: None)[0]
     assert abs(compiled["nlp_economic_cost"] - cstr_limit[0]["nlp_economic_cost"]) < 1e-12
+    assert list(tmp_path.iterdir()) == []  # (CasADi's generated files go to a temporary folder, not the cwd)

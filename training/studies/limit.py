@@ -17,9 +17,13 @@ training/report.py puts the limit into Table 1 beside the other references.
 from __future__ import annotations
 
 import argparse
+import atexit
 import json
+import os
 import pathlib
+import shutil
 import sys
+import tempfile
 import time
 
 import numpy as np
@@ -46,8 +50,17 @@ def quarter_hour_function(substeps: int, process: Process, jit: bool = False):
     if not jit:
         return f
     xs, us = f.sx_in()
-    return ca.Function(f.name(), [xs, us], [f(xs, us)],
-                       {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
+    # CasADi writes the generated C file and the compiled library into its work directory, the current one by
+    # default: a temporary folder instead (removed at exit), so that no run leaves jit_tmp*.c files behind
+    work = tempfile.mkdtemp(prefix="warp_cstr_jit_")
+    atexit.register(shutil.rmtree, work, ignore_errors=True)
+    before = ca.GlobalOptions.getTempWorkDir()
+    ca.GlobalOptions.setTempWorkDir(work + os.sep)
+    try:
+        return ca.Function(f.name(), [xs, us], [f(xs, us)],
+                           {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
+    finally:
+        ca.GlobalOptions.setTempWorkDir(before)
 
 
 def solve_limit(prices: np.ndarray, process: Process, bounds: str = "hours", substeps: int = 4, tol: float = 1e-9,
