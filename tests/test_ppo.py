@@ -142,14 +142,16 @@ class Killed(Exception):
     pass
 
 
-def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_path):
-    full = tiny_train(init_model, tmp_path / "a", "total_timesteps=64", run_dir=tmp_path / "a" / "run", log=quiet)
+@pytest.mark.parametrize("extra", [(), ("policy=mlp", "mlp.hidden=[8]", "learning_rate=1e-3")], ids=["koopman", "mlp"])
+def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_path, extra):
+    full = tiny_train(init_model, tmp_path / "a", "total_timesteps=64", *extra, run_dir=tmp_path / "a" / "run",
+                      log=quiet)
 
     def kill_after_update_3(line):
         if line.startswith("[    3/"):
             raise Killed  # during update 3 (its rollout done); the last checkpoint is that after update 2
 
-    run, cfg = tiny_config(init_model, tmp_path / "b", "total_timesteps=64")
+    run, cfg = tiny_config(init_model, tmp_path / "b", "total_timesteps=64", *extra)
     with pytest.raises(Killed):
         train(cfg, tmp_path / "b" / "run", run=run, log=kill_after_update_3)
     assert torch.load(tmp_path / "b" / "run" / "checkpoint.pt", weights_only=False)["updates"] == 2

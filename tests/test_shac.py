@@ -76,7 +76,8 @@ class Killed(Exception):
 OFFSET_FREE = ("mpc.offset_free=true", "mpc.offset_free_gain=0.5")
 
 
-@pytest.mark.parametrize("extra", [(), OFFSET_FREE], ids=["plain", "offset_free"])
+@pytest.mark.parametrize("extra", [(), OFFSET_FREE, ("policy=mlp", "mlp.hidden=[8]", "actor_lr=1e-3")],
+                         ids=["plain", "offset_free", "mlp"])
 def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_path, extra):
     full = tiny_train(init_model, tmp_path / "a", "iterations=4", *extra, run_dir=tmp_path / "a" / "run", log=quiet)
 
@@ -94,7 +95,7 @@ def test_resume_after_a_kill_reproduces_the_uninterrupted_run(init_model, tmp_pa
         assert torch.equal(a, b), k
     for a, b in zip(full.critic.state_dict().values(), resumed.critic.state_dict().values()):
         assert torch.equal(a, b)
-    if extra:
+    if extra == OFFSET_FREE:
         assert torch.equal(full.policy.offset.d, resumed.policy.offset.d)
 
 
