@@ -82,3 +82,9 @@ controllers:
   - {group: robust_offset_shac_exact, controller: shac, penalty: exact,
      checkpoints: [results/robust_offset_shac/shac_seed*/selected.pt],
      mpc: {backend: warp, offset_free: true, offset_free_gain: 0.02}}
+# MLP policies (issue 40: configs/sweeps/table1.yaml's shac_mlp and ppo_mlp, policy=mlp): as they were trained, with
+# no penalty or margins to set (they have no MPC, so no bounds to narrow); both selections
+  - {group: shac_mlp, controller: shac, checkpoints: [results/table1/shac_mlp_seed*/selected.pt]}
+  - {group: ppo_mlp, controller: ppo, checkpoints: [results/table1/ppo_mlp_seed*/selected.pt]}
+  - {group: shac_mlp_validated, controller: shac, checkpoints: [results/table1/shac_mlp_seed*/validated.pt]}
+  - {group: ppo_mlp_validated, controller: ppo, checkpoints: [results/table1/ppo_mlp_seed*/validated.pt]}

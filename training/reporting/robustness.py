@@ -96,6 +96,7 @@ def plot(records: list[dict], case_names: list[str], groups: list[str], path: pa
     nrows = -(-len(case_names) // cols)
     fig, axes = plt.subplots(nrows, cols, figsize=(3.6 * cols, 3.2 * nrows), squeeze=False, sharey=True)
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
+    markers = "os^DvPX<>"  # a group is its colour and marker: ten colours, then the next marker
     order = list(dict.fromkeys(groups))
     for ax, case in zip(axes.flat, case_names):
         for j, group in enumerate(order):
@@ -104,7 +105,8 @@ def plot(records: list[dict], case_names: list[str], groups: list[str], path: pa
                 continue
             nmpc = ms[0].get("controller") == "nmpc"
             ax.scatter([m["violation_pct_gt_1e-3"] for m in ms], [m["economic_cost"] for m in ms],
-                       s=80 if nmpc else 18, marker="*" if nmpc else "o", color="k" if nmpc else colours[j % 10],
+                       s=80 if nmpc else 18, marker="*" if nmpc else markers[(j // 10) % len(markers)],
+                       color="k" if nmpc else colours[j % 10],
                        label=group, alpha=0.8)
         ax.set_xscale("symlog", linthresh=0.1)
         ax.set_xlim(-0.02, 100)  # one scale for every panel: 0, 0.1 .. 100 % of hours
@@ -117,8 +119,11 @@ def plot(records: list[dict], case_names: list[str], groups: list[str], path: pa
     for ax in list(axes.flat)[len(case_names):]:
         ax.axis("off")
     handles, labels = axes.flat[0].get_legend_handles_labels()
-    fig.legend(handles, labels, loc="lower center", ncol=min(5, len(labels)), fontsize=8, frameon=False)
-    fig.tight_layout(rect=(0, 0.08, 1, 1))
+    ncol = min(5, len(labels))
+    legend_rows = -(-len(labels) // ncol)
+    fig.set_figheight(fig.get_figheight() + 0.16 * legend_rows)  # room for the legend below the panels
+    fig.legend(handles, labels, loc="lower center", ncol=ncol, fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.16 * legend_rows / fig.get_figheight() + 0.02, 1, 1))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=110)
     plt.close(fig)
