@@ -47,6 +47,12 @@ def test_an_untrained_policy_holds_the_steady_state_and_checks_its_input(prices)
         MLPConfig(activation="gelu")
     with pytest.raises(ConfigError, match="policy must be one of koopman_mpc, mlp"):
         load_config(SHACConfig, None, ["policy=mpl"])
+    # an MLP run left at the Koopman actor's rate is told the MLP's
+    from training.agents.start import rate_note
+    assert "the MLP policy's rate chosen on training prices is 0.003" in rate_note(
+        load_config(SHACConfig, None, ["policy=mlp"]), "actor_lr")
+    assert rate_note(load_config(SHACConfig, None, ["policy=mlp", "actor_lr=1e-3"]), "actor_lr") is None
+    assert rate_note(load_config(PPOConfig, None, []), "learning_rate") is None
 
 
 def _perturbed(policy: MLPPolicy, seed: int = 1) -> MLPPolicy:

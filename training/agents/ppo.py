@@ -34,7 +34,7 @@ from stable_baselines3.common.logger import Logger, TensorBoardOutputFormat
 from stable_baselines3.common.policies import ActorCriticPolicy
 from torch.utils.tensorboard import SummaryWriter
 
-from training.agents.start import check_policy, initial_actor, start_run
+from training.agents.start import check_policy, initial_actor, rate_note, start_run
 from training.agents.vec_env import CSTRVecEnv
 from training.common import run_cli
 from training.common.artifacts import save_selected
@@ -336,6 +336,8 @@ def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None
         log(f"resumed {run_dir} at update {trainer.updates} ({trainer.algo.num_timesteps} steps)")
     (run_dir / "config.yaml").write_text(yaml.safe_dump(run_dict(run, cfg), sort_keys=False))
     trainer.algo.set_logger(logger(run_dir, trainer.algo.num_timesteps + 1 if blob is not None else None))
+    if (note := rate_note(cfg, "learning_rate")) is not None:
+        log(note)
     log(f"PPO{' (MLP policy)' if cfg.policy == 'mlp' else ''}: {cfg.num_envs} environments, {cfg.rollout_steps} transitions per update, "
         f"{cfg.total_timesteps} steps in all, run directory {run_dir}")
     t0, first = time.perf_counter(), trainer.algo.num_timesteps

@@ -29,7 +29,7 @@ import torch
 import yaml
 from torch.utils.tensorboard import SummaryWriter
 
-from training.agents.start import check_policy, initial_actor, start_run
+from training.agents.start import check_policy, initial_actor, rate_note, start_run
 from training.common import run_cli
 from training.common.artifacts import save_selected
 from training.common.checkpoint import atomic_save
@@ -374,6 +374,8 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = Non
     writer = SummaryWriter(str(run_dir), purge_step=trainer.iteration + 1 if resume else None)
     if cfg.policy == "koopman_mpc" and cfg.mpc.compile and trainer.iteration == 0:
         log("the QP layer compiles its IPM step on first use (about 30 s on a cold cache, cached afterwards)")
+    if (note := rate_note(cfg, "actor_lr")) is not None:
+        log(note)
     log(f"SHAC{' (MLP policy)' if cfg.policy == 'mlp' else ''}: {cfg.num_envs} environments, windows of {cfg.horizon} h, iterations {trainer.iteration}.."
         f"{cfg.iterations}, run directory {run_dir}")
     t_start, first = time.perf_counter(), trainer.iteration

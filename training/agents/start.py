@@ -39,6 +39,21 @@ def start_run(run: Optional[RunConfig], run_dir: pathlib.Path, kind: str, what: 
     return run, blob, model
 
 
+# the MLP's learning rates chosen on training prices (configs/sweeps/tune_mlp.yaml): a fresh network needs larger
+# steps than the Koopman actor's defaults, which a run with policy=mlp is told of
+MLP_RATES = {"actor_lr": 3e-3, "learning_rate": 3e-3}
+
+
+def rate_note(cfg, key: str) -> str | None:
+    """A note for an MLP run left at the Koopman actor's default learning rate (`key`: SHAC's actor_lr or PPO's
+    learning_rate), None otherwise."""
+    default = getattr(type(cfg)(), key)
+    if cfg.policy != "mlp" or getattr(cfg, key) != default:
+        return None
+    return (f"note: {key}={default:g} is the Koopman actor's default; the MLP policy's rate chosen on training prices "
+            f"is {MLP_RATES[key]:g} ({key}={MLP_RATES[key]:g}; configs/sweeps/tune_mlp.yaml, docs/shac.md)")
+
+
 def initial_actor(cfg, model: Optional[KoopmanModel], process, prices) -> Actor:
     """The actor a run starts from: the Koopman model (policy koopman_mpc) or a new MLP policy for `process`,
     normalised on the training prices and drawn from the run's seed (policy mlp)."""
