@@ -71,3 +71,32 @@ def die_with_parent() -> None:
     if sys.platform.startswith("linux"):
         PR_SET_PDEATHSIG = 1
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
+
+
+def window_gradient_check(trainer, eps: float, seed: int = 3) -> tuple[float, float]:
+    """(analytic, numeric): d(actor loss of one SHAC window)/d(actor parameters) along a random direction, by
+    autograd and by central differences of the same window (the trainer's state, with its start states and
+    exploration noise, restored before each rollout)."""
+    import copy
+
+    import torch
+    snapshot = copy.deepcopy(trainer.state_dict())
+    params = list(trainer.model.parameters())
+    g = torch.Generator().manual_seed(seed)
+    direction = [torch.randn(p.shape, generator=g, dtype=p.dtype) for p in params]
+
+    def window_loss():
+        trainer.load_state_dict(copy.deepcopy(snapshot) | {"model": trainer.model.state_dict()})
+        loss, _ = trainer.rollout(dict.fromkeys(("qp_forward", "simulation"), 0.0))
+        return loss
+
+    grads = torch.autograd.grad(window_loss(), params)
+    analytic = float(sum((gr * d).sum() for gr, d in zip(grads, direction)))
+    base = [p.detach().clone() for p in params]
+    values = []
+    for sign in (1, -1):
+        with torch.no_grad():
+            for p, b, d in zip(params, base, direction):
+                p.copy_(b + sign * eps * d)
+        values.append(float(window_loss().detach()))
+    return analytic, (values[0] - values[1]) / (2 * eps)

@@ -5,7 +5,7 @@ import copy
 
 import pytest
 import torch
-from conftest import quiet
+from conftest import quiet, window_gradient_check
 
 from training.agents.ppo import PPOConfig
 from training.agents.ppo import train as ppo_train
@@ -94,26 +94,7 @@ def test_shac_actor_gradient_matches_finite_differences(prices):
                                          "horizon=4", "env.episode_length=3"])
     trainer = SHAC(cfg, None, prices, log=quiet)
     _perturbed(trainer.model)
-    snapshot = copy.deepcopy(trainer.state_dict())
-    params = list(trainer.model.parameters())
-    g = torch.Generator().manual_seed(3)
-    direction = [torch.randn(p.shape, generator=g, dtype=p.dtype) for p in params]
-
-    def window_loss():
-        trainer.load_state_dict(copy.deepcopy(snapshot) | {"model": trainer.model.state_dict()})
-        loss, _ = trainer.rollout(dict.fromkeys(("qp_forward", "simulation"), 0.0))
-        return loss
-
-    grads = torch.autograd.grad(window_loss(), params)
-    analytic = float(sum((gr * d).sum() for gr, d in zip(grads, direction)))
-    base = [p.detach().clone() for p in params]
-    eps, values = 1e-6, []
-    for sign in (1, -1):
-        with torch.no_grad():
-            for p, b, d in zip(params, base, direction):
-                p.copy_(b + sign * eps * d)
-        values.append(float(window_loss().detach()))
-    numeric = (values[0] - values[1]) / (2 * eps)
+    analytic, numeric = window_gradient_check(trainer, eps=1e-6)
     print("MLP actor-gradient check:", numeric, analytic)
     assert abs(analytic) > 1e-6
     assert abs(numeric - analytic) <= 1e-4 * abs(analytic) + 1e-8, (numeric, analytic)

@@ -5,7 +5,7 @@ import pathlib
 
 import pytest
 import torch
-from conftest import quiet
+from conftest import quiet, window_gradient_check
 
 from training.agents.shac import SHAC, SHACConfig, main, train
 from training.common.run_config import RunConfig, load_run
@@ -214,38 +214,16 @@ def test_actor_gradient_matches_finite_differences(tiny_si_model, tmp_path, extr
     """d(actor loss of one window)/d(parameters) along a random direction, against central differences of the
     same window (same start states and exploration noise); the window crosses an episode end. With offset-free
     MPC the window starts from the estimate of the window before, and the estimate's chain is differentiated."""
-    import copy
     cfg = load_config(SHACConfig, None, ["num_envs=2", *extra])
     trainer = SHAC(cfg, _trainable_copy(tiny_si_model), resolve_prices("auto", log=quiet), log=quiet)
     if cfg.mpc.offset_free:
         with torch.no_grad():
             trainer.rollout(dict.fromkeys(("qp_forward", "simulation"), 0.0))  # 3 of 4 steps: an estimate to carry
         assert trainer.policy.offset.d is not None and trainer.policy.offset.d.abs().max() > 0
-    snapshot = copy.deepcopy(trainer.state_dict())
-    params = list(trainer.model.parameters())
-    g = torch.Generator().manual_seed(3)
-    direction = [torch.randn(p.shape, generator=g, dtype=p.dtype) for p in params]
-
-    def window_loss():
-        trainer.load_state_dict(copy.deepcopy(snapshot) | {"model": trainer.model.state_dict()})
-        loss, _ = trainer.rollout(dict.fromkeys(("qp_forward", "simulation"), 0.0))
-        return loss
-
-    loss = window_loss()
-    grads = torch.autograd.grad(loss, params)
-    analytic = sum((gr * d).sum() for gr, d in zip(grads, direction))
-    base = [p.detach().clone() for p in params]
-    eps = 1e-5
-    values = []
-    for sign in (1, -1):
-        with torch.no_grad():
-            for p, b, d in zip(params, base, direction):
-                p.copy_(b + sign * eps * d)
-        values.append(float(window_loss().detach()))
-    numeric = (values[0] - values[1]) / (2 * eps)
-    print("actor-gradient check:", numeric, float(analytic))
-    assert abs(float(analytic)) > 1e-6
-    assert abs(numeric - float(analytic)) <= 1e-3 * abs(float(analytic)) + 1e-7, (numeric, float(analytic))
+    analytic, numeric = window_gradient_check(trainer, eps=1e-5)
+    print("actor-gradient check:", numeric, analytic)
+    assert abs(analytic) > 1e-6
+    assert abs(numeric - analytic) <= 1e-3 * abs(analytic) + 1e-7, (numeric, analytic)
 
 
 def test_missing_si_model_is_made_with_the_default_sysid_config(tiny_si_model, tmp_path, monkeypatch):
