@@ -69,3 +69,53 @@ def test_bad_observation_and_config_are_refused():
     obs[0, 4] = float("nan")
     with pytest.raises(ValueError, match="finite"):
         ctl(obs)
+
+
+def test_a_longer_plan_reads_the_window_prices_and_refuses_a_feed_out_of_step():
+    """hours=12 (issue 41): the plan's prices beyond the observation's nine come from the evaluated series, which
+    must agree with the observation; the plan is consistent with the longer storage rows, and at the end of the
+    series the last price is held."""
+    from warp_cstr.prices import synthetic_prices
+    prices = synthetic_prices("2018-04-02..2018-04-03")
+    ctl = NMPC(NMPCConfig(hours=12, penalty="exact"))
+    obs = torch.as_tensor(np.r_[0.0, 0.0, 3.0, prices.prices[:9]], dtype=torch.float64)[None]
+    with pytest.raises(ValueError, match="needs the window's prices beyond the observation's 9"):
+        ctl(obs)
+    ctl.set_prices(prices)
+    u0 = ctl(obs)
+    assert ctl.failures == 0 and u0.shape == (1, 2) and ctl._prev[:24].shape == (24,)  # 12 moves of 2 inputs
+    with pytest.raises(ValueError, match="price feed at hour 1 does not match"):
+        ctl(obs)  # hour 1's observation would carry prices[1:10]
+    np.testing.assert_array_equal(ctl._plan_prices(prices.prices[1:10])[:9], prices.prices[1:10])
+    ctl._hour = prices.prices.shape[0] - 9  # the series' last nine prices: the last one is held three more hours
+    tail = ctl._plan_prices(prices.prices[-9:])
+    np.testing.assert_array_equal(tail, np.r_[prices.prices[-9:], np.full(3, prices.prices[-1])])
+
+
+def test_a_terminal_value_replaces_the_target():
+    ctl_target, ctl_value = NMPC(NMPCConfig(penalty="exact")), NMPC(NMPCConfig(penalty="exact", terminal="value"))
+    prices = np.array([60, 60, 60, 60, 60, 60, 60, 60, 60.0])
+    obs = torch.as_tensor(np.r_[0.0, 0.0, 1.5, prices], dtype=torch.float64)[None]
+    end = {}
+    for name, ctl in (("target", ctl_target), ("value", ctl_value)):
+        ctl(obs)
+        v = ctl._prev[:N_V].reshape(-1, 2)
+        end[name] = 1.5 + sum(0.05 * v[hour_of(k), 0] for k in range(N_TRANSITIONS))
+    # with the target the plan ends at S >= 1; valued at zero, the storage drains as fast as the moves allow
+    # (the least production, u~0 = -1 throughout: 1.5 - 35 x 0.05 x ... = 0.85)
+    assert end["target"] >= 1.0 - 1e-6 and end["value"] < 0.86, end
+    for bad, match in (({"terminal_value": 1.0}, "needs terminal=value"), ({"hours": 0}, "hours"),
+                       ({"terminal": "free"}, "terminal must be"), ({"terminal": "value", "terminal_value": -1.0},
+                                                                    "terminal_value must be")):
+        with pytest.raises(ValueError, match=match):
+            NMPCConfig(**bad)
+
+
+def test_evaluate_takes_the_nmpc_settings_and_names_them():
+    from training.evaluation.evaluate import default_label, make_controller
+    ctl, penalty = make_controller("nmpc", None, penalty="exact", mpc_overrides={"hours": 24})
+    assert ctl.config.hours == 24 and penalty == "exact"
+    assert default_label("nmpc", "exact", {"hours": 24}) == "nmpc_exact_hours-24"
+    assert default_label("nmpc", "exact", {"hours": 9}) == "nmpc_exact"
+    with pytest.raises(ValueError, match=r"\(backoff_c\) apply to the Koopman controllers .* the NMPC takes hours"):
+        make_controller("nmpc", None, mpc_overrides={"backoff_c": 0.05})

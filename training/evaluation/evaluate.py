@@ -93,9 +93,12 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
     overrides the MPC's slack penalty (None: the controller's own; quadratic for the NMPC); mpc_overrides other
     fields of a Koopman controller's MPCConfig (e.g. {"backoff_c": 0.05, "backend": "warp"}); process: see
     controller_process."""
-    if mpc_overrides and kind in ("steady", "nmpc"):
-        raise ValueError(f"MPC settings ({', '.join(mpc_overrides)}) apply to the Koopman controllers (si, shac, "
-                         f"ppo), not to {kind}")
+    if mpc_overrides and kind == "steady":
+        raise ValueError(f"MPC settings ({', '.join(mpc_overrides)}) apply to the MPC controllers (si, shac, ppo, "
+                         "nmpc), not to steady")
+    if kind == "nmpc" and set(mpc_overrides or ()) - set(NMPC_SETTINGS):
+        raise ValueError(f"MPC settings ({', '.join(sorted(set(mpc_overrides) - set(NMPC_SETTINGS)))}) apply to the "
+                         f"Koopman controllers (si, shac, ppo); the NMPC takes {', '.join(NMPC_SETTINGS)}")
     plant = get_process(controller_process(kind, checkpoint, process))
     if kind == "steady":
         if penalty is not None:
@@ -105,7 +108,7 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
     if kind == "nmpc":
         if checkpoint is not None:
             raise ValueError("--controller nmpc uses the mechanistic model and takes no --checkpoint")
-        config = NMPCConfig(penalty=penalty or "quadratic")
+        config = NMPCConfig(penalty=penalty or "quadratic", **(mpc_overrides or {}))
         return NMPC(config, plant), config.penalty
     path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
     if path is None:
@@ -136,6 +139,8 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
 
 # MPC settings that change how the same QP is solved, not the controller: left out of the default label
 SOLVER_SETTINGS = ("backend", "compile", "cuda_graphs", "fallback")
+# what --mpc may set for the NMPC (issue 41): the known prices and the plan's end
+NMPC_SETTINGS = ("hours", "terminal", "terminal_value")
 
 
 def default_label(kind: str, penalty: str | None, settings: dict | None = None, policy: str | None = None) -> str:
@@ -144,7 +149,7 @@ def default_label(kind: str, penalty: str | None, settings: dict | None = None, 
     shac_exact_backoff_c-0.05_backoff_S-0.05)."""
     kind = f"{kind}_mlp" if policy == "mlp" else kind
     label = f"{kind}_exact" if penalty == "exact" else kind
-    defaults = MPCConfig()
+    defaults = NMPCConfig() if kind == "nmpc" else MPCConfig()
     for key, value in sorted((settings or {}).items()):
         if key not in SOLVER_SETTINGS and getattr(defaults, key, object()) != value:
             label += f"_{key}-{value:g}" if isinstance(value, float) else f"_{key}-{value}"
@@ -245,6 +250,8 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
         steady = make_controller("steady", None, env.dtype, process=process)[0]
         per_case = [make_controller(kind, checkpoint, env.dtype, penalty, mpc_overrides, process)[0] if i in chosen
                     else steady for i in range(len(cases))]
+        for i in chosen:
+            per_case[i].set_prices(prices)  # (a plan longer than the observation's prices reads the rest here)
         controller = lambda obs: torch.cat([c(obs[i:i + 1]) for i, c in enumerate(per_case)])  # noqa: E731
         mpc_penalty = per_case[chosen[0]].config.penalty
     else:

@@ -22,14 +22,13 @@ import numpy as np
 import torch
 
 from training.mpc.problem import (
-    N_MOVES,
-    N_TRANSITIONS,
     Layout,
     bounds,
     hour_of,
     layout_of,
     quarter_counts,
     storage_matrix,
+    transitions,
 )
 from warp_cstr import grid as G
 from warp_cstr.interrupt import deferred_interrupts
@@ -49,6 +48,14 @@ class NMPCConfig:
     tol: float = 1e-8  # IPOPT tolerance
     max_iter: int = 200  # IPOPT iterations per solve
     warm_start: bool = True
+    # The known prices (issue 41): the plan's hourly moves. The observation carries 9 (SPEC 3); a longer plan
+    # reads the rest from the evaluated price series (set_prices), as a plant that knows the next day's prices would.
+    hours: int = G.PRICE_HORIZON
+    # The plan's end: "target", the storage's soft terminal target (S_end >= its target, SPEC 6), or "value", a
+    # linear terminal value of the storage instead, minus terminal_value * S_end in the objective's units (the
+    # objective per hour is sum_j w_j p u~_j over its quarters: EUR/MWh times scaled move and quarter hours)
+    terminal: str = "target"
+    terminal_value: float = 0.0
 
     def __post_init__(self):
         if self.penalty not in ("quadratic", "exact"):
@@ -57,6 +64,15 @@ class NMPCConfig:
             raise ValueError("NMPC: M must be positive and u_reg non-negative")
         if not 1 <= self.substeps <= 16:
             raise ValueError(f"NMPC: substeps must be in 1..16, got {self.substeps}")
+        if not isinstance(self.hours, int) or not 1 <= self.hours <= 48:
+            raise ValueError(f"NMPC: hours (the known prices, the plan's moves) must be an integer in 1..48, got "
+                             f"{self.hours!r}")
+        if self.terminal not in ("target", "value"):
+            raise ValueError(f"NMPC: terminal must be 'target' or 'value', got {self.terminal!r}")
+        if not (np.isfinite(self.terminal_value) and self.terminal_value >= 0):
+            raise ValueError(f"NMPC: terminal_value must be finite and >= 0, got {self.terminal_value!r}")
+        if self.terminal_value and self.terminal != "value":
+            raise ValueError("NMPC: terminal_value needs terminal=value (the target's plan has no terminal value)")
 
 
 def _quarter_hour_model(substeps: int, process: Process | None = None):
@@ -94,37 +110,48 @@ class NMPC:
         self.config = cfg = config or NMPCConfig()
         self.process = process = get_process(process or "cstr") if not isinstance(process, Process) else process
         self.layout = layout = layout_of(process)
-        n_x, n_u, n_v, n_y = process.n_x, process.n_u, layout.n_v, layout.n_y
+        H_h = cfg.hours  # the plan's hourly moves (9: the Koopman eNMPC's)
+        self.n_transitions = n_t = transitions(H_h)
+        n_x, n_u = process.n_x, process.n_u
+        self.n_v = n_v = H_h * n_u
+        self.n_y = n_y = n_t * (layout.n_out + (layout.storage_name is not None))
         f = _quarter_hour_model(cfg.substeps, process)
         v = ca.SX.sym("v", n_v)  # moves (the CSTR's u~0, u~1) per hour
-        X = ca.SX.sym("X", n_x, N_TRANSITIONS)  # scaled states at k = 1..35
+        X = ca.SX.sym("X", n_x, n_t)  # scaled states at k = 1..35
         s = ca.SX.sym("s", n_y)  # one slack per soft bound
-        x0, p = ca.SX.sym("x0", n_x), ca.SX.sym("p", N_MOVES)
+        x0, p = ca.SX.sym("x0", n_x), ca.SX.sym("p", H_h)
         S0 = ca.SX.sym("S0") if layout.storage_name is not None else None
-        move = lambda k: v[n_u * hour_of(k): n_u * hour_of(k) + n_u]  # noqa: E731
-        defects = [f(x0 if k == 0 else X[:, k - 1], move(k)) - X[:, k] for k in range(N_TRANSITIONS)]
+        move = lambda k: v[n_u * hour_of(k, H_h): n_u * hour_of(k, H_h) + n_u]  # noqa: E731
+        defects = [f(x0 if k == 0 else X[:, k - 1], move(k)) - X[:, k] for k in range(n_t)]
         outputs = X if layout.n_out == n_x else X[list(layout.outputs), :]
         y = [ca.reshape(outputs, -1, 1)]  # ordered (k, output), then storages
+        S = None
         if S0 is not None:
-            H = storage_matrix(layout, torch.float64, torch.device("cpu")).numpy()
+            H = storage_matrix(layout, torch.float64, torch.device("cpu"), H_h).numpy()
             S = S0 + ca.mtimes(ca.DM(H), v)
             if layout.storage_drift != 0:
-                S = S + ca.DM(layout.storage_drift * np.arange(1, N_TRANSITIONS + 1))
+                S = S + ca.DM(layout.storage_drift * np.arange(1, n_t + 1))
             y.append(S)
         y = ca.vertcat(*y)
-        counts = quarter_counts()
-        cost = [(j, i, w) for j in range(N_MOVES) for i, w in enumerate(layout.cost_weights) if w != 0]
+        counts = quarter_counts(H_h)
+        cost = [(j, i, w) for j in range(H_h) for i, w in enumerate(layout.cost_weights) if w != 0]
         objective = (sum(counts[j] * p[j] * v[n_u * j + i] if w == 1.0 else counts[j] * p[j] * v[n_u * j + i] * w
                          for j, i, w in cost)
                      + 0.5 * cfg.u_reg * ca.dot(v, v) + cfg.M * ca.dot(s, s)
                      + (cfg.M * ca.sum1(s) if cfg.penalty == "exact" else 0))
+        if cfg.terminal == "value":
+            if S is None:
+                raise ValueError(f"NMPC: terminal=value values the storage, and process {process.name} has none")
+            objective = objective - cfg.terminal_value * S[-1]
         g = ca.vertcat(*defects, y + s, y - s)
-        n_defects = N_TRANSITIONS * n_x
-        lower, upper = (b.numpy() for b in bounds(torch.float64, torch.device("cpu"), layout=layout))  # the QP's rows
+        n_defects = n_t * n_x
+        lower, upper = (b.numpy() for b in bounds(torch.float64, torch.device("cpu"), layout=layout, hours=H_h))
+        if cfg.terminal == "value":
+            lower[-1] = layout.storage_lb  # (a value instead of the target: the last storage only within its bounds)
         self._lbg = np.r_[np.zeros(n_defects), lower, np.full(n_y, -np.inf)]
         self._ubg = np.r_[np.zeros(n_defects), np.full(n_y, np.inf), upper]
-        self._lbx = np.r_[-np.ones(n_v), np.full(n_x * N_TRANSITIONS, -np.inf), np.zeros(n_y)]
-        self._ubx = np.r_[np.ones(n_v), np.full(n_x * N_TRANSITIONS + n_y, np.inf)]
+        self._lbx = np.r_[-np.ones(n_v), np.full(n_x * n_t, -np.inf), np.zeros(n_y)]
+        self._ubx = np.r_[np.ones(n_v), np.full(n_x * n_t + n_y, np.inf)]
         opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": cfg.tol,
                                                 "max_iter": cfg.max_iter}}
         params = ca.vertcat(x0, p) if S0 is None else ca.vertcat(x0, S0, p)  # the observation, as it comes
@@ -133,6 +160,28 @@ class NMPC:
         self._prev = None  # the last plan (primal solution)
         self.solves = self.failures = 0
         self.iterations: list[int] = []
+        self._feed, self._hour = None, 0  # a longer plan's prices (set_prices) and the hour of the next call
+
+    def set_prices(self, prices) -> None:
+        """The evaluated window's PriceSeries, from which a plan longer than the observation's prices reads the
+        rest; the calls are then the window's hours in order from its first. Beyond the series' end (its lookahead
+        holds 9 hours after the window) the last price is held."""
+        self._feed, self._hour = np.asarray(prices.prices, dtype=np.float64), 0
+
+    def _plan_prices(self, observed: np.ndarray) -> np.ndarray:
+        """The plan's `hours` prices: the observation's first ones, and for a longer plan the rest from the feed,
+        which must agree with the observation (a feed out of step with the episode is refused)."""
+        hours, n_obs = self.config.hours, observed.shape[0]
+        if hours <= n_obs:
+            return observed[:hours]
+        if self._feed is None:
+            raise ValueError(f"NMPC: a plan of {hours} h needs the window's prices beyond the observation's {n_obs} "
+                             "(NMPC.set_prices; evaluate.py sets them)")
+        ahead = self._feed[self._hour:self._hour + hours]
+        if ahead.shape[0] < n_obs or not np.allclose(ahead[:n_obs], observed, rtol=1e-9, atol=1e-9):
+            raise ValueError(f"NMPC: the price feed at hour {self._hour} does not match the observation's prices: "
+                             "set_prices must get the evaluated window, and the calls go hour by hour from its start")
+        return np.r_[ahead, np.full(hours - ahead.shape[0], ahead[-1])]
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         o = obs.detach().cpu().double().numpy()
@@ -140,6 +189,10 @@ class NMPC:
             raise ValueError(f"NMPC: expects one finite observation of shape [1, {self.process.obs_dim}] (process "
                              f"{self.process.name}), got {tuple(o.shape)}")
         param = o[0]
+        if self.config.hours != self.process.obs_dim - self.process.n_x - (self.process.storage is not None):
+            n_state = self.process.n_x + (self.process.storage is not None)
+            param = np.r_[param[:n_state], self._plan_prices(param[n_state:])]
+        self._hour += 1
         warm = self._prev is not None and self.config.warm_start
         x_init = self._shift(self._prev) if warm else self._initial_guess(param)
         with deferred_interrupts():  # a Ctrl-C inside IPOPT stops the run after the solve, not as a failure
@@ -165,14 +218,15 @@ class NMPC:
         """Steady-state moves; states held at the current one; zero slacks."""
         process = self.process
         u_ss = process.scale_u(np.array(process.u_ss))
-        return np.r_[np.tile(u_ss, N_MOVES), np.tile(param[:process.n_x], N_TRANSITIONS), np.zeros(self.layout.n_y)]
+        return np.r_[np.tile(u_ss, self.config.hours), np.tile(param[:process.n_x], self.n_transitions),
+                     np.zeros(self.n_y)]
 
     def _shift(self, x: np.ndarray) -> np.ndarray:
         """A plan one hour on: moves by one, points (states and their slacks) by four, the tail repeating the
         last entry."""
         layout: Layout = self.layout
-        n_x, n_u, n_v = self.process.n_x, layout.n_u, layout.n_v
-        q, n, n_s = G.N_QUARTERS, n_x * N_TRANSITIONS, layout.n_out * N_TRANSITIONS
+        n_x, n_u, n_v = self.process.n_x, layout.n_u, self.n_v
+        q, n, n_s = G.N_QUARTERS, n_x * self.n_transitions, layout.n_out * self.n_transitions
 
         def roll(block, width, by):
             b = block.reshape(-1, width)

@@ -34,8 +34,14 @@ N_POINTS = N_MOVES * G.N_QUARTERS  # k = 0..35
 N_TRANSITIONS = N_POINTS - 1
 
 
-def hour_of(k: int) -> int:
-    return min(k // G.N_QUARTERS, N_MOVES - 1)
+def hour_of(k: int, hours: int = N_MOVES) -> int:
+    """The hourly move that quarter-hour transition k belongs to (the last move covers the last three)."""
+    return min(k // G.N_QUARTERS, hours - 1)
+
+
+def transitions(hours: int = N_MOVES) -> int:
+    """The quarter-hour transitions of a plan of `hours` hourly moves: points k = 0 .. 4 hours - 1 (the QP's 35)."""
+    return hours * G.N_QUARTERS - 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -256,15 +262,17 @@ class CondensedQP:
 
 
 @functools.lru_cache(maxsize=None)
-def storage_matrix(layout: Layout, dtype, device) -> torch.Tensor:
+def storage_matrix(layout: Layout, dtype, device, hours: int = N_MOVES) -> torch.Tensor:
     """H [35, n_v]: S_k - S_0 - k drift = H v for k = 1..35 (the CSTR's: only the u~0 component of each move
-    enters). Cached: it is constant, and built element by element."""
-    H = np.zeros((N_TRANSITIONS, layout.n_v))
-    for k in range(1, N_POINTS):
+    enters); for a plan of other `hours` (the NMPC's), [4 hours - 1, hours n_u]. Cached: it is constant, and built
+    element by element."""
+    n = transitions(hours)
+    H = np.zeros((n, hours * layout.n_u))
+    for k in range(1, n + 1):
         for i in range(k):
             for j, rate in enumerate(layout.storage_rates):
                 if rate != 0:
-                    H[k - 1, layout.n_u * hour_of(i) + j] += rate
+                    H[k - 1, layout.n_u * hour_of(i, hours) + j] += rate
     return torch.as_tensor(H, dtype=dtype, device=device)
 
 
@@ -289,11 +297,11 @@ def markov_map(dtype, device) -> torch.Tensor:
     return torch.as_tensor(T, dtype=dtype, device=device)
 
 
-def quarter_counts() -> list[int]:
-    """How many of the 35 transitions each hourly move covers: 4, ..., 4, 3."""
-    counts = [0] * N_MOVES
-    for k in range(N_TRANSITIONS):
-        counts[hour_of(k)] += 1
+def quarter_counts(hours: int = N_MOVES) -> list[int]:
+    """How many of the 35 transitions (of a plan of `hours` moves) each hourly move covers: 4, ..., 4, 3."""
+    counts = [0] * hours
+    for k in range(transitions(hours)):
+        counts[hour_of(k, hours)] += 1
     return counts
 
 
@@ -367,22 +375,21 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
 
 
 def bounds(dtype, device, config: MPCConfig | None = None,
-           layout: Layout | None = None) -> tuple[torch.Tensor, torch.Tensor]:
-    """The soft bounds of the outputs: the scaled bounded states at k = 1..35 within +-(1 - margin) (a lower bound
-    by its backoff_lower_extra further in), then the storage within its bounds narrowed by its margin's share of
-    its half-range (the terminal target stays, unless tighter)."""
+           layout: Layout | None = None, hours: int = N_MOVES) -> tuple[torch.Tensor, torch.Tensor]:
+    """The soft bounds of the outputs: the scaled bounded states at k = 1..35 (of a plan of `hours` moves: 1 .. 4
+    hours - 1) within +-(1 - margin) (a lower bound by its backoff_lower_extra further in), then the storage within
+    its bounds narrowed by its margin's share of its half-range (the terminal target stays, unless tighter)."""
     config, layout = config or MPCConfig(), layout or layout_of()
     config.check_margins(layout)
-    names = layout.output_names
+    names, n = layout.output_names, transitions(hours)
     # (made in float32 and then cast, as they always were: committed results depend on these very numbers)
-    margin = torch.tensor([config.backoff.get(n, 0.0) for n in names]).repeat(N_TRANSITIONS)  # (k, output) order
-    margin_lower = margin + torch.tensor([config.backoff_lower_extra.get(n, 0.0) for n in names]).repeat(
-        N_TRANSITIONS)
+    margin = torch.tensor([config.backoff.get(name, 0.0) for name in names]).repeat(n)  # (k, output) order
+    margin_lower = margin + torch.tensor([config.backoff_lower_extra.get(name, 0.0) for name in names]).repeat(n)
     lower, upper = [margin_lower - 1.0], [1.0 - margin]
     if layout.storage_name is not None:
         margin_S = config.backoff.get(layout.storage_name, 0.0) * (layout.storage_ub - layout.storage_lb) / 2
-        lower.append(torch.full((N_TRANSITIONS,), layout.storage_lb + margin_S))
-        upper.append(torch.full((N_TRANSITIONS,), layout.storage_ub - margin_S))
+        lower.append(torch.full((n,), layout.storage_lb + margin_S))
+        upper.append(torch.full((n,), layout.storage_ub - margin_S))
     lower = torch.cat(lower).to(dtype=dtype, device=device)
     upper = torch.cat(upper).to(dtype=dtype, device=device)
     if layout.storage_name is not None:
