@@ -28,7 +28,8 @@ existing evaluation is replaced only with --overwrite):
 
 Controllers: steady (steady-state controls), si (a Koopman-SI model, default runs/sysid/default/model.pt), shac and
 ppo (a run's selected.pt), nmpc (economic NMPC with the mechanistic model, CasADi and IPOPT: training/evaluation/nmpc.py; it
-also reports its IPOPT iterations and failures). The Koopman controllers report their QP solves, the instances the
+also reports its IPOPT iterations and failures; --mpc hours=24 gives it 24 known prices, read from the window's
+series, and terminal=value terminal_value=75 a linear value of the final storage in place of its target). The Koopman controllers report their QP solves, the instances the
 IPM did not converge on and the fallback solves (mpc_solves, mpc_not_converged, mpc_fallbacks,
 mpc_fallback_rejected).
 """
@@ -390,7 +391,8 @@ def main(argv=None) -> None:
     p.add_argument("--label", default=None, help="row name in training/report.py (default: the controller, with "
                                                  "_exact for the exact penalty and the --mpc settings that change it)")
     p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
-                   help="other MPC settings of a Koopman controller, e.g. backoff_c=0.05 backend=warp")
+                   help="other MPC settings of a Koopman controller, e.g. backoff_c=0.05 backend=warp; of the NMPC: "
+                        "hours=24 (known prices), terminal=value terminal_value=75 (the plan's end)")
     p.add_argument("--plant", nargs="+", default=[], metavar="PARAM=FACTOR",
                    help="evaluate on a mismatched plant: factors on SPEC 1's parameters (V, k, N, T_f, T_c, "
                         "alpha_c), e.g. k=1.05 T_f=0.99; the controller keeps its own model")
