@@ -295,3 +295,17 @@ def test_plant_and_noise_options_on_the_command_line(tmp_path):
         with pytest.raises(SystemExit, match=match):
             main(["--controller", "steady", "--window", "2018-03-26..2018-03-26", "--out", str(tmp_path / "bad"),
                   *args])
+
+
+def test_violations_and_cost_are_scored_on_the_true_state_not_the_measurement():
+    """The steady-state controller ignores its observation, so the true plant stays at the steady state, inside
+    its bounds, however noisy the measurement: with noise of half the range (the measured c and T far outside
+    their bounds in most hours) nothing may count as violated, and the cost is the steady state's. Scoring on the
+    noisy measurement (info["terminal_obs"]) would fail this (issue 38)."""
+    from training.evaluation.evaluate import PlantCase
+    prices = get_prices(None, "2018-04-02..2018-04-03")
+    metrics, rows = evaluate("steady", prices, case=PlantCase("noisy", {}, 0.5), noise_seed=1)
+    assert metrics["violation_pct"] == 0.0 and metrics["violation_pct_gt_1e-4"] == 0.0
+    assert abs(metrics["economic_cost"] - 1.0) < 1e-12
+    for r in rows:  # the trajectory holds the true states too (the RK4 step drifts from the ODE's fixed point by 2e-4)
+        assert abs(r["c"] - rows[0]["c"]) < 1e-3 * abs(rows[0]["c"]) and abs(r["T"] - rows[0]["T"]) < 1e-3 * rows[0]["T"]
