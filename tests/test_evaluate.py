@@ -264,6 +264,9 @@ def test_cases_in_one_batch_match_their_own_evaluations(prices, init_model):
                                      mpc_overrides={"backend": "ipm", "compile": False})
         assert metrics["economic_cost"] == pytest.approx(alone["economic_cost"], abs=1e-9)
         assert metrics["label"] == alone["label"] and metrics["violation_pct"] == alone["violation_pct"]
+        # each plant reports its own row's solver counts, not the batch's (issue 38)
+        assert metrics["mpc_solves"] == alone["mpc_solves"] == len(rows)
+        assert metrics["mpc_not_converged"] == alone["mpc_not_converged"]
     assert batch[2][0]["economic_cost"] != batch[0][0]["economic_cost"]  # the noise reaches the controller
     assert batch[1][0]["label"] == "si_plant-k1.05" and batch[1][0]["plant_factor"] == {"k": 1.05}
     assert batch[2][0]["label"] == "si_noise-0.01" and batch[2][0]["noise_seed"] == 0

@@ -182,9 +182,13 @@ class KoopmanController:
         with torch.no_grad():
             return self.policy(obs)[0]
 
-    def statistics(self) -> dict:
+    def statistics(self, instance: int | None = None) -> dict:
+        """The MPC's counts over the whole batch, or (instance) those of one row of it: one plant of a batch of
+        cases."""
         if self.policy_kind == "mlp":
             return {}
+        if instance is not None and self.policy.instance_stats is not None:
+            return {f"mpc_{k}": int(v[instance]) for k, v in self.policy.instance_stats.items()}
         return {f"mpc_{k}": v for k, v in self.policy.stats.items()}
 
 
@@ -300,7 +304,9 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
                             "noise_seed": noise_seed if case.noise else None})
         if len(cases) > 1:
             metrics["batch_of_cases"] = len(cases)
-        if hasattr(case_controller, "statistics"):
+        if isinstance(case_controller, KoopmanController):
+            metrics.update(case_controller.statistics(i))  # (this plant's row of the batch)
+        elif hasattr(case_controller, "statistics"):
             metrics.update(case_controller.statistics())
         if policy_kind_of(case_controller) == "mlp":
             metrics["policy"] = "mlp"  # (a Koopman controller's files keep the keys they had before issue 40)

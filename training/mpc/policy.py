@@ -48,6 +48,9 @@ class KoopmanMPC(nn.Module):
                              f"{self.process.name} {self.process.n_x} and {self.process.n_u}: a model of another "
                              "process")
         self.stats = {"solves": 0, "not_converged": 0, "fallbacks": 0, "fallback_rejected": 0}
+        # the same counts per instance of the batch (one row per environment; started anew when the batch size
+        # changes), so that an evaluation of several plants in one batch reports each plant's own (issue 38)
+        self.instance_stats: dict[str, torch.Tensor] | None = None
         self.offset = OffsetEstimator(self.config.offset_free_gain) if self.config.offset_free else None
         self._z0 = None  # the last call's latent state (offset-free MPC: predict() from it with the applied move)
 
@@ -79,6 +82,9 @@ class KoopmanMPC(nn.Module):
         """The first move from the initial latent state z0 [B, nz], storage S0 [B] (None without a storage) and
         hourly prices [B, 9] (and the output disturbance d [B, n_x] of offset-free MPC)."""
         m, cfg, layout = self.model, self.config, self.layout
+        batch = z0.shape[0]
+        if self.instance_stats is None or self.instance_stats["solves"].shape[0] != batch:
+            self.instance_stats = {k: torch.zeros(batch, dtype=torch.long, device=z0.device) for k in self.stats}
         if cfg.backend == "cvxpylayers":
             v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg, d=d,
                                                                   layout=layout)
@@ -88,8 +94,10 @@ class KoopmanMPC(nn.Module):
             v, converged, iterations = solve(qp)
             v = self._fallback(v, converged, qp, z0, S0, prices, d)
         n_bad = int((~converged).sum())
-        self.stats["solves"] += z0.shape[0]
+        self.stats["solves"] += batch
         self.stats["not_converged"] += n_bad
+        self.instance_stats["solves"] += 1
+        self.instance_stats["not_converged"] += (~converged).to(device=z0.device, dtype=torch.long)
         return v[:, :layout.n_u], {"converged": converged, "iterations": iterations, "not_converged": n_bad}
 
     def _fallback(self, v, converged, qp, z0, S0, prices, d=None):
@@ -102,6 +110,7 @@ class KoopmanMPC(nn.Module):
         log.warning("MPC: %d of %d instances did not converge; re-solving them with %s", len(bad), len(v),
                     cfg.fallback)
         self.stats["fallbacks"] += len(bad)
+        self.instance_stats["fallbacks"][bad.to(self.instance_stats["fallbacks"].device)] += 1
         cvx = lambda i: backends.solve_cvxpylayers(  # noqa: E731
             m.A, m.B, m.C, z0[i], None if S0 is None else S0[i], prices[i], cfg, d=None if d is None else d[i],
             layout=self.layout)[0]
@@ -114,6 +123,7 @@ class KoopmanMPC(nn.Module):
             log.warning("MPC: qpth's answer to %d of them leaves the hard bounds on the moves; re-solving those "
                         "with cvxpylayers", len(rejected))
             self.stats["fallback_rejected"] += len(rejected)
+            self.instance_stats["fallback_rejected"][bad[rejected].to(z0.device)] += 1
             v_bad = v_bad.index_copy(0, rejected, cvx(bad[rejected]))
         return v.index_copy(0, bad, v_bad)
 
