@@ -82,9 +82,33 @@ def test_a_glob_without_files_is_refused(tmp_path):
 
 
 def test_the_committed_grids_load():
-    for name in ("grid", "offset_gain"):
-        grid = load_grid(f"configs/robustness/{name}.yaml")
-        assert grid.cases[0].nominal and len(grid.rows) > 10
+    """Every committed grid file loads, and its checkpoints are there (issue 38: two of the four were checked)."""
+    import glob
+    files = sorted(glob.glob("configs/robustness/*.yaml"))
+    assert len(files) >= 4, files
+    for path in files:
+        grid = load_grid(path)
+        assert grid.cases[0].nominal and len(grid.rows) >= 10, path
+    assert len(load_grid("configs/robustness/grid.yaml").rows) == 173  # docs/robustness.md's 133 and the MLP's 40
+
+
+def test_the_summary_and_the_difference_to_the_reference_are_the_rows_numbers():
+    """Two rows of a group with different numbers, and a reference group: the means, spreads, maxima, clean counts
+    and the differences to the reference on the same case are what the rows give (issue 38: a group of one row and
+    the reference's difference to itself could not fail)."""
+    from training.reporting.robustness import summarise, table
+    m = lambda cost, viol, above: {"economic_cost": cost, "violation_pct": viol,  # noqa: E731
+                                   "violation_pct_gt_1e-3": above}
+    records = [{"group": "ref", "cases": {"a": m(0.90, 1.0, 0.5), "b": m(0.95, 2.0, 1.0)}},
+               {"group": "g", "cases": {"a": m(0.88, 0.0, 0.0), "b": m(0.92, 3.0, 2.0)}},
+               {"group": "g", "cases": {"a": m(0.86, 1.0, 0.2), "b": m(0.96, 5.0, 4.0)}}]
+    summary = summarise(["a", "b"], ["ref", "g"], records)
+    a, b = summary["g"]["a"], summary["g"]["b"]
+    assert a["n"] == 2 and a["economic_cost_mean"] == pytest.approx(0.87) and a["clean"] == 1
+    assert a["economic_cost_sd"] == pytest.approx(0.0141421356, rel=1e-6) and a["violation_pct_gt_1e-3_max"] == 0.2
+    assert b["violation_pct_gt_1e-3_mean"] == pytest.approx(3.0) and b["clean"] == 0
+    text = table(summary, ["a", "b"], "t", reference="ref")
+    assert "| g | -0.0300 | -0.0100 |" in text and "| ref | +0.0000 | +0.0000 |" in text
 
 
 NMPC_GRID = """
