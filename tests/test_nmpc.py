@@ -117,5 +117,33 @@ def test_evaluate_takes_the_nmpc_settings_and_names_them():
     assert ctl.config.hours == 24 and penalty == "exact"
     assert default_label("nmpc", "exact", {"hours": 24}) == "nmpc_exact_hours-24"
     assert default_label("nmpc", "exact", {"hours": 9}) == "nmpc_exact"
-    with pytest.raises(ValueError, match=r"\(backoff_c\) apply to the Koopman controllers .* the NMPC takes hours"):
-        make_controller("nmpc", None, mpc_overrides={"backoff_c": 0.05})
+    with pytest.raises(ValueError, match=r"\(backend\) apply to the Koopman controllers .* the NMPC takes hours"):
+        make_controller("nmpc", None, mpc_overrides={"backend": "warp"})
+    ctl, _ = make_controller("nmpc", None, mpc_overrides={"backoff_c": 0.05, "offset_free": True})
+    assert ctl.config.backoff == {"c": 0.05} and ctl.config.offset_free
+    assert default_label("nmpc", "exact", {"backoff_c": 0.05}) == "nmpc_exact_backoff_c-0.05"
+    with pytest.raises(ValueError, match="unknown variable"):
+        make_controller("nmpc", None, mpc_overrides={"backoff_x": 0.05})
+
+
+def test_the_remedies_margins_and_offset_free_correction():
+    """Issue 38: the NMPC's margins keep its planned c inside +-(1 - margin); its offset-free estimate is zero on
+    the plant it models and follows a mismatched plant's one-hour error, and shifts the plan's bounded states."""
+    from warp_cstr import CSTREnv, EnvConfig
+    from warp_cstr.prices import synthetic_prices
+    prices = np.array([60, 60, 60, 10, 10, 60, 60, 60, 60.0])
+    obs = torch.as_tensor(np.r_[0.0, 0.0, 3.0, prices], dtype=torch.float64)[None]
+    plain, margin = NMPC(NMPCConfig(penalty="exact")), NMPC(NMPCConfig(penalty="exact", backoff={"c": 0.2}))
+    for ctl in (plain, margin):
+        ctl(obs)
+    c_plain = plain._prev[N_V:N_V + N_X * N_TRANSITIONS].reshape(-1, 2)[:, 0]
+    c_margin = margin._prev[N_V:N_V + N_X * N_TRANSITIONS].reshape(-1, 2)[:, 0]
+    assert np.abs(c_margin).max() <= 0.8 + 1e-6 and np.abs(c_plain).max() > 0.8 + 1e-3
+    window = synthetic_prices("2018-04-02..2018-04-02")
+    for factor, moved in ((1.0, False), (1.1, True)):
+        env = CSTREnv(1, window, EnvConfig(plant_factor={"k": factor}), mode="test")
+        ctl, o = NMPC(NMPCConfig(penalty="exact", offset_free=True, offset_free_gain=0.5)), env.observation()
+        for _ in range(4):
+            o = env.step(ctl(o))[0]
+        estimate = ctl._estimate(o[0, :2].numpy())  # (the next call's: from the last hour's prediction error)
+        assert (np.abs(estimate).max() > 1e-3) == moved, (factor, estimate)

@@ -97,9 +97,11 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
     if mpc_overrides and kind == "steady":
         raise ValueError(f"MPC settings ({', '.join(mpc_overrides)}) apply to the MPC controllers (si, shac, ppo, "
                          "nmpc), not to steady")
-    if kind == "nmpc" and set(mpc_overrides or ()) - set(NMPC_SETTINGS):
-        raise ValueError(f"MPC settings ({', '.join(sorted(set(mpc_overrides) - set(NMPC_SETTINGS)))}) apply to the "
-                         f"Koopman controllers (si, shac, ppo); the NMPC takes {', '.join(NMPC_SETTINGS)}")
+    if kind == "nmpc":
+        mpc_overrides = MPCConfig.fold_keys(dict(mpc_overrides or {}))  # (backoff_c=0.05 -> backoff: {c: 0.05})
+        if set(mpc_overrides) - set(NMPC_SETTINGS):
+            raise ValueError(f"MPC settings ({', '.join(sorted(set(mpc_overrides) - set(NMPC_SETTINGS)))}) apply to "
+                             f"the Koopman controllers (si, shac, ppo); the NMPC takes {', '.join(NMPC_SETTINGS)}")
     plant = get_process(controller_process(kind, checkpoint, process))
     if kind == "steady":
         if penalty is not None:
@@ -141,7 +143,8 @@ def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, pena
 # MPC settings that change how the same QP is solved, not the controller: left out of the default label
 SOLVER_SETTINGS = ("backend", "compile", "cuda_graphs", "fallback")
 # what --mpc may set for the NMPC (issue 41): the known prices and the plan's end
-NMPC_SETTINGS = ("hours", "terminal", "terminal_value")
+NMPC_SETTINGS = ("hours", "terminal", "terminal_value", "backoff", "backoff_lower_extra", "offset_free",
+                 "offset_free_gain")
 
 
 def default_label(kind: str, penalty: str | None, settings: dict | None = None, policy: str | None = None) -> str:

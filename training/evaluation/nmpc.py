@@ -23,6 +23,7 @@ import torch
 
 from training.mpc.problem import (
     Layout,
+    MPCConfig,
     bounds,
     hour_of,
     layout_of,
@@ -56,6 +57,13 @@ class NMPCConfig:
     # objective per hour is sum_j w_j p u~_j over its quarters: EUR/MWh times scaled move and quarter hours)
     terminal: str = "target"
     terminal_value: float = 0.0
+    # The Koopman controllers' remedies (issue 38), with the same meaning (training/mpc/problem.py MPCConfig):
+    # margins per bounded variable (backoff_c=0.05 on the command line) and the offset-free correction, here the
+    # filtered one-hour prediction error of the NMPC's own mechanistic model, added to its predicted states
+    backoff: dict = dataclasses.field(default_factory=dict)
+    backoff_lower_extra: dict = dataclasses.field(default_factory=dict)
+    offset_free: bool = False
+    offset_free_gain: float = 1.0
 
     def __post_init__(self):
         if self.penalty not in ("quadratic", "exact"):
@@ -73,6 +81,12 @@ class NMPCConfig:
             raise ValueError(f"NMPC: terminal_value must be finite and >= 0, got {self.terminal_value!r}")
         if self.terminal_value and self.terminal != "value":
             raise ValueError("NMPC: terminal_value needs terminal=value (the target's plan has no terminal value)")
+        self.margins_config()  # (the margins' and the gain's ranges, checked as the Koopman controllers' are)
+
+    def margins_config(self) -> MPCConfig:
+        """The margins and the correction as an MPCConfig: the bounds are built, and checked, as the QP's."""
+        return MPCConfig(backoff=dict(self.backoff), backoff_lower_extra=dict(self.backoff_lower_extra),
+                         offset_free=self.offset_free, offset_free_gain=self.offset_free_gain)
 
 
 def _quarter_hour_model(substeps: int, process: Process | None = None):
@@ -120,10 +134,13 @@ class NMPC:
         X = ca.SX.sym("X", n_x, n_t)  # scaled states at k = 1..35
         s = ca.SX.sym("s", n_y)  # one slack per soft bound
         x0, p = ca.SX.sym("x0", n_x), ca.SX.sym("p", H_h)
+        d = ca.SX.sym("d", n_x) if cfg.offset_free else None  # the output disturbance (offset-free), scaled
         S0 = ca.SX.sym("S0") if layout.storage_name is not None else None
         move = lambda k: v[n_u * hour_of(k, H_h): n_u * hour_of(k, H_h) + n_u]  # noqa: E731
         defects = [f(x0 if k == 0 else X[:, k - 1], move(k)) - X[:, k] for k in range(n_t)]
         outputs = X if layout.n_out == n_x else X[list(layout.outputs), :]
+        if d is not None:  # the predicted bounded states shifted by the estimate, at every point of the plan
+            outputs = outputs + ca.repmat(d[list(layout.outputs)], 1, n_t)
         y = [ca.reshape(outputs, -1, 1)]  # ordered (k, output), then storages
         S = None
         if S0 is not None:
@@ -145,7 +162,8 @@ class NMPC:
             objective = objective - cfg.terminal_value * S[-1]
         g = ca.vertcat(*defects, y + s, y - s)
         n_defects = n_t * n_x
-        lower, upper = (b.numpy() for b in bounds(torch.float64, torch.device("cpu"), layout=layout, hours=H_h))
+        lower, upper = (b.numpy() for b in bounds(torch.float64, torch.device("cpu"), cfg.margins_config(),
+                                                  layout=layout, hours=H_h))
         if cfg.terminal == "value":
             lower[-1] = layout.storage_lb  # (a value instead of the target: the last storage only within its bounds)
         self._lbg = np.r_[np.zeros(n_defects), lower, np.full(n_y, -np.inf)]
@@ -155,6 +173,10 @@ class NMPC:
         opts = {"print_time": False, "ipopt": {"print_level": 0, "sb": "yes", "tol": cfg.tol,
                                                 "max_iter": cfg.max_iter}}
         params = ca.vertcat(x0, p) if S0 is None else ca.vertcat(x0, S0, p)  # the observation, as it comes
+        if d is not None:
+            params = ca.vertcat(params, d)
+        self._f = f
+        self._d = self._predicted = None  # offset-free: the estimate, and the prediction of the next measurement
         nlp = {"x": ca.vertcat(v, ca.reshape(X, -1, 1), s), "p": params, "f": objective, "g": g}
         self._solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
         self._prev = None  # the last plan (primal solution)
@@ -193,6 +215,8 @@ class NMPC:
             n_state = self.process.n_x + (self.process.storage is not None)
             param = np.r_[param[:n_state], self._plan_prices(param[n_state:])]
         self._hour += 1
+        if self.config.offset_free:
+            param = np.r_[param, self._estimate(param[:self.process.n_x])]
         warm = self._prev is not None and self.config.warm_start
         x_init = self._shift(self._prev) if warm else self._initial_guess(param)
         with deferred_interrupts():  # a Ctrl-C inside IPOPT stops the run after the solve, not as a failure
@@ -206,7 +230,22 @@ class NMPC:
             if self._prev is not None:  # the previous plan, one hour on
                 x = self._shift(self._prev)
         self._prev = x
-        return torch.as_tensor(np.clip(x[:self.process.n_u], -1, 1), dtype=obs.dtype, device=obs.device)[None]
+        u0 = np.clip(x[:self.process.n_u], -1, 1)
+        if self.config.offset_free:  # the model's state after the hour of the applied move: the next prediction
+            xs = param[:self.process.n_x]
+            for _ in range(G.N_QUARTERS):
+                xs = np.asarray(self._f(xs, u0)).ravel()
+            self._predicted = xs
+        return torch.as_tensor(u0, dtype=obs.dtype, device=obs.device)[None]
+
+    def _estimate(self, measured: np.ndarray) -> np.ndarray:
+        """d_t = d_(t-1) + g (x~_t - x~_(t|t-1) - d_(t-1)), zero at the first call (training/mpc/offset.py's rule
+        with the mechanistic model's prediction)."""
+        if self._predicted is None:
+            self._d = np.zeros_like(measured)
+        else:
+            self._d = self._d + self.config.offset_free_gain * (measured - self._predicted - self._d)
+        return self._d
 
     def statistics(self) -> dict:
         it = np.array(self.iterations)
