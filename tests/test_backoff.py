@@ -57,3 +57,14 @@ def test_training_windows_replay_as_test_style_episodes_and_the_test_window_is_r
     with pytest.raises(ValueError, match="look-ahead of its last hours reaches the test window .* end it by "
                                          "2018-03-25T14"):
         replay_windows(run, [0.0], ["2018-03-20T00..2018-03-25T23"], "validated", "exact", "S", log=lambda *_: None)
+
+
+def test_the_nmpc_gets_its_margins_by_the_same_rule(capsys):
+    """`nmpc` in place of run directories (issue 38): the true-model NMPC replayed on training weeks with each
+    margin, one controller per week; a wider margin costs more on its own model's plant."""
+    main(["nmpc", "--weeks", "1", "--values", "0", "0.3"])
+    out = capsys.readouterr().out
+    rows = [line for line in out.splitlines() if line.startswith("| 0")]
+    assert len(rows) == 2 and "chosen back-off of c: 0 " in out
+    cost = [float(r.split("|")[3]) for r in rows]
+    assert cost[1] > cost[0]

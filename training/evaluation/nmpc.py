@@ -275,3 +275,25 @@ class NMPC:
         storage = [roll(s[n_s:], 1, q)] if layout.storage_name is not None else []
         return np.concatenate([roll(x[:n_v], n_u, 1), roll(x[n_v:n_v + n], n_x, q), roll(s[:n_s], layout.n_out, q),
                                *storage])
+
+
+class NMPCBatch(torch.nn.Module):
+    """One NMPC per environment of a batch, as a policy obs [B, obs_dim] -> (u~ [B, n_u], {}): what
+    training.evaluation.rollout.run_episode replays (training/backoff.py's margins for the NMPC, issue 38)."""
+
+    offset = None  # (run_episode's policy interface: the NMPC's own correction lives inside each controller)
+
+    def __init__(self, num_envs: int, config: NMPCConfig | None = None, process: Process | str | None = None):
+        super().__init__()
+        self.controllers = [NMPC(config, process) for _ in range(num_envs)]
+
+    @property
+    def stats(self) -> dict:
+        return {"solves": sum(c.solves for c in self.controllers),
+                "failures": sum(c.failures for c in self.controllers)}
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
+        if obs.shape[0] != len(self.controllers):
+            raise ValueError(f"NMPCBatch: {len(self.controllers)} controllers, got a batch of {obs.shape[0]}")
+        return torch.cat([c(obs[i:i + 1]) for i, c in enumerate(self.controllers)]), {}
+

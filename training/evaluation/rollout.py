@@ -86,8 +86,9 @@ Actor = KoopmanModel | MLPPolicy  # what a SHAC or PPO run trains (its `policy` 
 
 
 def policy_for(actor: Actor, mpc_config: Optional[MPCConfig], process) -> torch.nn.Module:
-    """The policy obs -> (u~, info) of a trained actor: the Koopman model inside its eNMPC, or the MLP itself."""
-    if isinstance(actor, MLPPolicy):
+    """The policy obs -> (u~, info) of a trained actor: the Koopman model inside its eNMPC; an MLP policy, or any
+    other policy module (e.g. training.evaluation.nmpc.NMPCBatch), itself."""
+    if not isinstance(actor, KoopmanModel):
         return actor
     return KoopmanMPC(actor, mpc_config, process)
 

@@ -34,6 +34,7 @@ import torch
 import yaml
 
 from training.evaluation.evaluate import evaluate, parse_settings, with_settings
+from training.evaluation.nmpc import NMPCBatch, NMPCConfig
 from training.evaluation.rollout import controller_kind, load_controller, run_episode
 from training.evaluation.validation import held_out_starts
 from training.mpc import MPCConfig
@@ -61,8 +62,14 @@ def bound_fields(variable: str, process: str = "cstr") -> tuple[str, ...]:
                      f"{', '.join(known)}")
 
 
-def run_files(run_dir: pathlib.Path, controller: str) -> tuple[pathlib.Path, dict, EnvConfig]:
-    """The run's controller checkpoint, its resolved config and its environment's config (on the CPU)."""
+NMPC_RUN = pathlib.Path("nmpc")  # the positional `nmpc`: the true-model NMPC (issue 38), with no run directory
+
+
+def run_files(run_dir: pathlib.Path, controller: str) -> tuple[pathlib.Path | None, dict, EnvConfig]:
+    """The run's controller checkpoint, its resolved config and its environment's config (on the CPU); for the NMPC
+    (`nmpc`) no checkpoint, the default config and prices."""
+    if run_dir == NMPC_RUN:
+        return None, {}, EnvConfig()
     path = run_dir / f"{controller}.pt"
     if not path.is_file():
         raise FileNotFoundError(f"{path} not found (a SHAC or PPO run directory holds selected.pt and validated.pt)")
@@ -79,19 +86,27 @@ def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: s
     """The run's controller on `weeks` training-price weeks with each back-off: one metrics dict per value."""
     path, run_cfg, env_cfg = run_files(run_dir, controller)
     prices = resolve_prices(run_cfg.get("prices", "auto"), "train")
-    model, mpc = load_controller(path)
-    mpc = mpc if mpc is not None else from_dict(MPCConfig, run_cfg.get("mpc", {}))
-    if penalty is not None:
-        mpc = dataclasses.replace(mpc, penalty=penalty)
-    mpc = with_settings(mpc, settings)
+    if path is None:  # the NMPC: one controller per week, the margins and settings as its own
+        model, mpc = None, None
+    else:
+        model, mpc = load_controller(path)
+        mpc = mpc if mpc is not None else from_dict(MPCConfig, run_cfg.get("mpc", {}))
+        if penalty is not None:
+            mpc = dataclasses.replace(mpc, penalty=penalty)
+        mpc = with_settings(mpc, settings)
     starts = held_out_starts(prices.n_hours, env_cfg.episode_length, weeks)
     out = []
     for value in values:
-        cfg = dataclasses.replace(mpc, **{f: value for f in bound_fields(variable, env_cfg.process)})
+        margins = {f: value for f in bound_fields(variable, env_cfg.process)}
         env = CSTREnv(weeks, prices, env_cfg, mode="validate", starts=starts)
         env.reset()
         with torch.no_grad():
-            stats = run_episode(env, model, cfg)
+            if model is None:
+                nmpc = NMPCConfig(penalty=penalty or "quadratic",
+                                  **MPCConfig.fold_keys({**(settings or {}), **margins}))
+                stats = run_episode(env, NMPCBatch(weeks, nmpc, env_cfg.process))
+            else:
+                stats = run_episode(env, model, dataclasses.replace(mpc, **margins))
         stats.update({"run": run_dir.name, "backoff": value, "settings": dict(settings or {})})
         log(f"  {run_dir.name} backoff {value:g}: cost {stats['economic_cost']:.4f}, violations "
             f"{stats['violation_pct']:.2f} % (> 1e-3: {stats['violation_pct_gt_1e-3']:.2f} %)")
@@ -106,8 +121,8 @@ def replay_windows(run_dir: pathlib.Path, values: list[float], windows: list[str
     path, run_cfg, env_cfg = run_files(run_dir, controller)
     train_start, train_end = resolve_window("train")
     test_start = resolve_window("test")[0]
-    algorithm = load_controller(path)[0].extra.get("algorithm")
-    kind = algorithm if algorithm in ("shac", "ppo") else "si"  # evaluate's controller of that checkpoint
+    algorithm = load_controller(path)[0].extra.get("algorithm") if path is not None else "nmpc"
+    kind = algorithm if algorithm in ("shac", "ppo", "nmpc") else "si"  # evaluate's controller of that checkpoint
     out = []
     for window in windows:
         start, end = resolve_window(window)
@@ -121,7 +136,8 @@ def replay_windows(run_dir: pathlib.Path, values: list[float], windows: list[str
         prices = resolve_prices(run_cfg.get("prices", "auto"), window)
         for value in values:
             overrides = {**(settings or {}), **{f: value for f in bound_fields(variable, env_cfg.process)}}
-            stats, _ = evaluate(kind, prices, str(path), env_cfg, penalty, mpc_overrides=overrides)
+            stats, _ = evaluate(kind, prices, str(path) if path is not None else None, env_cfg, penalty,
+                                mpc_overrides=overrides)
             stats.update({"run": run_dir.name, "backoff": value, "window": window, "settings": dict(settings or {})})
             log(f"  {run_dir.name} {window} backoff {value:g}: cost {stats['economic_cost']:.4f}, violations "
                 f"{stats['violation_pct']:.2f} % (> 1e-3: {stats['violation_pct_gt_1e-3']:.2f} %)")
@@ -155,7 +171,8 @@ def table(rows: list[dict]) -> str:
 @exit_on_interrupt("backoff", "nothing was written")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", type=pathlib.Path, help="run directories (with selected.pt, validated.pt)")
+    p.add_argument("runs", nargs="+", type=pathlib.Path, help="run directories (with selected.pt, validated.pt), "
+                   "or nmpc: the true-model NMPC")
     p.add_argument("--values", type=float, nargs="+", default=[0.0, 0.01, 0.02, 0.05, 0.1])
     p.add_argument("--weeks", type=int, default=26, help="weeks of the training window, evenly spaced")
     p.add_argument("--windows", nargs="+", default=None, metavar="START..END",
