@@ -89,7 +89,7 @@ def test_the_committed_grids_load():
     for path in files:
         grid = load_grid(path)
         assert grid.cases[0].nominal and len(grid.rows) >= 10, path
-    assert len(load_grid("configs/robustness/grid.yaml").rows) == 173  # docs/robustness.md's 133 and the MLP's 40
+    assert len(load_grid("configs/robustness/grid.yaml").rows) == 174  # 133, the MLP policies' 40, the NMPC with offset-free
 
 
 def test_the_summary_and_the_difference_to_the_reference_are_the_rows_numbers():

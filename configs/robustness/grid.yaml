@@ -88,3 +88,8 @@ controllers:
   - {group: ppo_mlp, controller: ppo, checkpoints: [results/table1/ppo_mlp_seed*/selected.pt]}
   - {group: shac_mlp_validated, controller: shac, checkpoints: [results/table1/shac_mlp_seed*/validated.pt]}
   - {group: ppo_mlp_validated, controller: ppo, checkpoints: [results/table1/ppo_mlp_seed*/validated.pt]}
+# the true-model NMPC with the remedies (issue 38): margins chosen by backoff.py's rule on training prices (none:
+# with no margin it has no hour above 1e-3 on the 26 training weeks nor on the two training seasons, so
+# nmpc_exact is also its row with margins; results/backoff/README.md) and the offset-free correction of its own
+# model, the Koopman controllers' gain 0.02
+  - {group: nmpc_exact_offset_free, controller: nmpc, penalty: exact, mpc: {offset_free: true, offset_free_gain: 0.02}}
