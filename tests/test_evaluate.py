@@ -222,7 +222,7 @@ def test_mpc_settings_reach_the_controller_and_bad_ones_are_refused(prices, tiny
     with pytest.raises(ValueError, match="backoff_c must be in"):
         evaluate("si", prices, path, mpc_overrides={"backoff_c": 1.5})
     with pytest.raises(ValueError, match="apply to the Koopman controllers .* the NMPC takes hours, terminal"):
-        evaluate("nmpc", prices, mpc_overrides={"backoff_c": 0.1})
+        evaluate("nmpc", prices, mpc_overrides={"backend": "warp"})
     with pytest.raises(SystemExit, match="KEY=VALUE"):
         main(["--controller", "si", "--checkpoint", path, "--mpc", "backoff_c", "--out", str(tmp_path / "x")])
 
