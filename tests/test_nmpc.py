@@ -145,5 +145,5 @@ def test_the_remedies_margins_and_offset_free_correction():
         ctl, o = NMPC(NMPCConfig(penalty="exact", offset_free=True, offset_free_gain=0.5)), env.observation()
         for _ in range(4):
             o = env.step(ctl(o))[0]
-        estimate = ctl._estimate(o[0, :2].numpy())  # (the next call's: from the last hour's prediction error)
+        estimate = ctl._offset.estimate(o[:, :2])[0].numpy()  # (the next call's: the last hour's prediction error)
         assert (np.abs(estimate).max() > 1e-3) == moved, (factor, estimate)

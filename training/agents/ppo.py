@@ -121,11 +121,9 @@ class KoopmanMPCPolicy(ActorCriticPolicy):
         del self._parts
         process = get_process(process)
         actor = copy.deepcopy(koopman).to(torch.float64)
-        if isinstance(actor, MLPPolicy):
-            self.mpc = actor
-        else:
+        self.mpc = policy_for(actor, mpc, process)  # (an MLP policy is its own)
+        if not isinstance(actor, MLPPolicy):
             self.koopman = actor
-            self.mpc = policy_for(actor, mpc, process)
         self.value_net = Critic(process.obs_dim, hidden, torch.float64)
         self.log_std = torch.nn.Parameter(torch.full((process.n_u,), self.log_std_init, dtype=torch.float64),
                                           requires_grad=False)

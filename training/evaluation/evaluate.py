@@ -50,7 +50,7 @@ import yaml
 
 from training.common.progress import Progress
 from training.evaluation.nmpc import NMPC, NMPCConfig
-from training.evaluation.rollout import VIOLATION_THRESHOLDS, load_controller
+from training.evaluation.rollout import VIOLATION_THRESHOLDS, load_controller, policy_kind
 from training.evaluation.trajectories import plot_trajectories, process_of, synthetic_note
 from training.models.mlp import MLPPolicy
 from training.mpc.policy import KoopmanMPC
@@ -179,7 +179,7 @@ class KoopmanController:
 
     def __init__(self, policy: KoopmanMPC | MLPPolicy):
         self.policy = policy
-        self.policy_kind = "mlp" if isinstance(policy, MLPPolicy) else "koopman_mpc"
+        self.policy_kind = policy_kind(policy)
 
     def __call__(self, obs: torch.Tensor) -> torch.Tensor:
         with torch.no_grad():

@@ -21,6 +21,7 @@ import dataclasses
 import numpy as np
 import torch
 
+from training.mpc.offset import OffsetEstimator
 from training.mpc.problem import (
     Layout,
     MPCConfig,
@@ -176,7 +177,9 @@ class NMPC:
         if d is not None:
             params = ca.vertcat(params, d)
         self._f = f
-        self._d = self._predicted = None  # offset-free: the estimate, and the prediction of the next measurement
+        # offset-free: the Koopman controllers' estimator, fed with the mechanistic model's one-hour predictions
+        self._offset = OffsetEstimator(cfg.offset_free_gain) if cfg.offset_free else None
+        self._n_state = n_x + (S0 is not None)  # the observation's states and storage, before its prices
         nlp = {"x": ca.vertcat(v, ca.reshape(X, -1, 1), s), "p": params, "f": objective, "g": g}
         self._solver = ca.nlpsol("nmpc", "ipopt", nlp, opts)
         self._prev = None  # the last plan (primal solution)
@@ -211,12 +214,12 @@ class NMPC:
             raise ValueError(f"NMPC: expects one finite observation of shape [1, {self.process.obs_dim}] (process "
                              f"{self.process.name}), got {tuple(o.shape)}")
         param = o[0]
-        if self.config.hours != self.process.obs_dim - self.process.n_x - (self.process.storage is not None):
-            n_state = self.process.n_x + (self.process.storage is not None)
-            param = np.r_[param[:n_state], self._plan_prices(param[n_state:])]
+        n = self._n_state
+        param = np.r_[param[:n], self._plan_prices(param[n:])]
         self._hour += 1
-        if self.config.offset_free:
-            param = np.r_[param, self._estimate(param[:self.process.n_x])]
+        if self._offset is not None:
+            d = self._offset.estimate(torch.as_tensor(param[None, :self.process.n_x]))
+            param = np.r_[param, d[0].numpy()]
         warm = self._prev is not None and self.config.warm_start
         x_init = self._shift(self._prev) if warm else self._initial_guess(param)
         with deferred_interrupts():  # a Ctrl-C inside IPOPT stops the run after the solve, not as a failure
@@ -231,21 +234,12 @@ class NMPC:
                 x = self._shift(self._prev)
         self._prev = x
         u0 = np.clip(x[:self.process.n_u], -1, 1)
-        if self.config.offset_free:  # the model's state after the hour of the applied move: the next prediction
+        if self._offset is not None:  # the model's state after the hour of the applied move: the next prediction
             xs = param[:self.process.n_x]
             for _ in range(G.N_QUARTERS):
                 xs = np.asarray(self._f(xs, u0)).ravel()
-            self._predicted = xs
+            self._offset.expect(torch.as_tensor(xs[None]))
         return torch.as_tensor(u0, dtype=obs.dtype, device=obs.device)[None]
-
-    def _estimate(self, measured: np.ndarray) -> np.ndarray:
-        """d_t = d_(t-1) + g (x~_t - x~_(t|t-1) - d_(t-1)), zero at the first call (training/mpc/offset.py's rule
-        with the mechanistic model's prediction)."""
-        if self._predicted is None:
-            self._d = np.zeros_like(measured)
-        else:
-            self._d = self._d + self.config.offset_free_gain * (measured - self._predicted - self._d)
-        return self._d
 
     def statistics(self) -> dict:
         it = np.array(self.iterations)

@@ -93,8 +93,8 @@ def policy_for(actor: Actor, mpc_config: Optional[MPCConfig], process) -> torch.
     return KoopmanMPC(actor, mpc_config, process)
 
 
-def policy_kind(actor: Actor) -> str:
-    """The `policy` setting that trained the actor: koopman_mpc or mlp."""
+def policy_kind(actor) -> str:
+    """The `policy` setting that trained an actor or its policy: mlp for an MLP policy, else koopman_mpc."""
     return "mlp" if isinstance(actor, MLPPolicy) else "koopman_mpc"
 
 

@@ -59,7 +59,12 @@ class OffsetEstimator:
         z = z0
         for _ in range(G.N_QUARTERS):
             z = model.step(z, u0)
-        self._prediction = model.decode(z)
+        self.expect(model.decode(z))
+
+    def expect(self, prediction: torch.Tensor) -> None:
+        """Remember the prediction [B, n_x] of the next measurement from any model (the NMPC gives its mechanistic
+        model's)."""
+        self._prediction = prediction
 
 
 def _detached(t):
