@@ -59,7 +59,7 @@ def run_dict(run: RunConfig, cfg) -> dict[str, Any]:
 # What a resumed run may change: how long it goes on and how it checkpoints and runs, not what it computes.
 # `prices` is among them: where the run's prices are found may change, what they are may not (prices_used guards it).
 RESUMABLE = ("iterations", "total_timesteps", "checkpoint_every", "max_nonfinite", "threads", "validation.every",
-             "prices")
+             "prices", "mpc.cuda_graphs")  # the graphs replay the same steps: the same answer, fewer launches
 
 
 def flat(data: dict[str, Any], prefix: str = "") -> dict[str, Any]:

@@ -95,7 +95,11 @@ class _Newton:
     def solve(self, R_v, R_s):
         """Solve (P + G^T W G) [dv; ds] = [R_v; R_s]."""
         rhs = R_v + self.rows.J_T(F.pad(self.beta * R_s / self.h_s, (self.rows.n_v, 0)))
-        dv = torch.cholesky_solve(rhs.unsqueeze(-1), self.L).squeeze(-1)
+        if self.L.is_cuda:  # two cuBLAS triangular solves: unlike MAGMA's batched potrs, a CUDA graph can hold them
+            half = torch.linalg.solve_triangular(self.L, rhs.unsqueeze(-1), upper=False)
+            dv = torch.linalg.solve_triangular(self.L.mT, half, upper=True).squeeze(-1)
+        else:
+            dv = torch.cholesky_solve(rhs.unsqueeze(-1), self.L).squeeze(-1)
         ds = (R_s + self.beta * self.rows.J(dv)[:, self.rows.n_v:]) / self.h_s
         return dv, ds
 
