@@ -47,31 +47,33 @@ def test_the_casadi_right_hand_side_is_the_same_equations(name):
     for i in range(len(x)):
         got = np.asarray(f(x[i].numpy(), u[i].numpy(), params[i].numpy())).ravel()
         want = process.rhs_array(x[i].numpy(), u[i].numpy(), params[i].numpy())
-        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14)
+        # (round-off relative to the largest rate: a rate that cancels, like the van de Vusse's dc_B, keeps it)
+        np.testing.assert_allclose(got, want, rtol=1e-12, atol=1e-14 * max(1.0, float(np.abs(want).max())))
 
 
 @pytest.mark.parametrize("name", PROCESSES)
 def test_the_warp_plant_matches_the_plain_torch_scheme_and_finite_differences(name):
     process = processes.get_process(name)
     x, u, params = random_points(process, 8, seed=3, spread=0.05)
-    assert torch.allclose(integrate(x, u, 2, params, process), integrate_torch(x, u, 2, params, process),
+    n = 2 if process.substeps <= 4 else process.substeps  # (a stiff process's RK4 is stable only with its own)
+    assert torch.allclose(integrate(x, u, n, params, process), integrate_torch(x, u, n, params, process),
                           rtol=1e-12, atol=1e-14)
     x.requires_grad_(), u.requires_grad_()
     w = torch.randn(8, 4, process.n_x, generator=torch.Generator().manual_seed(4), dtype=torch.float64)
-    loss = lambda a, b: (integrate(a, b, 2, params, process) * w).sum()  # noqa: E731
+    loss = lambda a, b: (integrate(a, b, n, params, process) * w).sum()  # noqa: E731
     gx, gu = torch.autograd.grad(loss(x, u), (x, u))
     for grad, arg, which in ((gx, x, 0), (gu, u, 1)):
         scale = (torch.tensor(process.x_ub) - torch.tensor(process.x_lb) if which == 0
                  else torch.tensor(process.u_ub) - torch.tensor(process.u_lb)).to(torch.float64)
         for j in range(arg.shape[1]):
-            h = 1e-6 * float(scale[j])
+            h = 1e-5 * float(scale[j])  # (round-off of states of order 100, like the van de Vusse temperatures)
             step = torch.zeros_like(arg)
             step[:, j] = h
             with torch.no_grad():
                 args_p = (x + step, u) if which == 0 else (x, u + step)
                 args_m = (x - step, u) if which == 0 else (x, u - step)
                 # per environment: the loss is a sum over environments, each depending on its own row only
-                fd = ((integrate(*args_p, 2, params, process) - integrate(*args_m, 2, params, process)) * w
+                fd = ((integrate(*args_p, n, params, process) - integrate(*args_m, n, params, process)) * w
                       ).sum((1, 2)) / (2 * h)
             assert torch.allclose(grad[:, j], fd, rtol=1e-5, atol=1e-8 * float(fd.abs().max())), (which, j)
 

@@ -21,7 +21,7 @@ import numpy as np
 import torch
 
 from . import grid as G
-from .plant import DEFAULT_SUBSTEPS, check_substeps, integrate_unchecked, kernel_parameters
+from .plant import check_substeps, integrate_unchecked, kernel_parameters
 from .prices import PriceSeries
 from .process import Process
 from .processes import get_process
@@ -45,7 +45,7 @@ class EnvConfig:
     constraint_linear_weight: float = 0.0
     episode_length: int = 168  # hours per training episode (one week); test episodes cover the whole window
     storage_init: tuple[float, float] = (1.0, 2.0)  # training resets draw S uniformly from this interval
-    substeps: int = DEFAULT_SUBSTEPS  # RK4 substeps per 15 minutes
+    substeps: Optional[int] = None  # RK4 substeps per 15 minutes (None: the process's; the CSTR's 4)
     plant: str = "warp"  # "warp" (the Warp kernels) or "torch" (the plain-PyTorch reference RK4)
     dtype: str = "float64"
     device: str = "cpu"
@@ -77,7 +77,9 @@ class EnvConfig:
             raise ValueError(f"storage_init must satisfy {st.lb} <= low <= high <= {st.ub}, got {self.storage_init}")
         if min(self.alpha, self.constraint_weight, self.constraint_linear_weight) < 0:
             raise ValueError("alpha, constraint_weight and constraint_linear_weight must be >= 0")
-        check_substeps(self.substeps)
+        if self.substeps is None:
+            self.substeps = process.substeps
+        check_substeps(self.substeps, "env")
         self.plant_factor = check_plant_factor(self.plant_factor, process)
         self.plant_spread = check_plant_spread(self.plant_spread, process)
         check_noise(self.measurement_noise)

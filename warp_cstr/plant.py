@@ -25,8 +25,10 @@ from .processes import get_process
 # 1.2x the bounds, controls within bounds: see docs/plant.md and benchmarks/plant_error.py.
 DEFAULT_SUBSTEPS = 4
 # Warp unrolls a static loop only up to wp.config.max_unroll (16) iterations; beyond that the adjoint of the
-# loop-carried state would be wrong, so larger counts are refused.
-MAX_SUBSTEPS = 16
+# loop-carried state would be wrong. More substeps (a stiff process's) run as two nested unrolled loops, so a count
+# above 16 must be a product of two numbers up to 16 (32 = 2 x 16).
+UNROLL = 16
+MAX_SUBSTEPS = UNROLL * UNROLL
 N_PARAMETERS = len(C.PLANT_PARAMETERS)  # a row of the CSTR's plant parameters per environment
 
 _SCALARS = {torch.float32: wp.float32, torch.float64: wp.float64}
@@ -50,6 +52,7 @@ def _kernel(process: Process, scalar, substeps: int):
     # Computed here, in Python double precision: arithmetic on Python numbers inside a kernel runs in float32
     # (Warp's default literal type), even in a float64 kernel.
     h_sub = C.DT_QUARTER / substeps
+    outer, inner = unrolled_loops(substeps)
 
     @wp.func
     def rk4_step(x: vec_x, u: vec_u, p: vec_p, h: scalar) -> vec_x:
@@ -70,8 +73,9 @@ def _kernel(process: Process, scalar, substeps: int):
         p = params[i]
         x = x0[i]
         for q in range(wp.static(C.N_QUARTERS)):
-            for _s in range(wp.static(substeps)):
-                x = rk4_step(x, ui, p, h)
+            for _o in range(wp.static(outer)):
+                for _s in range(wp.static(inner)):
+                    x = rk4_step(x, ui, p, h)
             out[i, q] = x
 
     return integrate_control_step
@@ -136,8 +140,8 @@ def _nominal_kernel_parameters(n: int, dtype: torch.dtype, device: torch.device,
 
 
 def check_parameters(params: torch.Tensor, n: int, process: Process = None) -> None:
-    """Parameter rows must be a finite, positive [n, n_p] tensor (every physical parameter of the processes here is
-    positive: SPEC 1's for the CSTR)."""
+    """Parameter rows must be a finite [n, n_p] tensor, each parameter of its nominal value's sign (SPEC 1's CSTR
+    parameters are all positive; the van de Vusse's exothermic heats of reaction are negative)."""
     process = process or get_process()
     if not isinstance(params, torch.Tensor):
         raise TypeError(f"integrate: params must be a torch.Tensor, got {type(params).__name__}")
@@ -146,9 +150,11 @@ def check_parameters(params: torch.Tensor, n: int, process: Process = None) -> N
                          f"{', '.join(process.parameters)} per environment), got {list(params.shape)}")
     if not torch.isfinite(params).all():
         raise ValueError("integrate: params must be finite (found NaN or inf)")
-    if not (params > 0).all():
-        bad = sorted({process.parameters[j] for j in (params <= 0).nonzero()[:, 1].tolist()})
-        raise ValueError(f"integrate: plant parameters must be positive, got a value <= 0 of {', '.join(bad)}")
+    sign = torch.tensor([1.0 if v > 0 else -1.0 for v in process.nominal], dtype=params.dtype, device=params.device)
+    if not (params * sign > 0).all():
+        bad = sorted({process.parameters[j] for j in (params * sign <= 0).nonzero()[:, 1].tolist()})
+        raise ValueError(f"integrate: a plant parameter must keep its nominal value's sign (and not be 0), got "
+                         f"otherwise for {', '.join(bad)}")
 
 
 def _check_inputs(x: torch.Tensor, u: torch.Tensor, process: Process) -> None:
@@ -221,7 +227,7 @@ def integrate(x: torch.Tensor, u: torch.Tensor, substeps: Optional[int] = None,
     Args:
         x: [N, n_x] states in physical units (the CSTR's: c, T).
         u: [N, n_u] inputs in physical units, held for the hour (the CSTR's: rho, F).
-        substeps: RK4 substeps per 15 minutes (default :data:`DEFAULT_SUBSTEPS`).
+        substeps: RK4 substeps per 15 minutes (default: the process's, the CSTR's :data:`DEFAULT_SUBSTEPS`).
         params: [N, n_p] plant parameters per environment (physical values, positive; the CSTR's: V, k, N, T_f,
             T_c, alpha_c); default the nominal ones. Not differentiated.
         process: the process (default: the registry's default, the CSTR).
@@ -232,7 +238,7 @@ def integrate(x: torch.Tensor, u: torch.Tensor, substeps: Optional[int] = None,
     """
     process = process or get_process()
     _check_inputs(x, u, process)
-    substeps = DEFAULT_SUBSTEPS if substeps is None else int(substeps)
+    substeps = process.substeps if substeps is None else int(substeps)
     check_substeps(substeps)
     if params is not None:
         check_parameters(params, x.shape[0], process)
@@ -240,9 +246,20 @@ def integrate(x: torch.Tensor, u: torch.Tensor, substeps: Optional[int] = None,
                                process)
 
 
-def check_substeps(substeps: int) -> None:
-    if not 1 <= substeps <= MAX_SUBSTEPS:
-        raise ValueError(f"integrate: substeps must be in 1..{MAX_SUBSTEPS}, got {substeps}")
+def check_substeps(substeps: int, who: str = "integrate") -> None:
+    if not isinstance(substeps, int) or not 1 <= substeps <= MAX_SUBSTEPS:
+        raise ValueError(f"{who}: substeps must be an integer in 1..{MAX_SUBSTEPS}, got {substeps!r}")
+    unrolled_loops(substeps, who)
+
+
+def unrolled_loops(substeps: int, who: str = "integrate") -> tuple[int, int]:
+    """(outer, inner) with outer * inner = substeps and inner <= UNROLL, outer as small as possible: the kernel's
+    two nested static loops (outer = 1 up to 16 substeps)."""
+    for outer in range(1, UNROLL + 1):
+        if substeps % outer == 0 and substeps // outer <= UNROLL:
+            return outer, substeps // outer
+    raise ValueError(f"{who}: substeps above {UNROLL} must be a product of two integers up to {UNROLL} (Warp unrolls "
+                     f"{UNROLL} at most), e.g. 24, 32 or 64; got {substeps}")
 
 
 def integrate_unchecked(x: torch.Tensor, u: torch.Tensor, substeps: int,

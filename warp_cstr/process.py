@@ -92,6 +92,9 @@ class Process:
     # the right-hand side for CasADi, where it must differ from `rhs` in its rounding (None: `rhs` itself). The
     # CSTR's keeps the NMPC's original association, (1 - c) rho / V, so that its committed results stay bit for bit.
     casadi_rhs: Optional[Callable] = None
+    # RK4 substeps per quarter hour of the simulator, the SI data and the true-model NMPC (a stiff plant needs
+    # more; the CSTR's 4: docs/plant.md). Above 16, a product of two numbers up to 16 (Warp unrolls 16 at most).
+    substeps: int = 4
 
     def __post_init__(self):
         n_x, n_u = len(self.states), len(self.inputs)

@@ -17,6 +17,7 @@ the first move of the previous plan shifted by one hour (on the first step, of I
 from __future__ import annotations
 
 import dataclasses
+from typing import Optional
 
 import numpy as np
 import torch
@@ -34,7 +35,6 @@ from training.mpc.problem import (
 )
 from warp_cstr import grid as G
 from warp_cstr.interrupt import deferred_interrupts
-from warp_cstr.plant import DEFAULT_SUBSTEPS
 from warp_cstr.process import Process
 from warp_cstr.processes import get_process
 
@@ -46,7 +46,7 @@ class NMPCConfig:
     M: float = 1e4  # slack penalty (the Koopman eNMPC's)
     penalty: str = "quadratic"  # "quadratic": M s^2 (the Koopman eNMPC's default); "exact": M (s + s^2)
     u_reg: float = 1e-6  # the Koopman eNMPC's regulariser, so that both solve the same objective
-    substeps: int = DEFAULT_SUBSTEPS  # RK4 substeps per quarter hour in the prediction model
+    substeps: Optional[int] = None  # RK4 substeps per quarter hour in the prediction model (None: the process's)
     tol: float = 1e-8  # IPOPT tolerance
     max_iter: int = 200  # IPOPT iterations per solve
     warm_start: bool = True
@@ -71,8 +71,9 @@ class NMPCConfig:
             raise ValueError(f"NMPC: penalty must be 'quadratic' or 'exact', got {self.penalty!r}")
         if self.M <= 0 or self.u_reg < 0:
             raise ValueError("NMPC: M must be positive and u_reg non-negative")
-        if not 1 <= self.substeps <= 16:
-            raise ValueError(f"NMPC: substeps must be in 1..16, got {self.substeps}")
+        if self.substeps is not None and not (isinstance(self.substeps, int) and 1 <= self.substeps <= 64):
+            raise ValueError(f"NMPC: substeps must be an integer in 1..64 (or None: the process's), got "
+                             f"{self.substeps!r}")
         if not isinstance(self.hours, int) or not 1 <= self.hours <= 48:
             raise ValueError(f"NMPC: hours (the known prices, the plan's moves) must be an integer in 1..48, got "
                              f"{self.hours!r}")
@@ -130,7 +131,8 @@ class NMPC:
         n_x, n_u = process.n_x, process.n_u
         self.n_v = n_v = H_h * n_u
         self.n_y = n_y = n_t * (layout.n_out + (layout.storage_name is not None))
-        f = _quarter_hour_model(cfg.substeps, process)
+        self.substeps = cfg.substeps or process.substeps  # the simulator's, unless set: the true model
+        f = _quarter_hour_model(self.substeps, process)
         v = ca.SX.sym("v", n_v)  # moves (the CSTR's u~0, u~1) per hour
         X = ca.SX.sym("X", n_x, n_t)  # scaled states at k = 1..35
         s = ca.SX.sym("s", n_y)  # one slack per soft bound

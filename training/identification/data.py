@@ -20,8 +20,9 @@ from typing import Optional
 import numpy as np
 import torch
 
-from warp_cstr import DEFAULT_SUBSTEPS, integrate
 from warp_cstr import grid as G
+from warp_cstr import integrate
+from warp_cstr.plant import check_substeps
 from warp_cstr.processes import get_process
 
 
@@ -31,7 +32,7 @@ class DataConfig:
     hours: int = 120  # 5 days: 480 transitions of 15 minutes per trajectory
     num_train: int = 63  # the first 63 train, the remaining 21 validate
     seed: int = 0
-    substeps: int = DEFAULT_SUBSTEPS
+    substeps: Optional[int] = None  # RK4 substeps per quarter hour (None: the process's)
     # the scheme (see the module's doc); the default was chosen by the SI controller's closed-loop reward on
     # training-price episodes among the four combinations (docs/sysid.md)
     controls: str = "around_ss"  # "uniform" | "around_ss"
@@ -40,7 +41,10 @@ class DataConfig:
     process: str = "cstr"  # the plant simulated (SysIdConfig.process sets it)
 
     def __post_init__(self):
-        get_process(self.process)  # (an unknown name is refused, with the known ones)
+        process = get_process(self.process)  # (an unknown name is refused, with the known ones)
+        if self.substeps is None:
+            self.substeps = process.substeps
+        check_substeps(self.substeps, "data")
         if self.controls not in CONTROLS:
             raise ValueError(f"controls must be one of {CONTROLS}, got {self.controls!r}")
         if not 0 < self.num_train < self.num_trajectories:

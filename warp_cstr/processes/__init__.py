@@ -11,7 +11,7 @@ import importlib
 from ..process import Process
 
 _REGISTRY: dict[str, Process] = {}
-BUILT_IN = {"cstr": "warp_cstr.processes.cstr"}  # name -> module, imported when first asked for
+BUILT_IN = {"cstr": "warp_cstr.processes.cstr", "vdv": "warp_cstr.processes.vdv"}  # name -> module, imported when first asked for
 DEFAULT = "cstr"
 
 
