@@ -8,12 +8,13 @@ from training.evaluation.nmpc import NMPC, NMPCConfig, _quarter_hour_model
 from training.mpc.problem import N_TRANSITIONS, hour_of, layout_of
 from warp_cstr import constants as C
 from warp_cstr import integrate
+from warp_cstr.processes import get_process
 
 N_V, N_Y, N_X = layout_of("cstr").n_v, layout_of("cstr").n_y, 2  # the CSTR's 18 moves, 105 bounds, 2 states
 
 
 def test_prediction_model_is_the_plant():
-    f = _quarter_hour_model(NMPCConfig().substeps)
+    f = _quarter_hour_model(get_process("cstr").substeps)
     g = torch.Generator().manual_seed(0)
     for _ in range(5):
         x = C.unscale_x(1.3 * (2 * torch.rand(1, 2, generator=g, dtype=torch.float64) - 1))
@@ -42,7 +43,7 @@ def test_plan_is_consistent_and_cheap_hours_get_the_coolant(penalty):
     s = x[N_V + N_X * N_TRANSITIONS:]
     assert u0.shape == (1, 2) and np.allclose(u0[0].numpy(), v[0])
     # the planned states are the model's prediction of the planned moves
-    f = _quarter_hour_model(NMPCConfig().substeps)
+    f = _quarter_hour_model(get_process("cstr").substeps)
     xs = obs[:2]
     for k in range(N_TRANSITIONS):
         xs = np.asarray(f(xs, v[hour_of(k)])).ravel()

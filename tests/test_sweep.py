@@ -186,13 +186,13 @@ def test_a_sweep_runs_from_the_initial_model_it_recorded(tmp_path, tiny_si_model
     sweep = load_sweep(tmp_path / "s.yaml")
     paths = Paths(tmp_path / "runs" / "sweeps", tmp_path / "results")
     runs = [(r, *resolve(r, sweep, paths.runs)) for r in expand(sweep)]
-    first = ensure_init_models(runs, sweep, paths, lambda p: tiny_si_model.save(p), quiet)
+    first = ensure_init_models(runs, sweep, paths, lambda p, process: tiny_si_model.save(p), quiet)
     index = (paths.results / "s" / "init_models" / "index.json").read_text()
     other = tmp_path / "other.pt"
     KoopmanModel(seed=5).save(other)
     target.write_bytes(other.read_bytes())  # the file at the path remade (or replaced)
     said = []
-    again = ensure_init_models(runs, sweep, paths, lambda p: pytest.fail("made again"), said.append)
+    again = ensure_init_models(runs, sweep, paths, lambda p, process: pytest.fail("made again"), said.append)
     assert again == first  # the recorded model, not the file at the path
     assert target.read_bytes() == other.read_bytes()  # which is left as it is
     assert (paths.results / "s" / "init_models" / "index.json").read_text() == index
@@ -352,11 +352,11 @@ def test_initial_models_are_made_once_stored_and_restored_on_a_fresh_machine(tmp
     paths = Paths(tmp_path / "runs" / "sweeps", tmp_path / "results")
     runs = [(r, *resolve(r, sweep, paths.runs)) for r in expand(sweep)]
     made = []
-    blobs = ensure_init_models(runs, sweep, paths, lambda p: made.append(p) or tiny_si_model.save(p), quiet)
+    blobs = ensure_init_models(runs, sweep, paths, lambda p, process: made.append(p) or tiny_si_model.save(p), quiet)
     assert made == [str(target)] and set(blobs) == {"a_seed0", "a_seed1"}
     assert blobs["a_seed0"] == target.read_bytes()
     target.unlink()  # a fresh machine: runs/ is gone, the results folder is committed
-    again = ensure_init_models(runs, sweep, paths, lambda p: pytest.fail("made again"), quiet)
+    again = ensure_init_models(runs, sweep, paths, lambda p, process: pytest.fail("made again"), quiet)
     assert again == blobs and target.read_bytes() == blobs["a_seed0"]
 
 

@@ -323,7 +323,7 @@ def logger(run_dir: pathlib.Path, purge_step: Optional[int]) -> Logger:
 def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None, resume: bool = False,
           log=print) -> PPOTrainer:
     run, blob, model = start_run(run, run_dir, "ppo_checkpoint", "PPO checkpoint", resume, log,
-                                 needs_model=cfg.policy == "koopman_mpc")
+                                 needs_model=cfg.policy == "koopman_mpc", process=cfg.process)
     if blob is not None and cfg.total_timesteps < blob["num_timesteps"]:
         raise ValueError(f"total_timesteps={cfg.total_timesteps} is fewer than the {blob['num_timesteps']} steps the "
                          f"run has done (a resume can only go on: total_timesteps >= {blob['num_timesteps']})")

@@ -360,7 +360,7 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = Non
           log=print) -> SHAC:
     ckpt_path = run_dir / "checkpoint.pt"
     run, blob, model = start_run(run, run_dir, "shac_checkpoint", "SHAC checkpoint", resume, log,
-                                 needs_model=cfg.policy == "koopman_mpc")
+                                 needs_model=cfg.policy == "koopman_mpc", process=cfg.process)
     if blob is not None and cfg.iterations < blob["iteration"]:
         raise ValueError(f"iterations={cfg.iterations} is fewer than the {blob['iteration']} the run has done "
                          f"(a resume can only go on: iterations >= {blob['iteration']})")

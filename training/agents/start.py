@@ -2,13 +2,14 @@
 and the actor it trains (the Koopman model inside the eNMPC, started from SI, or an MLP policy, issue 40)."""
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 from typing import Optional
 
 import torch
 
 from training.common.checkpoint import load_checkpoint
-from training.common.run_config import RunConfig
+from training.common.run_config import RunConfig, default_init_model
 from training.evaluation.rollout import Actor
 from training.identification.sysid import initial_model
 from training.models.koopman import KoopmanModel
@@ -24,10 +25,14 @@ def check_policy(cfg) -> None:
 
 
 def start_run(run: Optional[RunConfig], run_dir: pathlib.Path, kind: str, what: str, resume: bool,
-              log=print, needs_model: bool = True) -> tuple[RunConfig, Optional[dict], Optional[KoopmanModel]]:
+              log=print, needs_model: bool = True, process: str = "cstr"
+              ) -> tuple[RunConfig, Optional[dict], Optional[KoopmanModel]]:
     """(run settings, the checkpoint of a resumed run or None, the initial Koopman model or None where the run
-    needs none: an MLP policy); `kind` and `what` name the checkpoint's kind for load_checkpoint."""
+    needs none: an MLP policy); `kind` and `what` name the checkpoint's kind for load_checkpoint. A missing
+    default model is made by SI of `process` (the run config's)."""
     run = run or RunConfig()
+    if run.init_model is None:
+        run = dataclasses.replace(run, init_model=default_init_model(process))
     if run.threads:
         torch.set_num_threads(run.threads)
     run_dir.mkdir(parents=True, exist_ok=True)
@@ -35,7 +40,7 @@ def start_run(run: Optional[RunConfig], run_dir: pathlib.Path, kind: str, what: 
     if not needs_model:
         return run, blob, None
     model = KoopmanModel.load(run.init_model) if resume else initial_model(run.init_model, run.make_sysid_if_missing,
-                                                                            log)
+                                                                            log, process)
     return run, blob, model
 
 

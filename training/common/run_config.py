@@ -22,7 +22,8 @@ class RunConfig:
     name: Optional[str] = None  # run directory under out_dir; default seed<seed>_<date-time>
     out_dir: str = "runs"  # the training scripts' defaults: runs/shac, runs/ppo
     threads: int = 0  # torch CPU threads (0: torch's default)
-    init_model: str = "runs/sysid/default/model.pt"  # the Koopman-SI model the actor starts from
+    # the Koopman-SI model the actor starts from; None: the process's default, default_init_model(process)
+    init_model: Optional[str] = None
     make_sysid_if_missing: bool = True  # run training/sysid.py's default config when init_model does not exist
     prices: Optional[str] = "auto"  # price CSV; "auto": the fetched (or $WARP_CSTR_PRICE_FILE's) file if present,
     # else synthetic prices; "synthetic" or null: synthetic
@@ -37,6 +38,19 @@ class RunConfig:
 RUN_KEYS = tuple(f.name for f in dataclasses.fields(RunConfig))
 
 
+def default_init_model(process: str = "cstr") -> str:
+    """Where a process's default Koopman-SI model lives (and is made when missing): the CSTR's
+    runs/sysid/default/model.pt, any other's runs/sysid/<process>/model.pt (`module:name` as module_name)."""
+    return "runs/sysid/default/model.pt" if process == "cstr" else f"runs/sysid/{process.replace(':', '_')}/model.pt"
+
+
+def with_init_model(run: RunConfig, cfg) -> RunConfig:
+    """The run with its init_model resolved for the algorithm config's process (where it was left None)."""
+    if run.init_model is not None:
+        return run
+    return dataclasses.replace(run, init_model=default_init_model(getattr(cfg, "process", "cstr")))
+
+
 def load_run(cls: type[T], path: str | pathlib.Path | None = None, overrides: Iterable[str] = (),
              out_dir: str = "runs") -> tuple[RunConfig, T]:
     """(RunConfig, the algorithm's config `cls`) from the defaults, the flat YAML at `path` and the overrides."""
@@ -48,7 +62,8 @@ def load_run(cls: type[T], path: str | pathlib.Path | None = None, overrides: It
     unknown = sorted(set(data) - set(known))
     if unknown:
         raise ConfigError(unknown_keys(where, unknown, RUN_KEYS + tuple(known)))
-    return from_dict(RunConfig, run, where), from_dict(cls, data, where)
+    cfg = from_dict(cls, data, where)
+    return with_init_model(from_dict(RunConfig, run, where), cfg), cfg
 
 
 def run_dict(run: RunConfig, cfg) -> dict[str, Any]:

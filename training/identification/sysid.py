@@ -25,7 +25,7 @@ from torch.utils.tensorboard import SummaryWriter
 from training.identification.data import DataConfig, SysIdData, load_or_generate
 from training.identification.loss import LossConfig, prediction_rmse, sysid_loss, windows
 from training.models.koopman import KoopmanConfig, KoopmanModel
-from warp_cstr.config import ConfigError, load_config, to_dict
+from warp_cstr.config import ConfigError, from_dict, load_config, to_dict
 from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.processes import get_process
 
@@ -227,23 +227,26 @@ def run(cfg: SysIdConfig, log=print) -> dict:
     return metrics
 
 
-def initial_model(path, make_if_missing: bool = True, log=print) -> KoopmanModel:
-    """The Koopman-SI model a SHAC or PPO run starts from; made with the default config if missing and allowed."""
+def initial_model(path, make_if_missing: bool = True, log=print, process: str = "cstr") -> KoopmanModel:
+    """The Koopman-SI model a SHAC or PPO run starts from; made with the default config of `process` if missing and
+    allowed."""
     path = pathlib.Path(path)
     if not path.is_file():
         if not make_if_missing:
-            raise FileNotFoundError(f"no Koopman-SI model at {path}: make one with `python training/sysid.py` "
-                                    "(about 1 min on 2 cores), or set init_model=PATH")
+            raise FileNotFoundError(f"no Koopman-SI model at {path}: make one with `python training/sysid.py"
+                                    f"{'' if process == 'cstr' else ' process=' + process}` (a few minutes on 2 "
+                                    "cores), or set init_model=PATH")
         log(f"no Koopman-SI model at {path}: running system identification with its default config first "
-            "(python training/sysid.py; about 1 min on 2 cores)")
-        make_default_model(path, log)
+            f"(python training/sysid.py{'' if process == 'cstr' else ' process=' + process}; a few minutes on 2 cores)")
+        make_default_model(path, log, process)
     return KoopmanModel.load(path)
 
 
-def make_default_model(path, log=print) -> None:
-    """The default ten-seed Koopman-SI model, written to `path` (= <out_dir>/<name>/model.pt)."""
+def make_default_model(path, log=print, process: str = "cstr") -> None:
+    """The default ten-seed Koopman-SI model of `process`, written to `path` (= <out_dir>/<name>/model.pt)."""
     path = pathlib.Path(path)
-    run(SysIdConfig(out_dir=str(path.parent.parent), name=path.parent.name), log=log)
+    cfg = from_dict(SysIdConfig, {"out_dir": str(path.parent.parent), "name": path.parent.name, "process": process})
+    run(cfg, log=log)
 
 
 @torch.no_grad()

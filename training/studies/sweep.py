@@ -454,7 +454,8 @@ def ensure_init_models(runs: list[tuple[Run, Optional[RunConfig], Any]], sweep: 
     index_path = store / "index.json"
     index = json.loads(index_path.read_text()) if index_path.is_file() else {}
     contents: dict[str, bytes] = {}
-    for path in sorted({rc.init_model for run, rc, cfg in runs if needs_init_model(rc, cfg)}):
+    process_of = {rc.init_model: cfg.process for run, rc, cfg in runs if needs_init_model(rc, cfg)}
+    for path in sorted(process_of):
         target, recorded = pathlib.Path(path), store / f"{index.get(path)}.pt"
         if path in index and recorded.is_file():
             contents[path] = recorded.read_bytes()
@@ -469,7 +470,7 @@ def ensure_init_models(runs: list[tuple[Run, Optional[RunConfig], Any]], sweep: 
         if not target.is_file():
             log(f"no initial model at {path}: running system identification with its default config first "
                 "(python training/sysid.py; about 1 min on 2 cores)")
-            submit(path)
+            submit(path, process_of[path])
         contents[path] = target.read_bytes()
         sha = hashlib.sha256(contents[path]).hexdigest()
         store.mkdir(parents=True, exist_ok=True)
@@ -602,8 +603,9 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
         remote_opts = dict(num_cpus=sweep.threads, num_gpus=sweep.gpus, max_retries=1, max_calls=1)
         task = ray.remote(**remote_opts)(execute)
 
-        def make(path):  # what a training script does when its init_model is missing, as a Ray task
-            ray.get(ray.remote(num_cpus=sweep.threads, max_retries=1)(make_default_model).remote(path))
+        def make(path, process):  # what a training script does when its init_model is missing, as a Ray task
+            ray.get(ray.remote(num_cpus=sweep.threads, max_retries=1)(make_default_model).remote(path, print,
+                                                                                                  process))
 
         init_models = ensure_init_models(resolved, sweep, paths, make, log)
         states: dict[str, dict] = {}
