@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
 import pathlib
 from typing import Optional
 
@@ -147,7 +148,8 @@ def generate(config: DataConfig) -> SysIdData:
 def save(data: SysIdData, path: str | pathlib.Path) -> None:
     path = pathlib.Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp.npz")
+    # a name of this process's own: two runs of a sweep that make the same data at once must not share it
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
     np.savez(tmp, x=data.x, u=data.u, valid=data.valid, config=json.dumps(data.config.generating(), sort_keys=True))
     tmp.replace(path)
 
