@@ -504,3 +504,37 @@ time.sleep(600)
         time.sleep(0.5)
     assert not pathlib.Path(f"/proc/{sweep_pid}").exists() or b"Z" in pathlib.Path(f"/proc/{sweep_pid}/stat").read_bytes().split()[2:3]
     assert not _ray_processes() - before
+
+
+def test_a_sweep_trained_first_is_tested_later_with_its_margins_without_training_again(init_model, tmp_path):
+    """issue 37's order: train with the test evaluation off, choose margins on training prices, then write them and
+    the test evaluation into the sweep file: the finished runs are evaluated, not trained again."""
+    group = {"name": "shac", "algorithm": "shac", "seeds": [0], "overrides": TINY_SHAC + [f"init_model={init_model}"]}
+    sweep_file = tmp_path / "later.yaml"
+    sweep_file.write_text(json.dumps({"name": "later", "threads": 1, "groups": [group],
+                                      "evaluate": {"test": False, "window": WINDOW, "exact": True, "rollout_envs": 4}}))
+    first = subprocess.run(sweep_cmd(sweep_file, tmp_path), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True,
+                           text=True, timeout=600)
+    assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]
+    results = tmp_path / "results" / "later" / "shac_seed0"
+    trained = {f: (results / f).read_bytes() for f in ("selected.pt", "validated.pt", "rollout.json")}
+    assert not list(results.glob("eval_*"))
+    group["margins"] = {"c": 0.05, "S": 0.05}
+    sweep_file.write_text(json.dumps({"name": "later", "threads": 1, "groups": [group],
+                                      "evaluate": {"test": True, "window": WINDOW, "exact": True, "rollout_envs": 4}}))
+    assert [state for _, state in dry_run(load_sweep(sweep_file), Paths(tmp_path / "runs", tmp_path / "results"))] == [
+        "to evaluate"]
+    second = subprocess.run(sweep_cmd(sweep_file, tmp_path), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True,
+                            text=True, timeout=600)
+    assert second.returncode == 0, second.stdout[-3000:] + second.stderr[-3000:]
+    assert "0 finished before, 1 to run" in second.stdout
+    assert {f: (results / f).read_bytes() for f in trained} == trained  # not trained again
+    evals = {p.parent.name: json.loads(p.read_text()) for p in results.glob("eval_*/metrics.json")}
+    assert set(evals) == {f"eval_{WINDOW}{s}{e}" for s in ("", "_validated") for e in ("", "_exact", "_exact_margins")}
+    plain, margins = evals[f"eval_{WINDOW}_exact"], evals[f"eval_{WINDOW}_exact_margins"]
+    assert margins["label"] == "shac_exact_backoff_S-0.05_backoff_c-0.05" and plain["label"] == "shac_exact"
+    assert margins["economic_cost"] != plain["economic_cost"]  # the margins changed the controller's moves
+    assert json.loads((results / "sweep_run.json").read_text())["evaluate"]["test"] is True
+    third = subprocess.run(sweep_cmd(sweep_file, tmp_path), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True,
+                           text=True, timeout=300)
+    assert third.returncode == 0 and "1 finished before, 0 to run" in third.stdout

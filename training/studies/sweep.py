@@ -43,7 +43,7 @@ from training.agents.ppo import PPOConfig
 from training.agents.shac import SHACConfig
 from training.common.checkpoint import has_checkpoint, intact
 from training.common.run_config import RunConfig, load_run
-from training.evaluation.evaluate import evaluate, write_outputs
+from training.evaluation.evaluate import default_label, evaluate, write_outputs
 from training.evaluation.rollout import evaluate_file
 from training.identification import sysid
 from training.identification.sysid import SysIdConfig, make_default_model
@@ -83,6 +83,10 @@ class Group:
     seeds: Any = 1  # n (seeds 0 .. n-1) or a list of seeds
     overrides: list = dataclasses.field(default_factory=list)  # KEY=VALUE, as the training scripts take them
     grid: dict = dataclasses.field(default_factory=dict)  # KEY: [values]; every combination is a configuration
+    # MPC margins for the test evaluation (mpc.backoff: {variable: margin}, chosen on training prices by
+    # training/backoff.py's rule): each selection is also evaluated with the exact penalty and these margins
+    # (eval_<window>[_validated]_exact_margins). An evaluation setting: it may be added after the runs have finished.
+    margins: dict = dataclasses.field(default_factory=dict)
 
 
 @dataclasses.dataclass
@@ -105,6 +109,7 @@ class Run:
     algorithm: str
     seed: int
     overrides: list
+    margins: dict = dataclasses.field(default_factory=dict)  # the group's (evaluation only)
 
 
 def load_sweep(path: str | pathlib.Path) -> Sweep:
@@ -144,6 +149,13 @@ def load_sweep(path: str | pathlib.Path) -> Sweep:
             raise ConfigError(f"{where}: overrides must be a list of KEY=VALUE strings")
         if not isinstance(group.grid, dict) or not all(isinstance(v, list) and v for v in group.grid.values()):
             raise ConfigError(f"{where}: grid must map keys to non-empty lists of values")
+        if not isinstance(group.margins, dict) or not all(
+                isinstance(k, str) and isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < 1
+                for k, v in group.margins.items()):
+            raise ConfigError(f"{where}: margins must map bounded variables to margins in [0, 1), e.g. "
+                              f"{{c_B: 0.05, S: 0.05}}; got {group.margins!r}")
+        if group.margins and "policy=mlp" in group.overrides:
+            raise ConfigError(f"{where}: an MLP policy has no MPC, so no margins")
         groups.append(group)
     evaluation = data.get("evaluate") or {}
     if set(evaluation) - {f.name for f in dataclasses.fields(Evaluation)}:
@@ -178,7 +190,8 @@ def expand(sweep: Sweep) -> list[Run]:
                 if name in seen:
                     raise ConfigError(f"sweep {sweep.name}: two runs are named {name} (rename a group)")
                 seen.add(name)
-                runs.append(Run(sweep.name, name, config, g.algorithm, int(seed), g.overrides + grid_overrides))
+                runs.append(Run(sweep.name, name, config, g.algorithm, int(seed), g.overrides + grid_overrides,
+                                dict(g.margins)))
     if sweep.order == "seed":  # (a stable sort: configurations keep the file's order within a seed)
         runs = [run for _, run in sorted(zip(rank, runs), key=lambda pair: pair[0])]
     return runs
@@ -331,6 +344,48 @@ def _train(run: Run, rc: Optional[RunConfig], cfg, run_dir: pathlib.Path) -> pat
     return run_dir / "selected.pt"
 
 
+def test_evaluations(run: Run, sweep: Sweep, policy: str, selection: str) -> list[tuple[str, Optional[str], dict]]:
+    """(folder, penalty, margins) of each test evaluation of one selection ("" or "_validated"): the paper's
+    penalty, the exact one (evaluate.exact), the exact one with the group's margins. (An MLP policy has no MPC, so
+    no slack penalty to make exact: its one evaluation stands for all.)"""
+    base = f"eval_{_value_name(sweep.evaluate.window)}{selection}"
+    if policy == "mlp":
+        return [(base, None, {})]
+    rows = [(base, None, {})] + ([(f"{base}_exact", "exact", {})] if sweep.evaluate.exact else [])
+    return rows + ([(f"{base}_exact_margins", "exact", dict(run.margins))] if run.margins else [])
+
+
+def missing_evaluations(run: Run, sweep: Sweep, results_dir: pathlib.Path) -> list[str]:
+    """The test evaluations a finished run (its results folder) lacks under the sweep's present settings."""
+    if not sweep.evaluate.test:
+        return []
+    policy = "mlp" if "policy=mlp" in run.overrides else "koopman_mpc"
+    names = {"": "model.pt" if run.algorithm == "sysid" else "selected.pt", "_validated": "validated.pt"}
+    return [name for selection, file in names.items() if (results_dir / file).is_file()
+            for name, _, _ in test_evaluations(run, sweep, policy, selection)
+            if not (results_dir / name / "metrics.json").is_file()]
+
+
+def evaluate_finished(run: Run, sweep: Sweep, runs_root: str, results_dir: str) -> dict[str, bytes]:
+    """The missing test evaluations of a finished run, from its committed controllers (a Ray task of its own; the
+    training is not touched); returns their metrics {path: content} for the results folder."""
+    results_dir, run_dir = pathlib.Path(results_dir), pathlib.Path(runs_root) / run.sweep / run.name
+    run_dir.mkdir(parents=True, exist_ok=True)
+    torch.set_num_threads(sweep.threads)
+    controller = results_dir / ("model.pt" if run.algorithm == "sysid" else "selected.pt")
+    policy = "mlp" if "policy=mlp" in run.overrides else "koopman_mpc"
+    with open(run_dir / "log.txt", "a") as f, contextlib.redirect_stdout(f), contextlib.redirect_stderr(f):
+        print(f"=== {time.strftime('%Y-%m-%d %H:%M:%S')} evaluating finished run {run.name}: "
+              f"{', '.join(missing_evaluations(run, sweep, results_dir))}")
+        for file in ("selected.pt", "validated.pt", "model.pt"):  # the controllers where evaluate.py reads them
+            if (results_dir / file).is_file() and not (run_dir / file).is_file():
+                shutil.copyfile(results_dir / file, run_dir / file)
+        test_only = dataclasses.replace(sweep, evaluate=dataclasses.replace(sweep.evaluate, rollout=False))
+        _evaluate(run, test_only, run_dir / controller.name, run_dir, policy)
+    return {name + "/metrics.json": (run_dir / name / "metrics.json").read_bytes()
+            for name in missing_evaluations(run, sweep, results_dir) if (run_dir / name / "metrics.json").is_file()}
+
+
 def _evaluate(run: Run, sweep: Sweep, controller: pathlib.Path, run_dir: pathlib.Path,
               policy: str = "koopman_mpc") -> None:
     ev = sweep.evaluate
@@ -339,14 +394,16 @@ def _evaluate(run: Run, sweep: Sweep, controller: pathlib.Path, run_dir: pathlib
     # both selections (SPEC 7): the paper's (selected.pt) and the validation's (validated.pt), where there is one
     controllers = {"": controller, "_validated": controller.with_name("validated.pt")}
     for selection, path in controllers.items() if ev.test else ():
-        # (an MLP policy has no MPC, so no slack penalty to make exact: its one evaluation stands for both)
-        for penalty in (None, "exact") if ev.exact and policy != "mlp" else (None,):
-            out = run_dir / (f"eval_{_value_name(ev.window)}{selection}" + ("_exact" if penalty else ""))
+        for out_name, penalty, margins in test_evaluations(run, sweep, policy, selection):
+            out = run_dir / out_name
             if not path.is_file() or (out / "metrics.json").is_file():
                 continue
-            metrics, rows = evaluate(kind, prices, str(path), penalty=penalty, progress=True)
+            flat = {f"backoff_{name}": float(value) for name, value in margins.items()}
+            metrics, rows = evaluate(kind, prices, str(path), penalty=penalty, progress=True, mpc_overrides=flat or None,
+                                     label=default_label(kind, penalty, flat) if flat else None)
             write_outputs(out, metrics, rows)
             print(f"evaluated {path.name} on {ev.window}" + (" with the exact penalty" if penalty else "") +
+                  (f" and the margins {margins}" if margins else "") +
                   f": economic cost {metrics['economic_cost']:.4f}, violations {metrics['violation_pct']:.2f} %")
     if ev.rollout and not (run_dir / "rollout.json").is_file():
         r = evaluate_file(controller, resolve_prices(ev.prices, "train"), num_envs=ev.rollout_envs,
@@ -370,6 +427,23 @@ def collect_artifacts(run_dir: pathlib.Path) -> dict[str, bytes]:
     blobs = {str(p.relative_to(run_dir)): p.read_bytes() for p in files if p.is_file()}
     blobs[RUN_INFO] = (run_dir / RUN_INFO).read_bytes()
     return blobs
+
+
+def add_results(results_dir: pathlib.Path, blobs: dict[str, bytes], sweep: Sweep) -> None:
+    """A finished run's new test evaluations into its results folder (each file atomically), and its record's
+    evaluation settings brought up to the sweep's (the training part is unchanged: check_identity)."""
+    for rel, data in blobs.items():
+        target = results_dir / rel
+        target.parent.mkdir(parents=True, exist_ok=True)
+        tmp = target.with_name(target.name + ".tmp")
+        tmp.write_bytes(data)
+        os.replace(tmp, target)
+    info = json.loads((results_dir / RUN_INFO).read_text())
+    info["evaluate"] = dataclasses.asdict(sweep.evaluate)
+    info["evaluated"] = time.strftime("%Y-%m-%dT%H:%M:%S")
+    tmp = results_dir / (RUN_INFO + ".tmp")
+    tmp.write_text(json.dumps(info, indent=2))
+    os.replace(tmp, results_dir / RUN_INFO)
 
 
 def store_results(results_dir: pathlib.Path, blobs: dict[str, bytes]) -> None:
@@ -409,6 +483,17 @@ def canonical_config(algorithm: str, config: dict) -> dict:
     return {**to_dict(loaded), **run_keys}
 
 
+# The evaluation settings that only add test evaluations (missing_evaluations): changing them changes no run.
+TEST_EVALUATION_KEYS = ("test", "window", "exact")
+
+
+def _training_part(key: str, value):
+    """A record's entry without the test evaluation's settings (for comparing what a run computed)."""
+    if key != "evaluate" or not isinstance(value, dict):
+        return value
+    return {k: v for k, v in value.items() if k not in TEST_EVALUATION_KEYS}
+
+
 def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
     """'finished' if the run's results are there, None if not; raises if a run of that name was made with
     another configuration (in the results folder or the run directory)."""
@@ -422,9 +507,11 @@ def check_identity(run: Run, want: dict, paths: Paths) -> Optional[str]:
         if "config" in have and run.algorithm != "sysid":
             have["config"] = canonical_config(run.algorithm, have["config"])
         committed = where.parent.parent.parent == paths.results
-        # (records made before the prices' provenance was kept lack prices_used: nothing to compare there)
-        diff = differences({k: have[k] for k in want if k in have},
-                           {k: v for k, v in want.items() if k in have or k != "prices_used"}, defaults=defaults)
+        # (records made before the prices' provenance was kept lack prices_used: nothing to compare there; the test
+        # evaluation's settings are not the run's: a run trained first and tested later is the same run)
+        diff = differences({k: _training_part(k, have[k]) for k in want if k in have},
+                           {k: _training_part(k, v) for k, v in want.items() if k in have or k != "prices_used"},
+                           defaults=defaults)
         if diff and all(d.startswith("prices_used:") for d in diff):
             raise ConfigError(f"run {run.name} of sweep {run.sweep} was made on other prices ({where}: "
                               f"{diff[0]}): continue the sweep where the same price file is found (`python -m "
@@ -562,6 +649,8 @@ def dry_run(sweep: Sweep, paths: Paths) -> list[tuple[Run, str]]:
             state = check_identity(run, identity(rc, cfg, sweep, init_model), paths) or "to run"
             if state == "to run" and parked_dir(paths, run.sweep, run.name).is_dir():
                 state = "parked"  # it resumes from its parked checkpoint
+            if state == "finished" and missing_evaluations(run, sweep, paths.results / run.sweep / run.name):
+                state = "to evaluate"  # its test evaluations were added to the sweep file after it finished
             states.append((run, state))
         except ConfigError as e:
             states.append((run, f"refused: {e}"))
@@ -602,6 +691,7 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
         # one fresh worker process per run (max_calls=1): a run imports the code as it is when the run starts
         remote_opts = dict(num_cpus=sweep.threads, num_gpus=sweep.gpus, max_retries=1, max_calls=1)
         task = ray.remote(**remote_opts)(execute)
+        evaluation_task = ray.remote(**remote_opts)(evaluate_finished)
 
         def make(path, process):  # what a training script does when its init_model is missing, as a Ray task
             ray.get(ray.remote(num_cpus=sweep.threads, max_retries=1)(make_default_model).remote(path, print,
@@ -610,9 +700,15 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
         init_models = ensure_init_models(resolved, sweep, paths, make, log)
         states: dict[str, dict] = {}
         pending = []
+        to_evaluate = set()  # finished runs whose test evaluations are missing (added to the sweep file later)
         for run, rc, cfg in resolved:
             if check_identity(run, identity(rc, cfg, sweep, init_models.get(run.name)), paths) == "finished":
-                states[run.name] = {"state": "finished"}
+                if missing_evaluations(run, sweep, paths.results / run.sweep / run.name):
+                    states[run.name] = {"state": "queued", "phase": "evaluate"}
+                    pending.append(run)
+                    to_evaluate.add(run.name)
+                else:
+                    states[run.name] = {"state": "finished"}
             else:
                 states[run.name] = {"state": "queued"}
                 pending.append(run)
@@ -625,8 +721,12 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
         while pending or in_flight:
             while pending and len(in_flight) < max_parallel:
                 run = pending.pop(0)
-                in_flight[task.remote(run, sweep, str(paths.runs.resolve()), init_models.get(run.name), board,
-                                      parked_files(paths, run))] = run
+                if run.name in to_evaluate:
+                    in_flight[evaluation_task.remote(run, sweep, str(paths.runs.resolve()),
+                                                     str((paths.results / run.sweep / run.name).resolve()))] = run
+                else:
+                    in_flight[task.remote(run, sweep, str(paths.runs.resolve()), init_models.get(run.name), board,
+                                          parked_files(paths, run))] = run
                 states[run.name] = {"state": "running", "phase": "starting"}
             ready, _ = ray.wait(list(in_flight), num_returns=1, timeout=min(status_every, 5.0))
             for ref in ready:
@@ -638,7 +738,10 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
                     log(f"run {run.name} failed: {str(e).strip().splitlines()[-1][:300]}\n  log: "
                         f"{states[run.name]['log']}")
                     continue
-                store_results(paths.results / run.sweep / run.name, blobs)
+                if run.name in to_evaluate:
+                    add_results(paths.results / run.sweep / run.name, blobs, sweep)
+                else:
+                    store_results(paths.results / run.sweep / run.name, blobs)
                 shutil.rmtree(parked_dir(paths, run.sweep, run.name), ignore_errors=True)  # (no longer needed)
                 states[run.name] = {"state": "finished"}
                 log(f"run {run.name} finished; results in {paths.results / run.sweep / run.name}")
