@@ -68,3 +68,21 @@ def test_the_nmpc_gets_its_margins_by_the_same_rule(capsys):
     assert len(rows) == 2 and "chosen back-off of c: 0 " in out
     cost = [float(r.split("|")[3]) for r in rows]
     assert cost[1] > cost[0]
+
+
+def test_an_si_run_of_another_process_gets_its_margins_by_the_same_rule(tmp_path, capsys):
+    """An SI run's directory (model.pt, its config naming the process) is a controller for the rule too (issue 37:
+    the SI controller's margins), with the process's own bounded variables."""
+    import yaml
+
+    from training.models.koopman import KoopmanConfig, KoopmanModel
+
+    run = tmp_path / "si_vdv"
+    run.mkdir()
+    KoopmanModel(KoopmanConfig(state_dim=4, control_dim=2), seed=0).save(run / "model.pt")
+    (run / "config.yaml").write_text(yaml.safe_dump({"process": "vdv"}))
+    main([str(run), "--weeks", "1", "--values", "0", "0.2", "--variable", "states", "--mpc", "compile=false"])
+    out = capsys.readouterr().out
+    assert "chosen back-off of states:" in out and len([line for line in out.splitlines() if line.startswith("| 0")]) == 2
+    with pytest.raises(SystemExit, match="not a bounded variable of process vdv"):
+        main([str(run), "--weeks", "1", "--variable", "c"])

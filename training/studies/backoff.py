@@ -65,14 +65,21 @@ def bound_fields(variable: str, process: str = "cstr") -> tuple[str, ...]:
 NMPC_RUN = pathlib.Path("nmpc")  # the positional `nmpc`: the true-model NMPC (issue 38), with no run directory
 
 
-def run_files(run_dir: pathlib.Path, controller: str) -> tuple[pathlib.Path | None, dict, EnvConfig]:
+def run_files(run_dir: pathlib.Path, controller: str, process: str = "cstr"
+              ) -> tuple[pathlib.Path | None, dict, EnvConfig]:
     """The run's controller checkpoint, its resolved config and its environment's config (on the CPU); for the NMPC
-    (`nmpc`) no checkpoint, the default config and prices."""
+    (`nmpc`) no checkpoint, the default config and prices of `process`; for an SI run (model.pt, no selection) its
+    Koopman-SI model, the default config of its process."""
     if run_dir == NMPC_RUN:
-        return None, {}, EnvConfig()
+        return None, {}, EnvConfig(process=process)
     path = run_dir / f"{controller}.pt"
+    if not path.is_file() and (run_dir / "model.pt").is_file() and not (run_dir / "selected.pt").is_file():
+        config_file = run_dir / "config.yaml"
+        si_cfg = yaml.safe_load(config_file.read_text()) if config_file.is_file() else {}
+        return run_dir / "model.pt", {}, EnvConfig(process=si_cfg.get("process", "cstr"))
     if not path.is_file():
-        raise FileNotFoundError(f"{path} not found (a SHAC or PPO run directory holds selected.pt and validated.pt)")
+        raise FileNotFoundError(f"{path} not found (a SHAC or PPO run directory holds selected.pt and validated.pt, "
+                                "an SI run's model.pt)")
     if controller_kind(path) == "mlp_policy":
         raise ValueError(f"{path} is an MLP policy (policy=mlp): it has no MPC, so there are no bounds to narrow "
                          "and no margins to choose")
@@ -82,9 +89,10 @@ def run_files(run_dir: pathlib.Path, controller: str) -> tuple[pathlib.Path | No
 
 
 def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: str, penalty: str | None,
-           variable: str, log=print, settings: dict | None = None) -> list[dict]:
-    """The run's controller on `weeks` training-price weeks with each back-off: one metrics dict per value."""
-    path, run_cfg, env_cfg = run_files(run_dir, controller)
+           variable: str, log=print, settings: dict | None = None, process: str = "cstr") -> list[dict]:
+    """The run's controller on `weeks` training-price weeks with each back-off: one metrics dict per value
+    (`process`: the NMPC's)."""
+    path, run_cfg, env_cfg = run_files(run_dir, controller, process)
     prices = resolve_prices(run_cfg.get("prices", "auto"), "train")
     if path is None:  # the NMPC: one controller per week, the margins and settings as its own
         model, mpc = None, None
@@ -115,10 +123,11 @@ def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: s
 
 
 def replay_windows(run_dir: pathlib.Path, values: list[float], windows: list[str], controller: str,
-                   penalty: str | None, variable: str, log=print, settings: dict | None = None) -> list[dict]:
+                   penalty: str | None, variable: str, log=print, settings: dict | None = None,
+                   process: str = "cstr") -> list[dict]:
     """The run's controller on each training-price window as one test-style episode (steady-state start, empty
     storage, the whole window: what the test episode is, on other prices) with each back-off."""
-    path, run_cfg, env_cfg = run_files(run_dir, controller)
+    path, run_cfg, env_cfg = run_files(run_dir, controller, process)
     train_start, train_end = resolve_window("train")
     test_start = resolve_window("test")[0]
     algorithm = load_controller(path)[0].extra.get("algorithm") if path is not None else "nmpc"
@@ -171,8 +180,9 @@ def table(rows: list[dict]) -> str:
 @exit_on_interrupt("backoff", "nothing was written")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    p.add_argument("runs", nargs="+", type=pathlib.Path, help="run directories (with selected.pt, validated.pt), "
-                   "or nmpc: the true-model NMPC")
+    p.add_argument("runs", nargs="+", type=pathlib.Path, help="run directories (with selected.pt, validated.pt; an "
+                   "SI run's with model.pt), or nmpc: the true-model NMPC")
+    p.add_argument("--process", default="cstr", help="the NMPC's process (a run's own is read from its files)")
     p.add_argument("--values", type=float, nargs="+", default=[0.0, 0.01, 0.02, 0.05, 0.1])
     p.add_argument("--weeks", type=int, default=26, help="weeks of the training window, evenly spaced")
     p.add_argument("--windows", nargs="+", default=None, metavar="START..END",
@@ -195,13 +205,15 @@ def main(argv=None) -> None:
     try:
         settings = parse_settings(a.mpc)
         if a.variable is None:  # the first run's process's first bounded state (the CSTR's c)
-            a.variable = layout_of(get_process(run_files(a.runs[0], a.controller)[2].process)).output_names[0]
+            a.variable = layout_of(get_process(run_files(a.runs[0], a.controller, a.process)[2].process)
+                                   ).output_names[0]
         for run_dir in a.runs:
             if a.windows:
                 rows += replay_windows(run_dir, a.values, a.windows, a.controller, a.penalty, a.variable,
-                                       settings=settings)
+                                       settings=settings, process=a.process)
             else:
-                rows += replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable, settings=settings)
+                rows += replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable, settings=settings,
+                               process=a.process)
     except (FileNotFoundError, ValueError, PriceDataError) as e:
         sys.exit(f"backoff: {e}")
     chosen = choose(rows)
