@@ -69,3 +69,12 @@ def test_the_compiled_model_gives_the_same_limit(cstr_limit, tmp_path, monkeypat
     compiled = limit(synthetic_prices(WINDOW), get_process("cstr"), "hours", jit=True, log=lambda *_: None)[0]
     assert abs(compiled["nlp_economic_cost"] - cstr_limit[0]["nlp_economic_cost"]) < 1e-12
     assert list(tmp_path.iterdir()) == []  # (CasADi's generated files go to a temporary folder, not the cwd)
+
+
+def test_the_limit_of_a_stiff_process_uses_its_own_substeps():
+    """The van de Vusse's RK4 needs its 32 substeps (with the CSTR's 4 the NLP's first Jacobian is NaN): the NLP
+    integrates as the simulator does, so the replay on the Warp plant has the NLP's cost."""
+    metrics, rows = limit(synthetic_prices(WINDOW), get_process("vdv"), log=lambda *_: None)
+    assert metrics["ipopt_status"] == "Solve_Succeeded" and abs(metrics["replay_minus_nlp"]) < 1e-9
+    assert metrics["violation_pct"] == 0.0 and metrics["economic_cost"] < 1.0
+    assert max(r["T_R"] for r in rows) <= 135.0 + 1e-6 and min(r["c_B"] for r in rows) >= 0.8 - 1e-6

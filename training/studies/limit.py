@@ -63,15 +63,16 @@ def quarter_hour_function(substeps: int, process: Process, jit: bool = False):
         ca.GlobalOptions.setTempWorkDir(before)
 
 
-def solve_limit(prices: np.ndarray, process: Process, bounds: str = "hours", substeps: int = 4, tol: float = 1e-9,
-                max_iter: int = 3000, jit: bool = False, log=print) -> dict:
-    """The NLP over len(prices) hours; returns the scaled moves [H, n_u], its cost and IPOPT's statistics."""
+def solve_limit(prices: np.ndarray, process: Process, bounds: str = "hours", substeps: int | None = None,
+                tol: float = 1e-9, max_iter: int = 3000, jit: bool = False, log=print) -> dict:
+    """The NLP over len(prices) hours; returns the scaled moves [H, n_u], its cost and IPOPT's statistics. The
+    model is RK4 with `substeps` per quarter hour, default the process's (the simulator's: the CSTR's 4)."""
     import casadi as ca  # (lazy: only the NMPC and this study need CasADi)
 
     if bounds not in BOUNDS:
         raise ValueError(f"bounds must be one of {BOUNDS}, got {bounds!r}")
     H, q, n_x, n_u = len(prices), G.N_QUARTERS, process.n_x, process.n_u
-    f = quarter_hour_function(substeps, process, jit).map(H * q)
+    f = quarter_hour_function(substeps or process.substeps, process, jit).map(H * q)
     U = ca.MX.sym("U", n_u, H)  # scaled hourly moves
     X = ca.MX.sym("X", n_x, H * q)  # scaled states at the quarter hours 1 .. 4H
     x0 = ca.DM(process.scale_x(np.array(process.x_ss)))
