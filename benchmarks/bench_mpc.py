@@ -3,17 +3,20 @@
     python benchmarks/bench_mpc.py [--batches 1 64 512] [--backends ipm ipm-eager warp qpth cvxpylayers] [--device cpu]
     python benchmarks/bench_mpc.py --threads 1 --batches 1 64 --backends ipm warp   # the deployed controller's step
     python benchmarks/bench_mpc.py --device cuda --batches 1 64 512 4096 --backends ipm ipm-graphs ipm-eager
+    python benchmarks/bench_mpc.py --hours 9 12 24 --batches 1 64 --backends ipm warp   # the known-price horizon
 
 Instances: a Koopman model (runs/sysid/default/model.pt if present, else a seeded untrained one), states within
 1.3 times the bounds, storage uniform in [0, 6], prices uniform in [20, 60]. The loss of the backward pass is the
 sum of the first moves; gradients flow to the observation and the model. Times are medians over repetitions
 (the policy's whole call: encoder, condensing, solve, fallback check). Prints a table with ratios against the
 torch IPM, qpth and cvxpylayers (those of them that ran), the share of converged instances and the IPM's
-iterations, and writes JSON (default runs/bench/bench_mpc_<device>.json).
+iterations, and writes JSON (default runs/bench/bench_mpc_<device>.json). `--hours`: plans of that many hourly moves
+(known prices, MPCConfig.horizon_hours; issue 41), each row with its time against the same backend's at the first.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import pathlib
 import statistics
@@ -29,11 +32,11 @@ from training.mpc.policy import KoopmanMPC
 REFERENCES = ("ipm", "qpth", "cvxpylayers")  # the ratio columns: forward+backward speed-up over each, if run
 
 
-def instances(n, device, seed=0):
+def instances(n, device, seed=0, hours=9):
     g = torch.Generator().manual_seed(seed)
     x = 1.3 * (2 * torch.rand(n, 2, generator=g, dtype=torch.float64) - 1)
     S0 = 6 * torch.rand(n, 1, generator=g, dtype=torch.float64)
-    prices = 20 + 40 * torch.rand(n, 9, generator=g, dtype=torch.float64)
+    prices = 20 + 40 * torch.rand(n, hours, generator=g, dtype=torch.float64)
     return torch.cat([x, S0, prices], 1).to(device)
 
 
@@ -65,6 +68,7 @@ def main() -> None:
     p.add_argument("--device", default="cpu")
     p.add_argument("--model", default="runs/sysid/default/model.pt")
     p.add_argument("--json", default=None)
+    p.add_argument("--hours", type=int, nargs="+", default=[9], help="known prices (the plan's hourly moves)")
     a = p.parse_intermixed_args()
     warnings.filterwarnings("ignore")
     if a.threads:
@@ -73,13 +77,15 @@ def main() -> None:
     path = pathlib.Path(a.model)
     model = (KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)).to(device)
     rows = []
-    print(f"{'batch':>6} {'backend':<12} {'fwd [ms]':>10} {'fwd+bwd [ms]':>13} {'converged':>10} {'iters':>9} "
-          f"{'vs ipm':>8} {'vs qpth':>8} {'vs cvxpylayers':>15}")
-    for n in a.batches:
-        obs = instances(n, device)
+    print(f"{'hours':>5} {'batch':>6} {'backend':<12} {'fwd [ms]':>10} {'fwd+bwd [ms]':>13} {'converged':>10} "
+          f"{'iters':>9} {'vs ipm':>8} {'vs qpth':>8} {'vs cvxpylayers':>15} {f'vs {a.hours[0]} h':>8}")
+    first: dict = {}
+    for hours, n in ((h, n) for h in a.hours for n in a.batches):
+        obs = instances(n, device, hours=hours)
         results = {}
         for backend in a.backends:
             cfg = VARIANTS[backend] if backend in VARIANTS else MPCConfig(backend=backend)
+            cfg = dataclasses.replace(cfg, horizon_hours=hours)
             pol = KoopmanMPC(model, cfg)
             reps = max(5, 256 // n) if backend.startswith("ipm") or backend == "warp" else 1
             with torch.no_grad():
@@ -98,7 +104,7 @@ def main() -> None:
                 if failed or not ipm._GRAPHS:
                     print(f"  ipm-graphs: {failed} of {len(ipm._GRAPHS)} step signatures ran uncaptured")
             it = info["iterations"]
-            results[backend] = {"batch": n, "backend": backend, "fwd_s": t_fwd, "fwd_bwd_s": t_fb,
+            results[backend] = {"hours": hours, "batch": n, "backend": backend, "fwd_s": t_fwd, "fwd_bwd_s": t_fb,
                                 "converged": float(info["converged"].float().mean()),
                                 "iterations_mean": float(it.float().mean()) if (it >= 0).all() else None,
                                 "iterations_max": int(it.max()) if (it >= 0).all() else None}
@@ -108,8 +114,11 @@ def main() -> None:
                     r[f"speedup_vs_{ref}"] = results[ref]["fwd_bwd_s"] / r["fwd_bwd_s"]
             its = f"{r['iterations_mean']:.1f}/{r['iterations_max']}" if r["iterations_mean"] is not None else "-"
             ratios = [f"{r[f'speedup_vs_{ref}']:.2f}x" if f"speedup_vs_{ref}" in r else "-" for ref in REFERENCES]
-            print(f"{n:>6} {r['backend']:<12} {r['fwd_s'] * 1e3:>10.1f} {r['fwd_bwd_s'] * 1e3:>13.1f} "
-                  f"{r['converged']:>10.3f} {its:>9} {ratios[0]:>8} {ratios[1]:>8} {ratios[2]:>15}", flush=True)
+            base = first.setdefault((n, r["backend"]), r["fwd_bwd_s"])  # the first horizon's time
+            r[f"time_vs_{a.hours[0]}h"] = r["fwd_bwd_s"] / base
+            print(f"{hours:>5} {n:>6} {r['backend']:<12} {r['fwd_s'] * 1e3:>10.1f} {r['fwd_bwd_s'] * 1e3:>13.1f} "
+                  f"{r['converged']:>10.3f} {its:>9} {ratios[0]:>8} {ratios[1]:>8} {ratios[2]:>15} "
+                  f"{r[f'time_vs_{a.hours[0]}h']:>7.2f}x", flush=True)
             rows.append(r)
     out = pathlib.Path(a.json or f"runs/bench/bench_mpc_{device.type}.json")
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -5,7 +5,9 @@ penalty: relu_sq         # relu_sq: mean over (c, T, S) of relu(x~^2 - 1) (SPEC 
 constraint_linear_weight: 0.0 # + this weight times the sum of the relative violations v (0: none)
 episode_length: 168      # hours per training episode (one week)
 storage_init: [1.0, 2.0] # training resets draw S uniformly from this interval [h]
-substeps: 4              # RK4 substeps per 15 minutes (docs/plant.md: max rel. error 4.1e-7 after 1 h)
+substeps: null           # RK4 substeps per 15 minutes; null: the process's (the CSTR's 4, docs/plant.md: max rel.
+                         # error 4.1e-7 after 1 h; the van de Vusse's 32, SPEC 10)
+horizon_hours: 9         # known prices in the observation, p_t .. p_t+8 (SPEC 2; issue 41)
 plant: warp              # warp | torch (plain-PyTorch reference RK4)
 dtype: float64           # float64 | float32
 device: cpu              # cpu | cuda

@@ -4,7 +4,8 @@
 name: null               # run directory under out_dir; null: seed<seed>_<date-time>
 out_dir: runs/ppo
 threads: 0               # torch CPU threads (0: torch's default)
-init_model: runs/sysid/default/model.pt  # the Koopman-SI model (made by training/sysid.py if missing)
+init_model: null         # the Koopman-SI model; null: the process's, runs/sysid/default/model.pt for the CSTR
+                         # (runs/sysid/<process>/model.pt otherwise), made by training/sysid.py if missing
 make_sysid_if_missing: true
 prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic prices
 prices_used: null        # what prices gave at the start (sha256:<file hash> or synthetic(seed=0)), written by the run
@@ -31,6 +32,7 @@ noise_std: 0.05          # fixed standard deviation of the Gaussian actions (log
 critic_hidden: [64, 64]
 total_timesteps: 2048000 # 1000 updates, as many environment hours as SHAC's default run
 checkpoint_every: 10     # updates between checkpoints (and one at the end)
+horizon_hours: 9         # known prices p_t .. p_t+8 (SPEC 2); sets env.horizon_hours and mpc.horizon_hours
 env:                     # warp_cstr.EnvConfig (configs/env.yaml)
   alpha: 2.5e-05
   constraint_weight: 1.0
@@ -38,7 +40,7 @@ env:                     # warp_cstr.EnvConfig (configs/env.yaml)
   constraint_linear_weight: 0.0
   episode_length: 168
   storage_init: [1.0, 2.0]
-  substeps: 4
+  substeps: null         # RK4 substeps per 15 minutes; null: the process's (the CSTR's 4, the vdv's 32)
   plant: warp
   dtype: float64
   device: cpu

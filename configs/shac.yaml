@@ -4,7 +4,8 @@
 name: null               # run directory under out_dir; null: seed<seed>_<date-time>
 out_dir: runs/shac
 threads: 0               # torch CPU threads (0: torch's default)
-init_model: runs/sysid/default/model.pt  # the Koopman-SI model (made by training/sysid.py if missing)
+init_model: null         # the Koopman-SI model; null: the process's, runs/sysid/default/model.pt for the CSTR
+                         # (runs/sysid/<process>/model.pt otherwise), made by training/sysid.py if missing
 make_sysid_if_missing: true
 prices: auto             # price CSV; auto: $WARP_CSTR_PRICE_FILE or ../shared/data/, else synthetic prices
 prices_used: null        # what prices gave at the start (sha256:<file hash> or synthetic(seed=0)), written by the run
@@ -33,6 +34,7 @@ critic_grad_norm: 1.0
 target_critic_alpha: 0.2 # target <- 0.2 target + 0.8 critic after each critic update
 checkpoint_every: 10     # iterations between checkpoints (and one at the end)
 max_nonfinite: 5         # consecutive skipped updates (NaN/inf loss or gradient) before the run stops
+horizon_hours: 9         # known prices p_t .. p_t+8 (SPEC 2); sets env.horizon_hours and mpc.horizon_hours
 env:                     # warp_cstr.EnvConfig (configs/env.yaml); env.device places the whole run (cpu | cuda)
   alpha: 2.5e-05
   constraint_weight: 1.0
@@ -40,7 +42,7 @@ env:                     # warp_cstr.EnvConfig (configs/env.yaml); env.device pl
   constraint_linear_weight: 0.0
   episode_length: 168
   storage_init: [1.0, 2.0]
-  substeps: 4
+  substeps: null         # RK4 substeps per 15 minutes; null: the process's (the CSTR's 4, the vdv's 32)
   plant: warp
   dtype: float64
   device: cpu

@@ -9,7 +9,7 @@ data:
   hours: 120          # 5 days, 480 transitions of 15 min
   num_train: 63       # the other 21 validate
   seed: 0
-  substeps: 4
+  substeps: null     # null: the process's RK4 substeps (the CSTR's 4)
   controls: around_ss # uniform | around_ss: steady-state input + per-trajectory amplitude, random 1-4 h holds
   restart: true       # restart at the steady state after an hour ending with x~^2 - 1 > 1 (docs/sysid.md)
   path: null          # null: runs/sysid/data/sysid_data_<config hash>.npz, reused while the config is unchanged

@@ -151,7 +151,7 @@ def test_nominal_parameter_rows_give_the_default_plant_exactly_and_others_differ
 
 @pytest.mark.parametrize("change, match", [
     (lambda p: p[:, :5], r"params must have shape \[4, 6\]"),
-    (lambda p: p.index_fill(1, torch.tensor([1]), -300.0), "positive.*k"),
+    (lambda p: p.index_fill(1, torch.tensor([1]), -300.0), "nominal value.s sign.*k"),
     (lambda p: p.index_fill(1, torch.tensor([4]), float("nan")), "finite"),
 ])
 def test_bad_parameter_rows_raise_clear_errors(change, match):

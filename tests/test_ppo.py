@@ -182,4 +182,4 @@ def test_configs_ppo_yaml_holds_the_defaults():
     import pathlib
     root = pathlib.Path(__file__).resolve().parents[1]
     assert load_run(PPOConfig, root / "configs" / "ppo.yaml", out_dir="runs/ppo") == (
-        RunConfig(out_dir="runs/ppo"), PPOConfig())
+        RunConfig(out_dir="runs/ppo", init_model="runs/sysid/default/model.pt"), PPOConfig())

@@ -165,7 +165,7 @@ def test_nonfinite_updates_are_skipped_then_stop_the_run(init_model, tmp_path):
 def test_configs_shac_yaml_holds_the_defaults():
     root = pathlib.Path(__file__).resolve().parents[1]
     assert load_run(SHACConfig, root / "configs" / "shac.yaml", out_dir="runs/shac") == (
-        RunConfig(out_dir="runs/shac"), SHACConfig())
+        RunConfig(out_dir="runs/shac", init_model="runs/sysid/default/model.pt"), SHACConfig())
     with pytest.raises(ConfigError, match="unknown key"):
         load_config(SHACConfig, None, ["mpc.no_such_key=1"])
 

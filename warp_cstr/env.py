@@ -22,7 +22,7 @@ import torch
 
 from . import grid as G
 from .plant import check_substeps, integrate_unchecked, kernel_parameters
-from .prices import PriceSeries
+from .prices import PriceSeries, check_horizon
 from .process import Process
 from .processes import get_process
 from .reference import integrate_torch
@@ -60,6 +60,9 @@ class EnvConfig:
     # range (X_UB - X_LB), drawn anew for every observation.
     measurement_noise: float = 0.0
     process: str = "cstr"  # the plant (warp_cstr.processes): its states, inputs, bounds, economics and equations
+    # the known prices an observation carries, p_t .. p_t+h-1 (SPEC 2's 9; issue 41); the price series must reach
+    # that far (resolve_prices(..., horizon=h)), and an MPC controller plans as many hourly moves
+    horizon_hours: int = G.PRICE_HORIZON
 
     def __post_init__(self):
         process = get_process(self.process)  # (an unknown name is refused, with the known ones)
@@ -80,6 +83,7 @@ class EnvConfig:
         if self.substeps is None:
             self.substeps = process.substeps
         check_substeps(self.substeps, "env")
+        check_horizon(self.horizon_hours)
         self.plant_factor = check_plant_factor(self.plant_factor, process)
         self.plant_spread = check_plant_spread(self.plant_spread, process)
         check_noise(self.measurement_noise)
@@ -91,19 +95,29 @@ class EnvConfig:
 
 def fold_process(data: dict) -> dict:
     """A trainer config's top-level `process` key (`process=toy` on the command line) carried into its env section,
-    before the env's settings are checked against that process (what warp_cstr.config.from_dict calls first)."""
-    if "process" not in data:
-        return data
-    env = dict(data.get("env") or {})
-    if env.setdefault("process", data["process"]) != data["process"]:
-        raise ValueError(f"process {data['process']!r} and env.process {env['process']!r} disagree: set one of them")
-    return {**data, "env": env}
+    before the env's settings are checked against that process, and its `horizon_hours` (the known prices, issue
+    41) into its env and mpc sections (what warp_cstr.config.from_dict calls first)."""
+    out = dict(data)
+    for key, sections in (("process", ("env",)), ("horizon_hours", ("env", "mpc"))):
+        if key not in data:
+            continue
+        for section in sections:
+            values = dict(out.get(section) or {})
+            if values.setdefault(key, data[key]) != data[key]:
+                raise ValueError(f"{key} {data[key]!r} and {section}.{key} {values[key]!r} disagree: set one of them")
+            out[section] = values
+    return out
 
 
 def check_process(config) -> None:
-    """A trainer config's process and its env's are one (they disagree only where set apart in Python)."""
+    """A trainer config's process and its env's are one, and its known prices those of its env and its MPC (they
+    disagree only where set apart in Python)."""
     if config.env.process != config.process:
         raise ValueError(f"process {config.process!r} and env.process {config.env.process!r} disagree")
+    hours = getattr(config, "horizon_hours", G.PRICE_HORIZON)
+    if not config.env.horizon_hours == hours == getattr(config, "mpc", config.env).horizon_hours:
+        raise ValueError(f"horizon_hours {hours}, env.horizon_hours {config.env.horizon_hours} and mpc.horizon_hours "
+                         f"{getattr(config, 'mpc', config.env).horizon_hours} disagree: set horizon_hours alone")
 
 
 def check_plant_factor(mapping, process: Optional[Process] = None) -> dict[str, float]:
@@ -198,7 +212,11 @@ class CSTREnv:
             raise ValueError(f"episode_length {self.episode_length} h exceeds the price window ({prices.n_hours} h)")
         self._starts = self._check_starts(starts, mode, num_envs, prices.n_hours - self.episode_length)
         self.prices = torch.as_tensor(prices.prices, dtype=self.dtype, device=self.device)
-        self._horizon = torch.arange(G.PRICE_HORIZON, device=self.device)
+        if prices.horizon < config.horizon_hours:
+            raise ValueError(f"env.horizon_hours={config.horizon_hours}: the price series has a look-ahead of "
+                             f"{prices.horizon} h only; make it with resolve_prices(..., horizon="
+                             f"{config.horizon_hours}), so that no price past its window is needed")
+        self._horizon = torch.arange(config.horizon_hours, device=self.device)
         # Bounds as device tensors, made once: a per-step host-to-device copy would stall a GPU.
         tensor = lambda v: torch.tensor(v, dtype=self.dtype, device=self.device)  # noqa: E731
         self._x_lb, self._x_ub = tensor(process.x_lb), tensor(process.x_ub)
@@ -349,8 +367,8 @@ class CSTREnv:
 
     @property
     def obs_dim(self) -> int:
-        """The observation's length: scaled states, the storage (if any), the price look-ahead."""
-        return self.process.obs_dim
+        """The observation's length: scaled states, the storage (if any), the known prices."""
+        return self.process.obs_size(self.config.horizon_hours)
 
     # --- dynamics -------------------------------------------------------------------------------------------
     def simulate(self, x: torch.Tensor, u: torch.Tensor) -> torch.Tensor:

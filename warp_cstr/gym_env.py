@@ -30,6 +30,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from .env import CSTREnv, EnvConfig
+from .grid import PRICE_HORIZON
 from .prices import PriceSeries, resolve_prices
 from .process import Process
 from .processes import get_process
@@ -37,11 +38,11 @@ from .processes import get_process
 GYM_IDS = {"cstr": "warp_cstr/CSTR-v0"}  # the package's own (a user's: warp_cstr/<name>-v0)
 
 
-def spaces(process: Optional[Process] = None) -> tuple[gym.spaces.Box, gym.spaces.Box]:
+def spaces(process: Optional[Process] = None, hours: int = PRICE_HORIZON) -> tuple[gym.spaces.Box, gym.spaces.Box]:
     """One environment's observation and action spaces (the CSTR's: 12 and 2). The observation is unbounded (the
     prices are), the actions are the scaled inputs in [-1, 1]."""
     process = process or get_process()
-    obs = gym.spaces.Box(-np.inf, np.inf, shape=(process.obs_dim,), dtype=np.float32)
+    obs = gym.spaces.Box(-np.inf, np.inf, shape=(process.obs_size(hours),), dtype=np.float32)
     act = gym.spaces.Box(-1.0, 1.0, shape=(process.n_u,), dtype=np.float32)
     return obs, act
 
@@ -55,7 +56,8 @@ def make_env(num_envs: int, process: Union[str, Process, None], prices, window: 
     if process is not None:
         name = process.name if isinstance(process, Process) else process
         config = dataclasses.replace(config, process=name)
-    series = prices if isinstance(prices, PriceSeries) else resolve_prices(prices, window, log=lambda *_: None)
+    series = prices if isinstance(prices, PriceSeries) else resolve_prices(prices, window, log=lambda *_: None,
+                                                                         horizon=config.horizon_hours)
     return CSTREnv(num_envs, series, config, mode=mode, seed=seed, starts=starts)
 
 
@@ -71,7 +73,7 @@ class WarpVectorEnv(VectorEnv):
                  env: Optional[CSTREnv] = None):
         self.env = env or make_env(num_envs, process, prices, window, mode, config, seed, starts)
         self.num_envs = self.env.num_envs
-        self.single_observation_space, self.single_action_space = spaces(self.env.process)
+        self.single_observation_space, self.single_action_space = spaces(self.env.process, self.env.config.horizon_hours)
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
         self.render_mode = None
@@ -141,7 +143,7 @@ class WarpGymEnv(gym.Env):
     def __init__(self, process: Union[str, Process, None] = None, prices="auto", window: str = "train",
                  mode: str = "train", config=None, starts=None):
         self._env = make_env(1, process, prices, window, mode, config, 0, starts)
-        self.observation_space, self.action_space = spaces(self._env.process)
+        self.observation_space, self.action_space = spaces(self._env.process, self._env.config.horizon_hours)
 
     def reset(self, *, seed: Optional[int] = None, options=None):
         super().reset(seed=seed)

@@ -37,16 +37,19 @@ class PriceSeries:
     """Prices of a window [EUR/MWh] with the lookahead needed for the last hour's forecast (for the training
     window taken from its own last hours: decision_end)."""
 
-    prices: np.ndarray  # [n_hours + PRICE_HORIZON], float64
+    prices: np.ndarray  # [n_hours + horizon], float64
     start: np.datetime64  # first hour of the window (UTC, hour resolution)
     n_hours: int
     source: str  # the CSV's path, or "synthetic(seed=N)"
     sha256: Optional[str] = None  # of the CSV file's bytes (None: synthetic)
+    horizon: int = PRICE_HORIZON  # the known prices an observation carries (SPEC 2: 9; issue 41: a setting)
+    window_end: Optional[np.datetime64] = None  # the window's last hour as asked for (before decision_end)
 
     def __post_init__(self):
-        if self.prices.shape != (self.n_hours + PRICE_HORIZON,):
-            raise ValueError(f"PriceSeries: expected {self.n_hours + PRICE_HORIZON} prices, "
-                             f"got shape {self.prices.shape}")
+        check_horizon(self.horizon)
+        if self.prices.shape != (self.n_hours + self.horizon,):
+            raise ValueError(f"PriceSeries: expected {self.n_hours + self.horizon} prices ({self.n_hours} hours and "
+                             f"a look-ahead of {self.horizon}), got shape {self.prices.shape}")
         if not np.isfinite(self.prices).all():
             raise ValueError("PriceSeries: prices must be finite")
 
@@ -62,10 +65,33 @@ class PriceSeries:
     def __len__(self) -> int:
         return self.n_hours
 
+    def with_horizon(self, horizon: int) -> "PriceSeries":
+        """The same window from the same source with another look-ahead (itself if it has that one already)."""
+        if horizon == self.horizon:
+            return self
+        if self.window_end is None:
+            raise ValueError(f"prices of {self.source}: made without their window's end, so they cannot be made again "
+                             f"with {horizon} known prices; resolve them with resolve_prices(..., horizon={horizon})")
+        window = (str(self.start), str(self.window_end))
+        if self.sha256 is None:  # synthetic(seed=N)
+            return synthetic_prices(window, int(self.source.split("=")[1].rstrip(")")), horizon)
+        return load_prices(self.source, window, horizon=horizon)
+
     @property
     def provenance(self) -> str:
         """What the prices are, the same on every machine: "sha256:<the file's hash>" or "synthetic(seed=N)"."""
         return f"sha256:{self.sha256}" if self.sha256 else self.source
+
+
+MAX_HORIZON = 48  # the most known prices an observation may carry (day-ahead prices: at most 36 h are known)
+
+
+def check_horizon(horizon) -> int:
+    """A clear error for a price horizon (known prices per observation) that is not an integer in 1..MAX_HORIZON."""
+    if isinstance(horizon, bool) or not isinstance(horizon, (int, np.integer)) or not 1 <= horizon <= MAX_HORIZON:
+        raise ValueError(f"horizon_hours (the known prices an observation carries) must be an integer in "
+                         f"1..{MAX_HORIZON}, got {horizon!r}")
+    return int(horizon)
 
 
 def source_id(source: str | None, sha256: str | None = None) -> str:
@@ -117,17 +143,17 @@ def resolve_window(window: Window) -> tuple[np.datetime64, np.datetime64]:
     return start, end
 
 
-def decision_end(start: np.datetime64, end: np.datetime64) -> np.datetime64:
+def decision_end(start: np.datetime64, end: np.datetime64, horizon: int = PRICE_HORIZON) -> np.datetime64:
     """The last hour a controller acts in on the window start..end. A window that ends before the test window but
-    within the look-ahead of it (the training window) stops PRICE_HORIZON hours early, so that its last
-    observation's look-ahead is its own last hours: no test price reaches training, validation or tuning."""
+    within the look-ahead of it (the training window) stops `horizon` hours early, so that its last observation's
+    look-ahead is its own last hours: no test price reaches training, validation or tuning."""
     test_start = np.datetime64(WINDOWS["test"][0], "h")
-    horizon = np.timedelta64(PRICE_HORIZON, "h")
-    if end < test_start <= end + horizon:
-        end = test_start - horizon - np.timedelta64(1, "h")
+    ahead = np.timedelta64(horizon, "h")
+    if end < test_start <= end + ahead:
+        end = test_start - ahead - np.timedelta64(1, "h")
         if end < start:
-            raise PriceDataError(f"a window ending within {PRICE_HORIZON} h of the test window's start "
-                                 f"({test_start}) needs more than {PRICE_HORIZON} h")
+            raise PriceDataError(f"a window ending within {horizon} h of the test window's start "
+                                 f"({test_start}) needs more than {horizon} h")
     return end
 
 
@@ -187,7 +213,8 @@ def read_price_csv(path: Union[str, pathlib.Path], column: str | None = None) ->
 
 
 def load_prices(path: Union[str, pathlib.Path], window: Window = "train", *, column: str | None = None,
-                max_missing_fraction: float = 0.05, max_gap_hours: int = 48) -> PriceSeries:
+                max_missing_fraction: float = 0.05, max_gap_hours: int = 48, horizon: int = PRICE_HORIZON
+                ) -> PriceSeries:
     """Prices of `window` from an OPSD-format CSV, missing hours filled by linear interpolation.
 
     Raises PriceDataError when the window lies outside the data, or when more than `max_missing_fraction` of its
@@ -197,9 +224,10 @@ def load_prices(path: Union[str, pathlib.Path], window: Window = "train", *, col
     start, end = resolve_window(window)
     if start < t[0] or end > t[-1]:
         raise PriceDataError(f"{path}: window {start} .. {end} lies outside the data ({t[0]} .. {t[-1]})")
-    end = decision_end(start, end)
+    horizon = check_horizon(horizon)
+    window_end, end = end, decision_end(start, end, horizon)
     # A regular hourly grid over the window and its lookahead; rows absent from the file count as missing.
-    grid = start + np.arange(int((end - start).astype(int)) + 1 + PRICE_HORIZON).astype("timedelta64[h]")
+    grid = start + np.arange(int((end - start).astype(int)) + 1 + horizon).astype("timedelta64[h]")
     in_data = grid <= t[-1]
     values = np.full(grid.shape, np.nan)
     pos = np.searchsorted(t, grid[in_data])
@@ -220,7 +248,8 @@ def load_prices(path: Union[str, pathlib.Path], window: Window = "train", *, col
         raise PriceDataError(f"{path}: no price in window {start} .. {end}")
     # Linear interpolation inside; the lookahead past the end of the data repeats the last value.
     filled = np.interp(np.arange(len(grid)), ok, values[ok])
-    return PriceSeries(prices=filled, start=start, n_hours=n_hours, source=str(path), sha256=file_sha256(path))
+    return PriceSeries(prices=filled, start=start, n_hours=n_hours, source=str(path), sha256=file_sha256(path),
+                       horizon=horizon, window_end=window_end)
 
 
 def _longest_run(mask: np.ndarray) -> tuple[int, int]:
@@ -255,28 +284,35 @@ SYNTH_PROFILE = {
 SYNTH_AR = ((0.90, 6.0), (0.99, 10.0))  # (lag-1 coefficient per hour, stationary std) of the two components
 
 
-def synthetic_prices(window: Window = "train", seed: int = 0) -> PriceSeries:
-    """Synthetic hourly prices for `window`: daily and weekly pattern of the training window plus AR noise."""
+def synthetic_prices(window: Window = "train", seed: int = 0, horizon: int = PRICE_HORIZON) -> PriceSeries:
+    """Synthetic hourly prices for `window`: daily and weekly pattern of the training window plus AR noise. Made
+    over the window and a look-ahead of PRICE_HORIZON hours, then cut, so that an hour's price does not depend on
+    the cut; a longer look-ahead continues that series (the AR noise from its last values, a noise stream of its
+    own), so that the window's prices are the same for every horizon."""
     start, end = resolve_window(window)
-    n_hours = int((decision_end(start, end) - start).astype(int)) + 1
-    # made over the whole window and its look-ahead, then cut: an hour's price does not depend on the cut
-    hours = start + np.arange(int((end - start).astype(int)) + 1 + PRICE_HORIZON).astype("timedelta64[h]")
+    horizon = check_horizon(horizon)
+    n_hours = int((decision_end(start, end, horizon) - start).astype(int)) + 1
+    hours = start + np.arange(int((end - start).astype(int)) + 1 + max(horizon, PRICE_HORIZON)
+                              ).astype("timedelta64[h]")
     hour_of_day = hours.astype(int) % 24
     weekday = (hours.astype("datetime64[D]").astype(int) + 3) % 7  # 0 = Monday (1970-01-01 was a Thursday)
     profile = np.where(weekday[:, None] == 5, SYNTH_PROFILE["saturday"],
                        np.where(weekday[:, None] == 6, SYNTH_PROFILE["sunday"], SYNTH_PROFILE["weekday"]))
     pattern = profile[np.arange(len(hours)), hour_of_day]
-    rng = np.random.default_rng(seed)
+    base = int((end - start).astype(int)) + 1 + PRICE_HORIZON  # the first version's length
+    rng, more = np.random.default_rng(seed), np.random.default_rng([seed, 1])
     noise = np.zeros(len(hours))
     for phi, std in SYNTH_AR:
-        e = rng.normal(0.0, std * np.sqrt(1.0 - phi**2), len(hours))
+        e = rng.normal(0.0, std * np.sqrt(1.0 - phi**2), base)
+        e = np.r_[e, more.normal(0.0, std * np.sqrt(1.0 - phi**2), len(hours) - base)]
         a = np.empty(len(hours))
         a[0] = rng.normal(0.0, std)
         for i in range(1, len(hours)):
             a[i] = phi * a[i - 1] + e[i]
         noise += a
-    prices = np.round(SYNTH_MEAN + pattern + noise, 2)[: n_hours + PRICE_HORIZON]
-    return PriceSeries(prices=prices, start=start, n_hours=n_hours, source=f"synthetic(seed={seed})")
+    prices = np.round(SYNTH_MEAN + pattern + noise, 2)[: n_hours + horizon]
+    return PriceSeries(prices=prices, start=start, n_hours=n_hours, source=f"synthetic(seed={seed})",
+                       horizon=horizon, window_end=end)
 
 
 PRICE_FILE_NAME = "at_day_ahead_2015_2018.csv"
@@ -315,25 +351,27 @@ def default_price_file() -> pathlib.Path | None:
 
 
 def get_prices(path: Union[str, pathlib.Path, None] = None, window: Window = "train", seed: int = 0,
-               **kwargs) -> PriceSeries:
+               horizon: int = PRICE_HORIZON, **kwargs) -> PriceSeries:
     """Prices from `path` if given, else the synthetic default for the same window."""
     if path is None:
-        return synthetic_prices(window, seed)
-    return load_prices(path, window, **kwargs)
+        return synthetic_prices(window, seed, horizon)
+    return load_prices(path, window, horizon=horizon, **kwargs)
 
 
 SYNTHETIC = "synthetic"  # prices: synthetic (or null): the embedded generator's prices, whatever files exist
 
 
-def resolve_prices(spec: Union[str, pathlib.Path, None], window: Window = "train", log=print) -> PriceSeries:
-    """A run's `prices` setting as a series: "auto" (the price file of default_price_file(), else synthetic
-    prices, said in the log), "synthetic" or None (synthetic), or a CSV path."""
+def resolve_prices(spec: Union[str, pathlib.Path, None], window: Window = "train", log=print,
+                   horizon: int = PRICE_HORIZON) -> PriceSeries:
+    """A run's `prices` setting as a series with `horizon` known prices per observation: "auto" (the price file of
+    default_price_file(), else synthetic prices, said in the log), "synthetic" or None (synthetic), or a CSV
+    path."""
     if spec == "auto":
         path = default_price_file()
         if path is None:
             log("prices: no price file found (get it with `python -m warp_cstr.fetch`, or set WARP_CSTR_PRICE_FILE); "
                 "using synthetic prices")
-        return get_prices(path, window)
+        return get_prices(path, window, horizon=horizon)
     if spec is None or str(spec).lower() == SYNTHETIC:
-        return synthetic_prices(window)
-    return get_prices(spec, window)
+        return synthetic_prices(window, horizon=horizon)
+    return get_prices(spec, window, horizon=horizon)

@@ -158,24 +158,30 @@ class Process:
 
     @property
     def obs_dim(self) -> int:
-        """The observation's length: the scaled states, the storage (if any), the price look-ahead."""
-        return self.n_x + (self.storage is not None) + PRICE_HORIZON
+        """The observation's length with the default nine known prices (obs_size for another horizon)."""
+        return self.obs_size(PRICE_HORIZON)
+
+    def obs_size(self, hours: int = PRICE_HORIZON) -> int:
+        """The observation's length: the scaled states, the storage (if any), `hours` known prices."""
+        return self.n_x + (self.storage is not None) + hours
 
     def split_obs(self, obs):
-        """(scaled states [..., n_x], storage [...] or None, prices [..., PRICE_HORIZON]) of observations."""
+        """(scaled states [..., n_x], storage [...] or None, prices [..., hours]) of observations; the known prices
+        are what follows the storage (nine by default, EnvConfig.horizon_hours)."""
         n_x, n_s = self.n_x, int(self.storage is not None)
         S = obs[..., n_x] if n_s else None
-        return obs[..., :n_x], S, obs[..., n_x + n_s:n_x + n_s + PRICE_HORIZON]
+        return obs[..., :n_x], S, obs[..., n_x + n_s:]
 
-    def check_obs(self, obs, who: str) -> None:
-        """A clear error for observations that are not a finite [B, obs_dim] tensor or array."""
+    def check_obs(self, obs, who: str, hours: int = PRICE_HORIZON) -> None:
+        """A clear error for observations that are not a finite [B, obs_size(hours)] tensor or array."""
         import numpy as np
         import torch
 
         shape = tuple(obs.shape) if hasattr(obs, "shape") else None
-        if shape is None or len(shape) != 2 or shape[1] != self.obs_dim:
-            raise ValueError(f"{who}: observation must have shape [B, {self.obs_dim}] (process {self.name}), got "
-                             f"{list(shape) if shape is not None else type(obs).__name__}")
+        size = self.obs_size(hours)
+        if shape is None or len(shape) != 2 or shape[1] != size:
+            raise ValueError(f"{who}: observation must have shape [B, {size}] (process {self.name}, {hours} known "
+                             f"prices), got {list(shape) if shape is not None else type(obs).__name__}")
         finite = torch.isfinite(obs).all(1) if isinstance(obs, torch.Tensor) else np.isfinite(obs).all(1)
         if not finite.all():
             bad = (~finite).nonzero()[0] if not isinstance(obs, torch.Tensor) else (~finite).nonzero().flatten()

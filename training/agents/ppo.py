@@ -58,6 +58,7 @@ class PPOConfig:
 
     seed: int = 0
     process: str = "cstr"  # the plant (warp_cstr.processes; its env section follows it)
+    horizon_hours: int = 9  # the known prices, p_t .. p_t+h-1 (SPEC 2's 9; issue 41): its env and mpc follow it
     num_envs: int = 64  # parallel environments
     rollout_steps: int = 2048  # transitions per update, all environments together (SPEC: n_steps 2048)
     batch_size: int = 256
@@ -124,7 +125,7 @@ class KoopmanMPCPolicy(ActorCriticPolicy):
         self.mpc = policy_for(actor, mpc, process)  # (an MLP policy is its own)
         if not isinstance(actor, MLPPolicy):
             self.koopman = actor
-        self.value_net = Critic(process.obs_dim, hidden, torch.float64)
+        self.value_net = Critic(self.observation_space.shape[0], hidden, torch.float64)
         self.log_std = torch.nn.Parameter(torch.full((process.n_u,), self.log_std_init, dtype=torch.float64),
                                           requires_grad=False)
         critic = {"params": list(self.value_net.parameters()), "name": "critic"}
@@ -327,7 +328,7 @@ def train(cfg: PPOConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = None
     if blob is not None and cfg.total_timesteps < blob["num_timesteps"]:
         raise ValueError(f"total_timesteps={cfg.total_timesteps} is fewer than the {blob['num_timesteps']} steps the "
                          f"run has done (a resume can only go on: total_timesteps >= {blob['num_timesteps']})")
-    run, prices = training_prices(run, log)
+    run, prices = training_prices(run, log, cfg.horizon_hours)
     trainer = PPOTrainer(cfg, model, prices, run_dir, log)
     if blob is not None:
         trainer.load_state_dict(blob)

@@ -51,6 +51,7 @@ class SHACConfig:
 
     seed: int = 0
     process: str = "cstr"  # the plant (warp_cstr.processes; its env section follows it)
+    horizon_hours: int = 9  # the known prices, p_t .. p_t+h-1 (SPEC 2's 9; issue 41): its env and mpc follow it
     num_envs: int = 64  # N
     horizon: int = 32  # h, steps per window
     iterations: int = 1000  # windows (actor updates) in all
@@ -364,7 +365,7 @@ def train(cfg: SHACConfig, run_dir: pathlib.Path, run: Optional[RunConfig] = Non
     if blob is not None and cfg.iterations < blob["iteration"]:
         raise ValueError(f"iterations={cfg.iterations} is fewer than the {blob['iteration']} the run has done "
                          f"(a resume can only go on: iterations >= {blob['iteration']})")
-    run, prices = training_prices(run, log)
+    run, prices = training_prices(run, log, cfg.horizon_hours)
     trainer = SHAC(cfg, model, prices, log)
     if blob is not None:
         trainer.load_state_dict(blob)

@@ -99,10 +99,10 @@ def check_resume(saved: tuple[RunConfig, Any], wanted: tuple[RunConfig, Any]) ->
                           f"A resume may change only {', '.join(RESUMABLE)}; start a new run (--name) for the rest")
 
 
-def training_prices(run: RunConfig, log=print) -> tuple[RunConfig, PriceSeries]:
+def training_prices(run: RunConfig, log=print, horizon: int = 9) -> tuple[RunConfig, PriceSeries]:
     """The run's training prices, and the run with their provenance recorded; refuses prices other than those
     the run started on (a resume on a machine without the price file would otherwise train on synthetic ones)."""
-    prices = resolve_prices(run.prices, "train", log)
+    prices = resolve_prices(run.prices, "train", log, horizon)
     if run.prices_used is not None and run.prices_used != prices.provenance:
         remedy = ("keep it on synthetic prices with the override prices=synthetic"
                   if run.prices_used.startswith("synthetic") else

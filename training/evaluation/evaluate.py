@@ -88,6 +88,22 @@ def controller_process(kind: str, checkpoint: str | None, process: str | None = 
     return name
 
 
+def controller_horizon(kind: str, checkpoint: str | None, mpc_overrides: dict | None = None) -> int:
+    """The known prices a controller's observation carries (issue 41): a Koopman controller's MPC horizon (its
+    file's, or --mpc horizon_hours=H), an MLP policy's from its input size, 9 for the NMPC (whose longer plan reads
+    the series itself) and the steady state."""
+    given = (mpc_overrides or {}).get("horizon_hours")
+    if kind in ("nmpc", "steady"):
+        return G.PRICE_HORIZON
+    path = checkpoint or DEFAULT_CHECKPOINTS.get(kind)
+    if path is None or not pathlib.Path(path).is_file():
+        return int(given or G.PRICE_HORIZON)  # (make_controller names the missing file)
+    model, mpc = load_controller(path)
+    if isinstance(model, MLPPolicy):  # the states and the storage, then its known prices
+        return model.obs_dim - get_process(getattr(model, "extra", {}).get("process", "cstr")).obs_size(0)
+    return int(given or (mpc.horizon_hours if mpc is not None else G.PRICE_HORIZON))
+
+
 def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, penalty: str | None = None,
                     mpc_overrides: dict | None = None, process: str | None = None):
     """(controller: obs [1, obs_dim] -> scaled action [1, n_u], the slack penalty its MPC uses or None). penalty
@@ -248,9 +264,14 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
     if not chosen or not all(isinstance(i, int) and 0 <= i < len(cases) for i in chosen):
         raise ValueError(f"only must name cases by index in 0..{len(cases) - 1}, got {only!r}")
     process = controller_process(kind, checkpoint, process or (env_config.process if env_config else None))
-    env_config = env_config or EnvConfig(process=process)
+    hours = controller_horizon(kind, checkpoint, mpc_overrides)
+    env_config = env_config or EnvConfig(process=process, horizon_hours=hours)
     if env_config.process != process:
         raise ValueError(f"env.process {env_config.process} is not the controller's process {process}")
+    if env_config.horizon_hours != hours:
+        raise ValueError(f"env.horizon_hours {env_config.horizon_hours} is not the controller's {hours} known prices")
+    if prices.horizon < hours:  # the same window with the controller's look-ahead
+        prices = prices.with_horizon(hours)
     env = CSTREnv(len(cases), prices, env_config, mode="test", seed=noise_seed,
                   plant_factors=[c.plant for c in cases], measurement_noises=[c.noise for c in cases])
     plant = env.process

@@ -21,9 +21,11 @@ from training.models.mlp import MLPPolicy
 from training.mpc import MPCConfig
 from training.mpc.policy import KoopmanMPC
 from warp_cstr import CSTREnv, EnvConfig
+from warp_cstr import grid as G
 from warp_cstr.config import from_dict
 from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, PriceSeries, resolve_prices
+from warp_cstr.processes import get_process
 
 
 @torch.no_grad()
@@ -37,8 +39,13 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
     production), violation_pct (share of steps ending outside a bound of c, T or S), avg_violation_size (the
     distance outside a bound over the variable's feasible range, averaged over the violations; None without any)
     and solver counts. `progress`, if given, labels a progress line on stderr."""
-    env_config = env_config or EnvConfig(process=getattr(model, "extra", {}).get("process", "cstr"))
-    env = CSTREnv(num_envs, prices, env_config, mode="train", seed=seed)
+    hours_known = (mpc_config.horizon_hours if mpc_config is not None else
+                   model.obs_dim - get_process(getattr(model, "extra", {}).get("process", "cstr")).obs_size(0)
+                   if isinstance(model, MLPPolicy) else G.PRICE_HORIZON)  # the controller's known prices
+    env_config = env_config or EnvConfig(process=getattr(model, "extra", {}).get("process", "cstr"),
+                                         horizon_hours=hours_known)
+    env = CSTREnv(num_envs, prices.with_horizon(max(prices.horizon, env_config.horizon_hours)), env_config,
+                  mode="train", seed=seed)
     return {**run_episode(env, model, mpc_config, hours, progress), "seed": seed}
 
 

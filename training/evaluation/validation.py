@@ -34,18 +34,20 @@ class ValidationConfig:
             raise ValueError(f"validation needs every >= 0 and weeks >= 1, got {self.every} and {self.weeks}")
 
 
-def held_out_starts(n_hours: int, episode_length: int, weeks: int) -> list[int]:
-    """Start hours of `weeks` episodes evenly spaced over a window of `n_hours` (each in the middle of its share)."""
+def held_out_starts(n_hours: int, episode_length: int, weeks: int, horizon: int = G.PRICE_HORIZON) -> list[int]:
+    """Start hours of `weeks` episodes evenly spaced over a window of `n_hours` (each in the middle of its share;
+    `horizon` the known prices each observation reaches ahead)."""
     span = n_hours - episode_length
     starts = [round((k + 0.5) * span / weeks) for k in range(weeks)]
-    if weeks > 1 and starts[1] - starts[0] < episode_length + G.PRICE_HORIZON:
+    if weeks > 1 and starts[1] - starts[0] < episode_length + horizon:
         raise ValueError(f"{weeks} validation episodes of {episode_length} h do not fit apart in {n_hours} h")
     return starts
 
 
-def training_starts(n_hours: int, episode_length: int, held_out: list[int]) -> torch.Tensor:
+def training_starts(n_hours: int, episode_length: int, held_out: list[int], horizon: int = G.PRICE_HORIZON
+                    ) -> torch.Tensor:
     """Every start hour of a training episode whose prices (with the forecast) do not overlap a held-out one."""
-    reach = episode_length + G.PRICE_HORIZON  # hours of prices an episode observes
+    reach = episode_length + horizon  # hours of prices an episode observes
     t = torch.arange(n_hours - episode_length + 1)
     ok = torch.ones_like(t, dtype=torch.bool)
     for s in held_out:
@@ -58,14 +60,15 @@ class Validator:
 
     def __init__(self, prices: PriceSeries, env_config: EnvConfig, mpc_config: Optional[MPCConfig],
                  cfg: ValidationConfig):
-        self.starts = held_out_starts(prices.n_hours, env_config.episode_length, cfg.weeks)
+        self.starts = held_out_starts(prices.n_hours, env_config.episode_length, cfg.weeks, env_config.horizon_hours)
         self.env = CSTREnv(cfg.weeks, prices, env_config, mode="validate", starts=self.starts)
         self.mpc_config, self.every = mpc_config, cfg.every
         self.best = -math.inf  # the best validation reward so far (saved in the trainers' checkpoints)
         self.last_step: Optional[int] = None
 
     def training_starts(self) -> torch.Tensor:
-        return training_starts(self.env.price_series.n_hours, self.env.episode_length, self.starts)
+        return training_starts(self.env.price_series.n_hours, self.env.episode_length, self.starts,
+                               self.env.config.horizon_hours)
 
     def due(self, step: int, last: Optional[int] = None) -> bool:
         """Whether to validate after `step` updates: every `every`, from step 0 (the initial model), and at `last`."""

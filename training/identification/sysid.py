@@ -27,6 +27,7 @@ from training.identification.loss import LossConfig, prediction_rmse, sysid_loss
 from training.models.koopman import KoopmanConfig, KoopmanModel
 from warp_cstr.config import ConfigError, from_dict, load_config, to_dict
 from warp_cstr.interrupt import exit_on_interrupt
+from warp_cstr.prices import check_horizon
 from warp_cstr.processes import get_process
 
 HORIZONS = {"1h": 4, "3h": 12, "9h": 36}  # in 15-minute model steps; 9 h is the MPC horizon
@@ -58,6 +59,9 @@ class SysIdConfig:
     first_seed: int = 0  # seeds first_seed .. first_seed + num_seeds - 1
     threads: int = 0  # torch CPU threads (0: torch's default)
     process: str = "cstr"  # the plant identified (warp_cstr.processes): sets data.process and the model's sizes
+    # the MPC's plan the model is for (issue 41): the loss rolls out over as many hours (4 h quarter hours) unless
+    # loss.rollout_steps is given; SPEC 4's 9 h (36 quarter hours) by default
+    horizon_hours: int = 9
     data: DataConfig = dataclasses.field(default_factory=DataConfig)
     model: KoopmanConfig = dataclasses.field(default_factory=KoopmanConfig)
     loss: LossConfig = dataclasses.field(default_factory=LossConfig)
@@ -65,7 +69,12 @@ class SysIdConfig:
 
     @staticmethod
     def fold_keys(data: dict) -> dict:
-        """`process` carried into the data section and the model's sizes (before they are built and checked)."""
+        """`process` carried into the data section and the model's sizes (before they are built and checked);
+        `horizon_hours` into the loss's rollout (4 quarter hours per hour) where that is not given."""
+        if "horizon_hours" in data:
+            loss = dict(data.get("loss") or {})
+            loss.setdefault("rollout_steps", 4 * check_horizon(data["horizon_hours"]))
+            data = {**data, "loss": loss}
         if "process" not in data:
             return data
         process = get_process(data["process"])

@@ -111,11 +111,13 @@ class MLPPolicy(nn.Module):
 
 
 def initial_policy(config: MLPConfig, process, prices, seed: int, dtype=torch.float64) -> MLPPolicy:
-    """A new MLP policy for `process`: its observation normalised on `prices` (the run's training window), holding
-    the steady state until trained; the hidden layers drawn from `seed`."""
+    """A new MLP policy for `process`: its observation normalised on `prices` (the run's training window, whose
+    look-ahead is the observation's known prices), holding the steady state until trained; the hidden layers drawn
+    from `seed`."""
     shift, scale = observation_normalisation(process, prices)
     u_ss = process.scale_u(torch.tensor([process.u_ss], dtype=torch.float64))[0]
-    return MLPPolicy(config, process.obs_dim, process.n_u, shift, scale, u_ss, seed=seed, dtype=dtype)
+    return MLPPolicy(config, process.obs_size(prices.horizon), process.n_u, shift, scale, u_ss, seed=seed,
+                     dtype=dtype)
 
 
 def observation_normalisation(process, prices) -> tuple[torch.Tensor, torch.Tensor]:
@@ -128,7 +130,7 @@ def observation_normalisation(process, prices) -> tuple[torch.Tensor, torch.Tens
         scale.append(0.5 * (s.ub - s.lb))
     p = torch.as_tensor(prices.prices, dtype=torch.float64)
     std = float(p.std())
-    n_p = process.obs_dim - len(shift)
+    n_p = prices.horizon
     shift += [float(p.mean())] * n_p
     scale += [std if math.isfinite(std) and std > 0 else 1.0] * n_p
     return torch.tensor(shift, dtype=torch.float64), torch.tensor(scale, dtype=torch.float64)

@@ -15,9 +15,6 @@ import torch
 
 from .implicit import IPMFunction
 from .problem import (
-    N_MOVES,
-    N_POINTS,
-    N_TRANSITIONS,
     CondensedQP,
     Layout,
     MPCConfig,
@@ -64,18 +61,19 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, margins: tuple =
 
     layout = layout or layout_of()
     n_u, n_out, storage = layout.n_u, layout.n_out, layout.storage_name is not None
+    H, n_t = layout.hours, layout.n_transitions  # the plan's moves and transitions (SPEC 6's 9 and 35)
     A, Bm, Cm = cp.Parameter((nz, nz)), cp.Parameter((nz, n_u)), cp.Parameter((n_out, nz))
-    z0, p = cp.Parameter(nz), cp.Parameter(N_MOVES)
-    v = cp.Variable((N_MOVES, n_u))
-    z = cp.Variable((N_POINTS, nz))
-    s_x = cp.Variable((N_TRANSITIONS, n_out))
+    z0, p = cp.Parameter(nz), cp.Parameter(H)
+    v = cp.Variable((H, n_u))
+    z = cp.Variable((n_t + 1, nz))
+    s_x = cp.Variable((n_t, n_out))
     cons = [z[0] == z0, v <= 1, v >= -1]
     if storage:
-        S0, S, s_S = cp.Parameter(1), cp.Variable(N_POINTS), cp.Variable(N_TRANSITIONS)
+        S0, S, s_S = cp.Parameter(1), cp.Variable(n_t + 1), cp.Variable(n_t)
         cons += [S[0] == S0[0]]
     cost = 0
-    for k in range(N_TRANSITIONS):
-        j = hour_of(k)
+    for k in range(n_t):
+        j = hour_of(k, H)
         cons += [z[k + 1] == A @ z[k] + Bm @ v[j]]
         if storage:
             fill = sum(rate * v[j, i] for i, rate in enumerate(layout.storage_rates) if rate != 0)
@@ -83,11 +81,11 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, margins: tuple =
         cost += sum(p[j] * w * (v[j, i] + 1) if w != 1.0 else p[j] * (v[j, i] + 1)
                     for i, w in enumerate(layout.cost_weights) if w != 0)
     d = cp.Parameter(n_out) if offset else None  # the output disturbance of offset-free MPC
-    y = [Cm @ z[k] + (d if offset else 0) for k in range(1, N_POINTS)]
+    y = [Cm @ z[k] + (d if offset else 0) for k in range(1, n_t + 1)]
     config = MPCConfig(backoff=dict(margins[0]), backoff_lower_extra=dict(margins[1]))
     lower, upper = (b.numpy() for b in bounds(torch.float64, "cpu", config, layout))  # the condensed QP's bounds
-    n_y = n_out * N_TRANSITIONS
-    for k in range(N_TRANSITIONS):
+    n_y = n_out * n_t
+    for k in range(n_t):
         y_lo, y_hi = lower[n_out * k:n_out * (k + 1)], upper[n_out * k:n_out * (k + 1)]  # (the CSTR's c, T)
         cons += [y[k] <= y_hi + s_x[k], y[k] >= y_lo - s_x[k]]
         if storage:

@@ -40,7 +40,7 @@ class KoopmanMPC(nn.Module):
         # the process the model was identified on (its file says which; before issue 36 every model was the CSTR's)
         process = process or getattr(model, "extra", {}).get("process") or "cstr"
         self.process = get_process(process) if isinstance(process, str) else process
-        self.layout = layout_of(self.process)
+        self.layout = layout_of(self.process, self.config.horizon_hours)
         self.config.check_margins(self.layout)
         cfg = model.config
         if (cfg.state_dim, cfg.control_dim) != (self.process.n_x, self.process.n_u):
@@ -66,7 +66,7 @@ class KoopmanMPC(nn.Module):
             self.offset.predict(self.model, self._z0, u)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, dict]:
-        _check_obs(obs, self.process)
+        _check_obs(obs, self.process, self.config.horizon_hours)
         x_scaled, S0, prices = self.process.split_obs(obs)
         z0 = self.model.encode(x_scaled)
         if self.offset is None:
@@ -128,7 +128,7 @@ class KoopmanMPC(nn.Module):
         return v.index_copy(0, bad, v_bad)
 
 
-def _check_obs(obs, process: Process) -> None:
+def _check_obs(obs, process: Process, hours: int) -> None:
     if not isinstance(obs, torch.Tensor):
         raise TypeError(f"KoopmanMPC: observation must be a torch.Tensor, got {type(obs).__name__}")
-    process.check_obs(obs, "KoopmanMPC")
+    process.check_obs(obs, "KoopmanMPC", hours)

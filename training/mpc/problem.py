@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from warp_cstr import grid as G
+from warp_cstr.prices import check_horizon
 from warp_cstr.process import Process
 from warp_cstr.processes import DEFAULT as DEFAULT_PROCESS
 from warp_cstr.processes import get_process
@@ -61,10 +62,15 @@ class Layout:
     storage_lb: float = 0.0
     storage_ub: float = 0.0
     storage_target: float = 0.0  # S_35 >= this (SPEC 6's terminal target)
+    hours: int = N_MOVES  # the plan's hourly moves, one per known price (MPCConfig.horizon_hours; SPEC 6: 9)
+
+    @property
+    def n_transitions(self) -> int:  # the CSTR's 35 at 9 h
+        return transitions(self.hours)
 
     @property
     def n_v(self) -> int:  # unknown moves: the CSTR's 18
-        return N_MOVES * self.n_u
+        return self.hours * self.n_u
 
     @property
     def n_out(self) -> int:
@@ -72,7 +78,7 @@ class Layout:
 
     @property
     def n_y(self) -> int:  # bounded outputs: the CSTR's 105 = 35 x (c, T) + 35 storages
-        return N_TRANSITIONS * (self.n_out + (self.storage_name is not None))
+        return self.n_transitions * (self.n_out + (self.storage_name is not None))
 
     @property
     def bounded_names(self) -> tuple[str, ...]:
@@ -81,8 +87,8 @@ class Layout:
 
 
 @functools.lru_cache(maxsize=None)
-def layout_of(process: Process | str = DEFAULT_PROCESS) -> Layout:
-    """The QP layout of a process (or of a registered process's name)."""
+def layout_of(process: Process | str = DEFAULT_PROCESS, hours: int = N_MOVES) -> Layout:
+    """The QP layout of a process (or of a registered process's name) for a plan of `hours` hourly moves."""
     process = get_process(process) if isinstance(process, str) else process
     half = [(v.ub - v.lb) / 2 for v in process.inputs]
     priced = [w * h for w, h in zip(process.price_weights, half)]
@@ -99,7 +105,8 @@ def layout_of(process: Process | str = DEFAULT_PROCESS) -> Layout:
                        storage_rates=tuple(G.DT_QUARTER * r * (v.ub - v.lb) / 2
                                            for r, v in zip(st.rates, process.inputs)))
     return Layout(process=process.name, n_u=process.n_u, outputs=outputs,
-                  output_names=tuple(process.states[i].name for i in outputs), cost_weights=cost_weights, **storage)
+                  output_names=tuple(process.states[i].name for i in outputs), cost_weights=cost_weights, **storage,
+                  hours=check_horizon(hours))
 
 
 BACKENDS = ("ipm", "warp", "auto", "qpth", "cvxpylayers")
@@ -141,6 +148,9 @@ class MPCConfig:
     # hour's prediction error, filtered with this gain (1: the last error itself). Off by default.
     offset_free: bool = False
     offset_free_gain: float = 1.0
+    # The plan's hourly moves, one per known price: the observation must carry as many (EnvConfig.horizon_hours;
+    # a trainer's horizon_hours sets both). SPEC 6's 9 by default; issue 41.
+    horizon_hours: int = N_MOVES
 
     def __post_init__(self):
         if self.penalty not in ("quadratic", "exact"):
@@ -151,6 +161,7 @@ class MPCConfig:
             raise ValueError(f"fallback must be 'cvxpylayers', 'qpth' or 'none', got {self.fallback!r}")
         if self.M <= 0 or self.u_reg <= 0 or self.storage_weight <= 0:
             raise ValueError("M, u_reg and storage_weight must be positive")
+        check_horizon(self.horizon_hours)
         if not 0.0 < self.offset_free_gain <= 1.0:
             raise ValueError(f"offset_free_gain must be in (0, 1], got {self.offset_free_gain!r}")
         # a margin of zero is no margin: left out, so that backoff_c=0 and no setting are one configuration
@@ -262,10 +273,11 @@ class CondensedQP:
 
 
 @functools.lru_cache(maxsize=None)
-def storage_matrix(layout: Layout, dtype, device, hours: int = N_MOVES) -> torch.Tensor:
+def storage_matrix(layout: Layout, dtype, device, hours: int | None = None) -> torch.Tensor:
     """H [35, n_v]: S_k - S_0 - k drift = H v for k = 1..35 (the CSTR's: only the u~0 component of each move
     enters); for a plan of other `hours` (the NMPC's), [4 hours - 1, hours n_u]. Cached: it is constant, and built
     element by element."""
+    hours = hours or layout.hours
     n = transitions(hours)
     H = np.zeros((n, hours * layout.n_u))
     for k in range(1, n + 1):
@@ -287,13 +299,14 @@ def matrix_powers(A: torch.Tensor, n: int) -> torch.Tensor:
 
 
 @functools.lru_cache(maxsize=None)
-def markov_map(dtype, device) -> torch.Tensor:
-    """T [35, 9, 35]: T[k-1, j, m] counts the transitions i < k of hour j with k - 1 - i = m, so that the block of
-    output k and move j is sum_m T[k-1, j, m] C A^m B."""
-    T = np.zeros((N_TRANSITIONS, N_MOVES, N_TRANSITIONS))
-    for k in range(1, N_POINTS):
+def markov_map(dtype, device, hours: int = N_MOVES) -> torch.Tensor:
+    """T [35, 9, 35] (at 9 h; [n, hours, n] with n = 4 hours - 1): T[k-1, j, m] counts the transitions i < k of hour
+    j with k - 1 - i = m, so that the block of output k and move j is sum_m T[k-1, j, m] C A^m B."""
+    n = transitions(hours)
+    T = np.zeros((n, hours, n))
+    for k in range(1, n + 1):
         for i in range(k):
-            T[k - 1, hour_of(i), k - 1 - i] += 1.0
+            T[k - 1, hour_of(i, hours), k - 1 - i] += 1.0
     return torch.as_tensor(T, dtype=dtype, device=device)
 
 
@@ -320,13 +333,14 @@ def model_terms(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor,
     dtype, device = A.dtype, A.device
     if C_out.shape[0] != layout.n_out:  # only the bounded outputs enter the QP
         C_out = C_out[list(layout.outputs)]
-    P = matrix_powers(A, N_POINTS)  # A^0 .. A^35
+    P = matrix_powers(A, layout.n_transitions + 1)  # A^0 .. A^35
     CP = C_out @ P  # [36, n_out, nz]
     # forced response: y_k = sum_{i<k} C A^(k-1-i) B v_hour(i), gathered from the Markov parameters C A^m B
     markov = CP[:-1] @ B  # [35, n_out, n_u]
-    Phi = torch.einsum("kjm,mab->kajb", markov_map(dtype, device), markov).reshape(-1, layout.n_v)  # [70, 18]
+    Phi = torch.einsum("kjm,mab->kajb", markov_map(dtype, device, layout.hours), markov
+                       ).reshape(-1, layout.n_v)  # [70, 18]
     if layout.storage_name is not None:
-        Phi = torch.cat([Phi, storage_matrix(layout, dtype, device)], 0)
+        Phi = torch.cat([Phi, storage_matrix(layout, dtype, device, layout.hours)], 0)
     Phi = Phi.unsqueeze(0)  # [1, 105, 18]
     if not torch.is_grad_enabled():
         _MODEL_TERMS["last"] = (key, (CP, Phi))
@@ -352,36 +366,36 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     Y0 = (z0 @ CP[1:].reshape(-1, A.shape[0]).T)  # [B, 70]
     if d is not None:
         d = d if d.shape[1] == layout.n_out else d[:, list(layout.outputs)]
-        Y0 = Y0 + d.repeat(1, N_TRANSITIONS)  # (k, output) order: d_c, d_T, d_c, d_T, ...
+        Y0 = Y0 + d.repeat(1, layout.n_transitions)  # (k, output) order: d_c, d_T, d_c, d_T, ...
     if layout.storage_name is not None:
-        S = S0[:, None].expand(-1, N_TRANSITIONS)
+        S = S0[:, None].expand(-1, layout.n_transitions)
         if layout.storage_drift != 0:  # (the CSTR's storage does not drift at u~ = 0)
-            S = S + layout.storage_drift * torch.arange(1, N_POINTS, dtype=dtype, device=device)
+            S = S + layout.storage_drift * torch.arange(1, layout.n_transitions + 1, dtype=dtype, device=device)
         Y0 = torch.cat([Y0, S], 1)
-    counts = torch.tensor(quarter_counts(), dtype=dtype, device=device)
+    counts = torch.tensor(quarter_counts(layout.hours), dtype=dtype, device=device)
     # the priced inputs' cost, sum_k w . (u_k + 1) p_k = sum_j counts_j p_j w . v_j + const (the CSTR's: only its
     # coolant move u~1 costs, with weight 1)
     per_move = prices * counts
     c = torch.stack([torch.zeros_like(prices) if w == 0 else per_move if w == 1.0 else w * per_move
                      for w in layout.cost_weights], -1).reshape(-1, layout.n_v)
-    lower, upper = bounds(dtype, device, config, layout)
+    lower, upper = bounds(dtype, device, config, layout, layout.hours)
     if config.storage_weight != 1.0 and layout.storage_name is not None:
         # the storage rows in units of 1 / storage_weight: their slacks cost storage_weight^2 (and, with the exact
         # penalty, storage_weight) times as much per hour of storage
         w = torch.ones(Phi.shape[1], dtype=dtype, device=device)
-        w[layout.n_out * N_TRANSITIONS:] = config.storage_weight
+        w[layout.n_out * layout.n_transitions:] = config.storage_weight
         Phi, Y0, lower, upper = Phi * w[:, None], Y0 * w, lower * w, upper * w
     return CondensedQP(Phi, Y0, c, lower, upper, config)
 
 
 def bounds(dtype, device, config: MPCConfig | None = None,
-           layout: Layout | None = None, hours: int = N_MOVES) -> tuple[torch.Tensor, torch.Tensor]:
+           layout: Layout | None = None, hours: int | None = None) -> tuple[torch.Tensor, torch.Tensor]:
     """The soft bounds of the outputs: the scaled bounded states at k = 1..35 (of a plan of `hours` moves: 1 .. 4
     hours - 1) within +-(1 - margin) (a lower bound by its backoff_lower_extra further in), then the storage within
     its bounds narrowed by its margin's share of its half-range (the terminal target stays, unless tighter)."""
     config, layout = config or MPCConfig(), layout or layout_of()
     config.check_margins(layout)
-    names, n = layout.output_names, transitions(hours)
+    names, n = layout.output_names, transitions(hours or layout.hours)
     # (made in float32 and then cast, as they always were: committed results depend on these very numbers)
     margin = torch.tensor([config.backoff.get(name, 0.0) for name in names]).repeat(n)  # (k, output) order
     margin_lower = margin + torch.tensor([config.backoff_lower_extra.get(name, 0.0) for name in names]).repeat(n)

@@ -41,7 +41,6 @@ from training.mpc import MPCConfig
 from training.mpc.problem import layout_of
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr.config import from_dict
-from warp_cstr.grid import PRICE_HORIZON
 from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, resolve_prices, resolve_window
 from warp_cstr.processes import get_process
@@ -93,7 +92,7 @@ def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: s
     """The run's controller on `weeks` training-price weeks with each back-off: one metrics dict per value
     (`process`: the NMPC's)."""
     path, run_cfg, env_cfg = run_files(run_dir, controller, process)
-    prices = resolve_prices(run_cfg.get("prices", "auto"), "train")
+    prices = resolve_prices(run_cfg.get("prices", "auto"), "train", horizon=env_cfg.horizon_hours)
     if path is None:  # the NMPC: one controller per week, the margins and settings as its own
         model, mpc = None, None
     else:
@@ -102,7 +101,7 @@ def replay(run_dir: pathlib.Path, values: list[float], weeks: int, controller: s
         if penalty is not None:
             mpc = dataclasses.replace(mpc, penalty=penalty)
         mpc = with_settings(mpc, settings)
-    starts = held_out_starts(prices.n_hours, env_cfg.episode_length, weeks)
+    starts = held_out_starts(prices.n_hours, env_cfg.episode_length, weeks, env_cfg.horizon_hours)
     out = []
     for value in values:
         margins = {f: value for f in bound_fields(variable, env_cfg.process)}
@@ -138,11 +137,12 @@ def replay_windows(run_dir: pathlib.Path, values: list[float], windows: list[str
         if start < train_start or end > train_end:
             raise ValueError(f"window {window} is not inside the training window ({train_start} .. {train_end}): "
                              "a back-off is chosen on training prices only")
-        if end + np.timedelta64(PRICE_HORIZON, "h") >= test_start:
-            raise ValueError(f"window {window}: the {PRICE_HORIZON}-hour price look-ahead of its last hours reaches "
+        ahead = env_cfg.horizon_hours  # the run's known prices (SPEC 2's 9)
+        if end + np.timedelta64(ahead, "h") >= test_start:
+            raise ValueError(f"window {window}: the {ahead}-hour price look-ahead of its last hours reaches "
                              f"the test window ({test_start} on); a back-off is chosen on training prices only, so "
-                             f"end it by {test_start - np.timedelta64(PRICE_HORIZON + 1, 'h')}")
-        prices = resolve_prices(run_cfg.get("prices", "auto"), window)
+                             f"end it by {test_start - np.timedelta64(ahead + 1, 'h')}")
+        prices = resolve_prices(run_cfg.get("prices", "auto"), window, horizon=ahead)
         for value in values:
             overrides = {**(settings or {}), **{f: value for f in bound_fields(variable, env_cfg.process)}}
             stats, _ = evaluate(kind, prices, str(path) if path is not None else None, env_cfg, penalty,
