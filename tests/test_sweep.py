@@ -538,3 +538,19 @@ def test_a_sweep_trained_first_is_tested_later_with_its_margins_without_training
     third = subprocess.run(sweep_cmd(sweep_file, tmp_path), preexec_fn=die_with_parent, cwd=ROOT, capture_output=True,
                            text=True, timeout=300)
     assert third.returncode == 0 and "1 finished before, 0 to run" in third.stdout
+
+
+def test_an_initial_model_other_than_the_processs_default_is_not_made_by_the_default_si(tmp_path):
+    """A sweep whose init_model names another sweep's model (configs/sweeps/horizon12.yaml's, from its SI sweep) is
+    refused while that file is missing, instead of making it with the default SI under that name."""
+    from training.studies.sweep import ensure_init_models
+
+    target = tmp_path / "results" / "other_sysid" / "si_seed0" / "model.pt"
+    body = {"name": "s", "groups": [{"name": "a", "algorithm": "shac", "seeds": 1,
+                                     "overrides": [f"init_model={target}"]}]}
+    (tmp_path / "s.yaml").write_text(json.dumps(body))
+    sweep = load_sweep(tmp_path / "s.yaml")
+    paths = Paths(tmp_path / "runs" / "sweeps", tmp_path / "results")
+    runs = [(r, *resolve(r, sweep, paths.runs)) for r in expand(sweep)]
+    with pytest.raises(ConfigError, match="not process cstr's default SI model .* make it first"):
+        ensure_init_models(runs, sweep, paths, lambda p, process: pytest.fail("made"), quiet)

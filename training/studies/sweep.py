@@ -42,7 +42,7 @@ from training.agents import ppo, shac
 from training.agents.ppo import PPOConfig
 from training.agents.shac import SHACConfig
 from training.common.checkpoint import has_checkpoint, intact
-from training.common.run_config import RunConfig, load_run
+from training.common.run_config import RunConfig, default_init_model, load_run
 from training.evaluation.evaluate import default_label, evaluate, write_outputs
 from training.evaluation.rollout import evaluate_file
 from training.identification import sysid
@@ -555,6 +555,13 @@ def ensure_init_models(runs: list[tuple[Run, Optional[RunConfig], Any]], sweep: 
                     f"one, {recorded} (the file at {path} is left as it is; a sweep of another name records anew)")
             continue
         if not target.is_file():
+            if not target.as_posix().endswith(default_init_model(process_of[path])):
+                # (only a process's default model is made here: another file, e.g. one a previous sweep makes, would
+                # otherwise be made by the default SI and silently differ from what the sweep file names)
+                raise ConfigError(f"sweep {sweep.name}: no initial model at {path}; it is not process "
+                                  f"{process_of[path]}'s default SI model ({default_init_model(process_of[path])}), "
+                                  "so it is not made here: make it first (the SI sweep or training/sysid.py run "
+                                  "that writes it)")
             log(f"no initial model at {path}: running system identification with its default config first "
                 "(python training/sysid.py; about 1 min on 2 cores)")
             submit(path, process_of[path])
