@@ -50,7 +50,8 @@ def main(argv=None) -> None:
     a = p.parse_intermixed_args(argv)
     try:
         cfg = load_config(EnvConfig, a.config, a.overrides)
-        prices = resolve_prices(a.prices, a.mode, log=lambda line: print(line, file=sys.stderr))
+        prices = resolve_prices(a.prices, a.mode, log=lambda line: print(line, file=sys.stderr),
+                                horizon=cfg.horizon_hours)
         env = CSTREnv(a.num_envs, prices, cfg, mode=a.mode, seed=a.seed)
     except (ConfigError, PriceDataError, ValueError, FileNotFoundError) as e:
         sys.exit(f"warp_cstr: {e}")
