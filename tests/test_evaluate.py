@@ -154,6 +154,17 @@ def test_reference_rows_head_a_sweeps_table(tmp_path):
     assert rows[0].startswith("| steady state | test | unknown | 1 | 0.887 | 0.50 | 0.00 | 0.00 | 1.6e-09 | 40.0 |")
     assert rows[1].startswith("| NMPC (true model, exact penalty) | test_exact | unknown | 1 |") and len(rows) == 2
     assert reference_rows(None) == []
+    # another process's references are named with it, beside the CSTR's, and its limit is found as a limit
+    from training.reporting.report import limit_of, references_found
+
+    for name, label in (("v", "nmpc_exact"), ("l", "limit")):
+        (tmp_path / name).mkdir()
+        (tmp_path / name / "metrics.json").write_text(json.dumps(
+            {"controller": label.split("_")[0], "label": label, "mpc_penalty": "exact", "economic_cost": 0.83,
+             "process": "vdv", "window_start": "2018-03-26T00", "hours": 4536}))
+    rows = reference_rows(tmp_path, limit_last=True)
+    assert len(rows) == 3 and rows[-1].startswith("| NMPC (true model, exact penalty) (vdv) | test_exact |")
+    assert limit_of(references_found(tmp_path))["process"] == "vdv"
 
 
 def test_violation_shares_above_thresholds_by_hand():

@@ -186,13 +186,26 @@ def _evaluation_cells(stat) -> list[str]:
 
 
 def references_found(root: pathlib.Path | None) -> dict[str, dict]:
-    """{label: metrics} of the single evaluations under `root` (evaluate.py's and training/limit.py's metrics.json)."""
+    """{label: metrics} of the single evaluations under `root` (evaluate.py's and training/limit.py's metrics.json);
+    a process other than the CSTR named after the label, "nmpc_exact (vdv)", as the sweep rows are."""
     found = {}
     for path in sorted(root.rglob("metrics.json")) if root is not None else []:
         m = json.loads(path.read_text())
         if "controller" in m:
-            found[m.get("label", m["controller"])] = m
+            label, process = m.get("label", m["controller"]), m.get("process", "cstr")
+            found[label if process == "cstr" else f"{label} ({process})"] = m
     return found
+
+
+def limit_of(found: dict[str, dict]) -> dict | None:
+    """The limit among the references (training/limit.py's, of whichever process), or None."""
+    return next((m for m in found.values() if m.get("controller") == "limit"), None)
+
+
+def display_name(label: str) -> str:
+    """A reference's row name: NAMES' for the label, with its process after it where it is not the CSTR."""
+    base, _, process = label.partition(" (")
+    return NAMES.get(base, base) + (f" ({process}" if process else "")
 
 
 def reference_rows(root: pathlib.Path | None, limit_last: bool = False) -> list[str]:
@@ -201,7 +214,7 @@ def reference_rows(root: pathlib.Path | None, limit_last: bool = False) -> list[
     is the table's bottom row)."""
     found = references_found(root)
     if limit_last:
-        found.pop("limit", None)
+        found = {k: m for k, m in found.items() if m.get("controller") != "limit"}
     return reference_rows_of({k: found[k] for k in [k for k in ORDER if k in found] + sorted(set(found) - set(ORDER))})
 
 
@@ -214,7 +227,7 @@ def reference_rows_of(found: dict[str, dict]) -> list[str]:
                   else str(m.get("window_start", "-")))
         window += "_exact" if m.get("mpc_penalty") == "exact" else ""
         source = source_id(m.get("prices"), m.get("prices_sha256"))
-        rows.append(f"| {NAMES.get(label, label)} | {window} | {source} | 1 | " + " | ".join(_evaluation_cells(one))
+        rows.append(f"| {display_name(label)} | {window} | {source} | 1 | " + " | ".join(_evaluation_cells(one))
                     + " | - | - |  |")
     return rows
 
@@ -230,9 +243,9 @@ def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -
              f"({limit.get('limit_bounds', 'hours')} bounds, {source}):", "",
              "| configuration | evaluation | share of the limit's saving |", "|---|---|---|"]
     for label, m in references.items():
-        if label != "limit" and m.get("window_start") == limit.get("window_start") and m.get("hours") == limit.get(
-                "hours") and source_id(m.get("prices"), m.get("prices_sha256")) in same:
-            lines.append(f"| {NAMES.get(label, label)} | reference | {(1 - m['economic_cost']) / saving:.1%} |")
+        if m.get("controller") != "limit" and m.get("window_start") == limit.get("window_start") and m.get(
+                "hours") == limit.get("hours") and source_id(m.get("prices"), m.get("prices_sha256")) in same:
+            lines.append(f"| {display_name(label)} | reference | {(1 - m['economic_cost']) / saving:.1%} |")
     for name, c in sorted(summary["configs"].items()):
         for v, e in c["evaluations"].items():
             if v.startswith("test") and e and e.get("prices") in same and e.get("economic_cost"):
@@ -242,7 +255,7 @@ def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -
 
 
 def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
-    limit = references_found(references).get("limit")
+    limit = limit_of(references_found(references))
     lines = ["| configuration | evaluation | prices | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] "
              "| avg. size | time per step [ms] | train-dist. reward | train-dist. viols. [%] "
              "| paper: cost / viols. / size |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"] \
@@ -263,7 +276,7 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
     if limit is not None:
-        lines += reference_rows_of({"limit": limit})
+        lines += reference_rows_of({k: m for k, m in references_found(references).items() if m.get("controller") == "limit"})
         lines += ["", limit_share_table(summary, references_found(references), limit)]
     validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
     if validated:
