@@ -94,10 +94,14 @@ def trajectory_stats(rows: list[dict], process: Process | None = None) -> dict:
 
 def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], title: str = "", start: int = 0,
                       hours: int = 336, process: Process | None = None) -> dict:
-    """One figure: the first series' price, every series' priced inputs, states and storage (the CSTR's F, c, T
-    and S) over hours [start, start + hours)."""
+    """One figure: the first series' price, every series' priced inputs, the inputs that fill the storage (its
+    production: the CSTR's rho, the van de Vusse's F), the states and the storage (the CSTR's F; rho; c, T, S) over
+    hours [start, start + hours)."""
     process = process or get_process("cstr")
     bounds, priced = bounded_variables(process), priced_inputs(process)
+    production = ({v.name: (v.lb, v.ub) for v, r in zip(process.inputs, process.storage.rates)
+                   if r and v.name not in priced} if process.storage is not None else {})
+    produced, panels = list(production), {**production, **bounds}  # one panel each, with its bounds
     for label, full in series:
         if not full[start:start + hours]:
             raise ValueError(f"{label}: no hours in [{start}, {start + hours})")
@@ -105,7 +109,7 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1 + len(bounds), 1, figsize=(9, 2 * (1 + len(bounds))), sharex=True)
+    fig, axes = plt.subplots(1 + len(panels), 1, figsize=(9, 2 * (1 + len(panels))), sharex=True)
     price_ax, flow_ax = axes[0], axes[0].twinx()
     blob = {"title": title, "start": start, "hours": hours, "series": {}, "whole_trajectory": {}}
     for i, (label, full) in enumerate(series):
@@ -118,18 +122,20 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
         for j, name in enumerate(priced):
             flow_ax.step(h, get(name), where="post", color=f"C{i}", lw=0.8, ls=("-", "--", ":")[j % 3],
                          label=label if j == 0 else None)
-        for ax, key in zip(axes[1:], bounds):
-            ax.plot(h, get(key), color=f"C{i}", lw=0.8)
-        blob["series"][label] = {k: get(k).tolist() for k in (*priced, *bounds)}
+        for ax, key in zip(axes[1:], panels):
+            (ax.step if key in produced else ax.plot)(h, get(key), color=f"C{i}", lw=0.8,
+                                                      **({"where": "post"} if key in produced else {}))
+        blob["series"][label] = {k: get(k).tolist() for k in (*priced, *panels)}
         blob["whole_trajectory"][label] = trajectory_stats(full, process)
     price_ax.set_ylabel("price [EUR/MWh]")
-    flow_ax.set_ylabel(", ".join(f"{v.description or v.name} {v.name}" for v in process.inputs if v.name in priced)
-                       if len(priced) == 1 else ", ".join(priced))
+    units = {v.name: v.unit for v in (*process.states, *process.inputs)}
+    units.update({process.storage.name: process.storage.unit} if process.storage is not None else {})
+    flow_ax.set_ylabel(", ".join(f"{name} [{units[name]}]" for name in priced) + " (priced)")
     flow_ax.legend(loc="upper right", fontsize=7)
-    for ax, (key, (lo, hi)) in zip(axes[1:], bounds.items()):
+    for ax, (key, (lo, hi)) in zip(axes[1:], panels.items()):
         ax.axhline(lo, color="k", ls="--", lw=0.6)
         ax.axhline(hi, color="k", ls="--", lw=0.6)
-        ax.set_ylabel(key)
+        ax.set_ylabel(f"{key} [{units[key]}]")
     axes[-1].set_xlabel(f"hour of the window ({start} .. {start + hours - 1})")
     fig.suptitle(title)
     fig.tight_layout()
