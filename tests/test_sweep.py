@@ -176,16 +176,21 @@ def test_a_dry_run_without_the_price_file_lists_every_run(tmp_path):
     assert "delete" not in done.stderr
 
 
-def test_a_sweep_runs_from_the_initial_model_it_recorded(tmp_path, tiny_si_model):
-    from training.studies.sweep import ensure_init_models
-
-    target = tmp_path / "runs" / "sysid" / "default" / "model.pt"
-    body = {"name": "s", "groups": [{"name": "a", "algorithm": "shac", "seeds": 1,
+def _one_shac_group(tmp_path, target, seeds=1):
+    """A sweep "s" of one SHAC group starting from `target`: (its resolved runs, the sweep, its paths)."""
+    body = {"name": "s", "groups": [{"name": "a", "algorithm": "shac", "seeds": seeds,
                                      "overrides": [f"init_model={target}"]}]}
     (tmp_path / "s.yaml").write_text(json.dumps(body))
     sweep = load_sweep(tmp_path / "s.yaml")
     paths = Paths(tmp_path / "runs" / "sweeps", tmp_path / "results")
-    runs = [(r, *resolve(r, sweep, paths.runs)) for r in expand(sweep)]
+    return [(r, *resolve(r, sweep, paths.runs)) for r in expand(sweep)], sweep, paths
+
+
+def test_a_sweep_runs_from_the_initial_model_it_recorded(tmp_path, tiny_si_model):
+    from training.studies.sweep import ensure_init_models
+
+    target = tmp_path / "runs" / "sysid" / "default" / "model.pt"
+    runs, sweep, paths = _one_shac_group(tmp_path, target)
     first = ensure_init_models(runs, sweep, paths, lambda p, process: tiny_si_model.save(p), quiet)
     index = (paths.results / "s" / "init_models" / "index.json").read_text()
     other = tmp_path / "other.pt"
@@ -546,11 +551,6 @@ def test_an_initial_model_other_than_the_processs_default_is_not_made_by_the_def
     from training.studies.sweep import ensure_init_models
 
     target = tmp_path / "results" / "other_sysid" / "si_seed0" / "model.pt"
-    body = {"name": "s", "groups": [{"name": "a", "algorithm": "shac", "seeds": 1,
-                                     "overrides": [f"init_model={target}"]}]}
-    (tmp_path / "s.yaml").write_text(json.dumps(body))
-    sweep = load_sweep(tmp_path / "s.yaml")
-    paths = Paths(tmp_path / "runs" / "sweeps", tmp_path / "results")
-    runs = [(r, *resolve(r, sweep, paths.runs)) for r in expand(sweep)]
+    runs, sweep, paths = _one_shac_group(tmp_path, target)
     with pytest.raises(ConfigError, match="not process cstr's default SI model .* make it first"):
         ensure_init_models(runs, sweep, paths, lambda p, process: pytest.fail("made"), quiet)

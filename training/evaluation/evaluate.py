@@ -50,7 +50,7 @@ import yaml
 
 from training.common.progress import Progress
 from training.evaluation.nmpc import NMPC, NMPCConfig
-from training.evaluation.rollout import VIOLATION_THRESHOLDS, load_controller, policy_kind
+from training.evaluation.rollout import VIOLATION_THRESHOLDS, known_prices, load_controller, policy_kind
 from training.evaluation.trajectories import plot_trajectories, process_of, synthetic_note
 from training.models.mlp import MLPPolicy
 from training.mpc.policy import KoopmanMPC
@@ -99,9 +99,7 @@ def controller_horizon(kind: str, checkpoint: str | None, mpc_overrides: dict | 
     if path is None or not pathlib.Path(path).is_file():
         return int(given or G.PRICE_HORIZON)  # (make_controller names the missing file)
     model, mpc = load_controller(path)
-    if isinstance(model, MLPPolicy):  # the states and the storage, then its known prices
-        return model.obs_dim - get_process(getattr(model, "extra", {}).get("process", "cstr")).obs_size(0)
-    return int(given or (mpc.horizon_hours if mpc is not None else G.PRICE_HORIZON))
+    return int(given or known_prices(model, mpc)) if not isinstance(model, MLPPolicy) else known_prices(model)
 
 
 def make_controller(kind: str, checkpoint: str | None, dtype=torch.float64, penalty: str | None = None,

@@ -39,14 +39,19 @@ def evaluate_policy(model: KoopmanModel, prices: PriceSeries, env_config: Option
     production), violation_pct (share of steps ending outside a bound of c, T or S), avg_violation_size (the
     distance outside a bound over the variable's feasible range, averaged over the violations; None without any)
     and solver counts. `progress`, if given, labels a progress line on stderr."""
-    hours_known = (mpc_config.horizon_hours if mpc_config is not None else
-                   model.obs_dim - get_process(getattr(model, "extra", {}).get("process", "cstr")).obs_size(0)
-                   if isinstance(model, MLPPolicy) else G.PRICE_HORIZON)  # the controller's known prices
     env_config = env_config or EnvConfig(process=getattr(model, "extra", {}).get("process", "cstr"),
-                                         horizon_hours=hours_known)
+                                         horizon_hours=known_prices(model, mpc_config))
     env = CSTREnv(num_envs, prices.with_horizon(max(prices.horizon, env_config.horizon_hours)), env_config,
                   mode="train", seed=seed)
     return {**run_episode(env, model, mpc_config, hours, progress), "seed": seed}
+
+
+def known_prices(model, mpc_config: Optional[MPCConfig] = None) -> int:
+    """The known prices a controller's observation carries (issue 41): its MPC's horizon, an MLP policy's from its
+    input size (after the states and the storage), else SPEC 2's 9."""
+    if isinstance(model, MLPPolicy):
+        return model.obs_dim - get_process(getattr(model, "extra", {}).get("process", "cstr")).obs_size(0)
+    return mpc_config.horizon_hours if mpc_config is not None else G.PRICE_HORIZON
 
 
 VIOLATION_THRESHOLDS = {"1e-4": 1e-4, "1e-3": 1e-3, "1e-2": 1e-2}  # relative to the variable's feasible range
