@@ -16,6 +16,9 @@ policy: koopman_mpc      # the actor: koopman_mpc (the Koopman model inside the 
 mlp:                     # the MLP policy's layers (policy=mlp only; training.models.mlp.MLPConfig)
   hidden: [64, 64]
   activation: elu
+terminal_cost: false     # a learned convex terminal cost of the plan's last latent state and storage, trained
+                         # with the model (koopman_mpc only; issue 41, training/models/terminal.py)
+terminal_lr: 1.0e-02     # its learning rate (its parameters are of order one)
 num_envs: 64             # N parallel environments
 horizon: 32              # h, steps per window (one actor update per window)
 iterations: 1000         # windows in all (64 x 32 x 1000 = 2.0M environment hours; about 20 min on 2 cores)

@@ -71,6 +71,11 @@ class SHACConfig:
     checkpoint_every: int = 10
     max_nonfinite: int = 5  # consecutive skipped updates (NaN or inf loss or gradient) before the run stops
     policy: str = "koopman_mpc"  # the actor: the Koopman model inside the eNMPC, or "mlp" (issue 40: no MPC)
+    # a learned convex terminal cost of the MPC plan's last latent state and storage, trained with the model
+    # (training/models/terminal.py; issue 41, step 5), at its own learning rate: its parameters are of order one
+    # where the model's move by actor_lr
+    terminal_cost: bool = False
+    terminal_lr: float = 1e-2
     mlp: MLPConfig = dataclasses.field(default_factory=MLPConfig)  # the MLP policy's layers (policy=mlp only)
     env: EnvConfig = dataclasses.field(default_factory=EnvConfig)
     mpc: MPCConfig = dataclasses.field(default_factory=MPCConfig)
@@ -90,11 +95,23 @@ class SHACConfig:
                      target_critic_alpha=(lambda v: 0 <= v < 1, "0 <= target_critic_alpha < 1"),
                      noise_std=(lambda v: v >= 0, ">= 0"), actor_lr=(lambda v: v > 0, "> 0"),
                      critic_lr=(lambda v: v > 0, "> 0"), grad_norm=(lambda v: v > 0, "> 0"),
-                     critic_grad_norm=(lambda v: v > 0, "> 0"))
+                     critic_grad_norm=(lambda v: v > 0, "> 0"), terminal_lr=(lambda v: v > 0, "> 0"))
+        if self.terminal_cost and self.policy != "koopman_mpc":
+            raise ValueError(f"terminal_cost is the Koopman eNMPC's (policy koopman_mpc), not policy {self.policy}'s")
         if self.terminal_value not in ("bootstrap", "zero"):
             raise ValueError(f"terminal_value must be 'bootstrap' or 'zero', got {self.terminal_value!r}")
         if self.num_envs * self.horizon < self.critic_minibatches:
             raise ValueError("critic_minibatches exceeds the samples of a window (num_envs * horizon)")
+
+
+def actor_param_groups(model, cfg: SHACConfig) -> list[dict]:
+    """The actor's parameters for Adam: the model's at actor_lr, a learned terminal cost's at terminal_lr."""
+    terminal = getattr(model, "terminal", None)
+    if terminal is None:
+        return [{"params": list(model.parameters())}]
+    own = {id(p) for p in terminal.parameters()}
+    return [{"params": [p for p in model.parameters() if id(p) not in own]},
+            {"params": list(terminal.parameters()), "lr": cfg.terminal_lr}]
 
 
 class NonFiniteError(RuntimeError):
@@ -141,11 +158,13 @@ class SHAC:
         dtype = self.env.dtype
         # the actor's parameters: the Koopman model's (its MPC around it) or the MLP's (model None: a new one)
         self.model = initial_actor(cfg, model, self.env.process, prices).to(device=device, dtype=dtype)
+        if cfg.terminal_cost:
+            self.model.with_terminal_cost()  # (kept where the initial model has one already)
         self.policy = policy_for(self.model, cfg.mpc, self.env.process)
         torch.manual_seed(cfg.seed)  # the critic's initial weights
         self.critic = Critic(self.env.obs_dim, cfg.critic_hidden, dtype).to(device)
         self.target_critic = copy.deepcopy(self.critic).requires_grad_(False)
-        self.actor_opt = torch.optim.Adam(self.model.parameters(), lr=cfg.actor_lr, betas=cfg.betas)
+        self.actor_opt = torch.optim.Adam(actor_param_groups(self.model, cfg), lr=cfg.actor_lr, betas=cfg.betas)
         self.critic_opt = torch.optim.Adam(self.critic.parameters(), lr=cfg.critic_lr, betas=cfg.betas)
         self.noise_gen = torch.Generator(device=device).manual_seed(cfg.seed + 1)
         self.batch_gen = torch.Generator().manual_seed(cfg.seed + 2)

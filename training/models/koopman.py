@@ -12,6 +12,7 @@ import torch
 from torch import nn
 
 from training.common.checkpoint import atomic_save, load_kind
+from training.models.terminal import TerminalCost
 from warp_cstr.config import from_dict, to_dict
 
 
@@ -23,6 +24,9 @@ class KoopmanConfig:
     hidden: tuple[int, ...] = (4, 6)
     A_init_std: float = 0.01  # A = I + N(0, A_init_std^2) at initialisation ("near identity")
     BC_init_std: float = 0.1  # B, C ~ N(0, BC_init_std^2)
+    # a learned terminal cost of the MPC plan's last latent state and storage (training/models/terminal.py; issue
+    # 41): trained by SHAC (terminal_cost=true), saved with the model, used by the MPC whenever the model has one
+    terminal_cost: bool = False
 
 
 class KoopmanModel(nn.Module):
@@ -41,6 +45,14 @@ class KoopmanModel(nn.Module):
         self.A = nn.Parameter(eye + cfg.A_init_std * torch.randn(eye.shape, generator=g, dtype=dtype))
         self.B = nn.Parameter(cfg.BC_init_std * torch.randn(cfg.latent_dim, cfg.control_dim, generator=g, dtype=dtype))
         self.C = nn.Parameter(cfg.BC_init_std * torch.randn(cfg.state_dim, cfg.latent_dim, generator=g, dtype=dtype))
+        self.terminal = TerminalCost(cfg.latent_dim, dtype) if cfg.terminal_cost else None
+
+    def with_terminal_cost(self) -> "KoopmanModel":
+        """This model with a (new, nearly zero) learned terminal cost, unless it has one; in place."""
+        if self.terminal is None:
+            self.config = dataclasses.replace(self.config, terminal_cost=True)
+            self.terminal = TerminalCost(self.config.latent_dim, self.A.dtype).to(self.A.device)
+        return self
 
     # --- the model ----------------------------------------------------------------------------------------
     def encode(self, x: torch.Tensor) -> torch.Tensor:

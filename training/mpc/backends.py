@@ -26,7 +26,7 @@ from .problem import (
 
 
 def solve_ipm(qp: CondensedQP):
-    return IPMFunction.apply(qp.Phi, qp.y0, qp.c, qp.lower, qp.upper, qp.config)
+    return IPMFunction.apply(qp.Phi, qp.y0, qp.c, qp.lower, qp.upper, qp.config, qp.Q)
 
 
 def solve_qpth(qp: CondensedQP, eps: float = 1e-12, max_iter: int = 50, chunk: int = 64):
@@ -49,13 +49,16 @@ def solve_qpth(qp: CondensedQP, eps: float = 1e-12, max_iter: int = 50, chunk: i
 def subset(qp: CondensedQP, index) -> CondensedQP:
     """The instances `index` (a slice or an index tensor) of a batch of QPs."""
     Phi = qp.Phi if qp.Phi.shape[0] == 1 else qp.Phi[index]
-    return CondensedQP(Phi, qp.y0[index], qp.c[index], qp.lower, qp.upper, qp.config)
+    return CondensedQP(Phi, qp.y0[index], qp.c[index], qp.lower, qp.upper, qp.config, qp.Q)
 
 
 @functools.lru_cache(maxsize=8)
 def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, margins: tuple = ((), ()),
-                 storage_weight: float = 1.0, offset: bool = False, layout: Layout | None = None):
-    """The uncondensed QP of SPEC 6 for `layout`'s process (the CSTR's by default), as a cvxpylayers layer."""
+                 storage_weight: float = 1.0, offset: bool = False, layout: Layout | None = None,
+                 terminal: bool = False):
+    """The uncondensed QP of SPEC 6 for `layout`'s process (the CSTR's by default), as a cvxpylayers layer; with
+    `terminal`, the learned terminal cost q^T w_N + (1/2)|F^T w_N|^2 of w_N = (z_N, S_N) added (q, F parameters;
+    without a storage w_N = z_N and F's storage row is left out)."""
     import cvxpy as cp  # (lazy: optional backend, slow to import)
     from cvxpylayers.torch import CvxpyLayer
 
@@ -96,9 +99,14 @@ def _cvxpy_layer(M: float, penalty: str, u_reg: float, nz: int, margins: tuple =
     if penalty == "exact":
         cost += M * (cp.sum(s_x) + w * cp.sum(s_S) if storage else cp.sum(s_x))
         cons += [s_x >= 0, s_S >= 0] if storage else [s_x >= 0]
+    if terminal:
+        w_N = cp.hstack([z[n_t], S[n_t:]]) if storage else z[n_t]
+        q_T, F_T = cp.Parameter(nz + storage), cp.Parameter((nz + storage, nz + 1))
+        cost += q_T @ w_N + 0.5 * cp.sum_squares(F_T.T @ w_N)
     prob = cp.Problem(cp.Minimize(cost), cons)
     assert prob.is_dpp()
-    parameters = [A, Bm, Cm, z0] + ([S0] if storage else []) + [p] + ([d] if offset else [])
+    parameters = ([A, Bm, Cm, z0] + ([S0] if storage else []) + [p] + ([d] if offset else [])
+                  + ([q_T, F_T] if terminal else []))
     return CvxpyLayer(prob, parameters=parameters, variables=[v])
 
 
@@ -108,10 +116,11 @@ CVXPYLAYERS_ARGS = {"solve_method": "Clarabel", "tol_gap_abs": 1e-12, "tol_gap_r
 
 
 def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_args=None, d=None,
-                      layout: Layout | None = None):
+                      layout: Layout | None = None, terminal=None):
+    """The uncondensed QP through cvxpylayers; `terminal` the learned terminal cost (training.models.terminal)."""
     layout = layout or layout_of()
     layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0], config.margins, config.storage_weight,
-                         d is not None, layout)
+                         d is not None, layout, terminal is not None)
     Bsz = z0.shape[0]
     expand = lambda t: t.expand(Bsz, *t.shape)  # noqa: E731
     if C_out.shape[0] != layout.n_out:  # only the bounded outputs enter the QP
@@ -119,6 +128,9 @@ def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_arg
         d = None if d is None else d[:, list(layout.outputs)]
     storage = (S0[:, None],) if layout.storage_name is not None else ()
     params = (expand(A), expand(B), expand(C_out), z0, *storage, prices) + (() if d is None else (d,))
+    if terminal is not None:
+        rows = A.shape[0] + (layout.storage_name is not None)  # (z_N, S_N), or z_N alone without a storage
+        params += (expand(terminal.linear()[:rows]), expand(terminal.factor()[:rows]))
     if solver_args is None:
         solver_args = dict(CVXPYLAYERS_ARGS)
         if torch.is_grad_enabled() and any(p.requires_grad for p in params):

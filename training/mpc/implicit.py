@@ -1,7 +1,7 @@
 """The QP layer's autograd function: the forward solve by the torch IPM or the Warp IPM, and the backward by
 implicit differentiation of the KKT conditions at the solution (as OptNet does; docs/mpc.md).
 
-The adjoint system has the IPM's Newton matrix, and gradients flow to Phi, y0 and c. The multiplier adjoints are
+The adjoint system has the IPM's Newton matrix, and gradients flow to Phi, y0, c (and Q). The multiplier adjoints are
 (G a) / t; on an active row t falls to 1e-15 and G a is round-off, so t is floored at BACKWARD_T_FLOOR there
 (docs/mpc.md, "Gradient accuracy").
 """
@@ -32,15 +32,16 @@ BACKWARD_T_FLOOR = 1e-11
 
 
 class IPMFunction(torch.autograd.Function):
-    """(Phi, y0, c) -> optimal moves v [B, n_v]; backward by implicit differentiation of the KKT conditions."""
+    """(Phi, y0, c[, Q]) -> optimal moves v [B, n_v]; backward by implicit differentiation of the KKT conditions."""
 
     @staticmethod
-    def forward(ctx, Phi, y0, c, lower, upper, config):
-        qp = CondensedQP(Phi, y0, c, lower, upper, config)
+    def forward(ctx, Phi, y0, c, lower, upper, config, Q=None):
+        qp = CondensedQP(Phi, y0, c, lower, upper, config, Q)
         res = _solver(qp)(qp)
         # Outputs go through save_for_backward only: an output kept as a ctx attribute makes a reference cycle
         # (output -> grad_fn -> ctx -> output) that is never freed (it leaked ~10 MB/s in SHAC).
-        ctx.qp = CondensedQP(Phi.detach(), y0.detach(), c.detach(), lower, upper, config)
+        ctx.qp = CondensedQP(Phi.detach(), y0.detach(), c.detach(), lower, upper, config,
+                             None if Q is None else Q.detach())
         ctx.s, ctx.t, ctx.lam = res.s, res.t, res.lam
         ctx.save_for_backward(res.v, res.converged)
         ctx.mark_non_differentiable(res.converged, res.iterations)
@@ -52,7 +53,7 @@ class IPMFunction(torch.autograd.Function):
         v, converged = ctx.saved_tensors
         res = IPMResult(v, ctx.s, ctx.t.clamp(min=BACKWARD_T_FLOOR), ctx.lam, None, None, None)
         rows = _Structure(qp)
-        newton = _Newton(rows, res.lam / res.t, qp.config.u_reg, qp.config.M)
+        newton = _Newton(rows, res.lam / res.t, qp.config.u_reg, qp.config.M, qp.Q)
         a_v, a_s = newton.solve(grad_v.contiguous(), torch.zeros_like(res.s))
         a_lam = rows.G(a_v, a_s) / res.t  # adjoint of the multipliers, [B, R, n_w]
         g_h = res.lam * a_lam  # d loss / d h
@@ -72,4 +73,9 @@ class IPMFunction(torch.autograd.Function):
                                      for g in (grad_Phi, grad_y0, grad_c))
         if qp.Phi.shape[0] == 1 and grad_Phi.shape[0] != 1:
             grad_Phi = grad_Phi.sum(0, keepdim=True)
-        return grad_Phi, grad_y0, grad_c, None, None, None
+        grad_Q = None
+        if qp.Q is not None:  # Q enters the stationarity as c does, times v: d loss / d Q = sym(grad_c v^T)
+            v_ok = _where_instances(converged, res.v, torch.zeros_like(res.v))  # (0 x NaN would poison it)
+            outer = torch.einsum("bi,bj->ij", grad_c, v_ok)
+            grad_Q = (0.5 * (outer + outer.T)).unsqueeze(0)
+        return grad_Phi, grad_y0, grad_c, None, None, None, grad_Q

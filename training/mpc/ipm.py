@@ -1,7 +1,8 @@
 """A batched primal-dual interior-point method for the condensed QP (its backward: :mod:`training.mpc.implicit`).
 
-Mehrotra predictor-corrector on  min c^T v + (u_reg/2)|v|^2 + M sum s^2 (+ M sum s)  over the moves v and the
-slacks s. The outputs w = (v, y) = (v, Phi v + y0) each have an upper and a lower row,
+Mehrotra predictor-corrector on  min c^T v + (u_reg/2)|v|^2 (+ (1/2) v^T Q v) + M sum s^2 (+ M sum s)  over the
+moves v and the slacks s (Q: the learned terminal cost's, dense and shared by the batch; it adds to the Newton
+matrix below). The outputs w = (v, y) = (v, Phi v + y0) each have an upper and a lower row,
 
     w_j - sigma_j <= upper_j,   -w_j - sigma_j <= -lower_j     (sigma = 0 on the moves, = s on the outputs y)
 
@@ -78,7 +79,7 @@ class _Structure:
 class _Newton:
     """The reduced Newton matrix for row weights W = lambda / t, factorised once, solved for any right-hand side."""
 
-    def __init__(self, rows: _Structure, W: torch.Tensor, u_reg: float, M: float):
+    def __init__(self, rows: _Structure, W: torch.Tensor, u_reg: float, M: float, Q: torch.Tensor | None = None):
         self.rows, n_v = rows, rows.n_v
         W_u, W_l = W[:, 0], W[:, 1]
         W_n = W[:, 2, n_v:] if rows.exact else 0.0
@@ -90,6 +91,8 @@ class _Newton:
         Phi = rows.Phi.expand(W.shape[0], -1, -1)
         K = torch.bmm((Phi * omega[..., None]).transpose(1, 2), Phi)
         K = K + torch.diag_embed(u_reg + W_u[:, :n_v] + W_l[:, :n_v])
+        if Q is not None:  # the learned terminal cost's curvature
+            K = K + Q
         self.L, self.info = torch.linalg.cholesky_ex(K)
 
     def solve(self, R_v, R_s):
@@ -115,7 +118,8 @@ def solve(qp: CondensedQP) -> IPMResult:
     cfg = qp.config
     with torch.no_grad():
         # detached, so that the compiled step sees one kind of input (requires_grad is part of its guards)
-        qp = CondensedQP(qp.Phi.detach(), qp.y0.detach(), qp.c.detach(), qp.lower, qp.upper, cfg)
+        qp = CondensedQP(qp.Phi.detach(), qp.y0.detach(), qp.c.detach(), qp.lower, qp.upper, cfg,
+                         None if qp.Q is None else qp.Q.detach())
         rows = _Structure(qp)
         B, dtype, device = qp.batch, qp.y0.dtype, qp.y0.device
         # Start: zero moves, slacks 1 beyond each output's violation, so every row holds with a margin >= 1, and
@@ -139,7 +143,8 @@ def _iterate(qp: CondensedQP, rows: _Structure, v, s, t, lam, first_iteration: i
     iterations = torch.full((B,), first_iteration, dtype=torch.long, device=device)
     for it in range(first_iteration, cfg.max_iter + 1):
         v_new, s_new, t_new, lam_new, converged, rel_gap = step(
-            rows.Phi, rows.h, rows.sign, qp.c, *scales, v, s, t, lam, cfg.u_reg, cfg.M, rows.exact, cfg.tol, cfg.tol_feas)
+            rows.Phi, rows.h, rows.sign, qp.c, qp.Q, *scales, v, s, t, lam, cfg.u_reg, cfg.M, rows.exact, cfg.tol,
+            cfg.tol_feas)
         if it >= MIN_ITERATIONS:  # no instance converges earlier: skip the device sync
             n_active = int(B - converged.sum())
             if it == cfg.max_iter or n_active == 0:
@@ -149,7 +154,7 @@ def _iterate(qp: CondensedQP, rows: _Structure, v, s, t, lam, first_iteration: i
             # the running instances go on from their new point as a smaller batch
             idx = (~converged).nonzero().squeeze(1)
             sub_qp = CondensedQP(qp.Phi if qp.Phi.shape[0] == 1 else qp.Phi[idx], qp.y0[idx], qp.c[idx],
-                                 qp.lower, qp.upper, cfg)
+                                 qp.lower, qp.upper, cfg, qp.Q)
             sub = _iterate(sub_qp, _Structure(sub_qp), v_new[idx], s_new[idx], t_new[idx], lam_new[idx], it + 1)
             v, s, t, lam = (x.index_copy(0, idx, y) for x, y in ((v, sub.v), (s, sub.s), (t, sub.t),
                                                                  (lam, sub.lam)))
@@ -174,7 +179,7 @@ def _iterate_graphed(qp: CondensedQP, rows: _Structure, scales, v, s, t, lam, fi
     while True:
         n = min(GRAPH_STEPS, cfg.max_iter - it)
         v, s, t, lam, converged, rel_gap, taken = _graphed(_chunk(step, n))(
-            rows.Phi, rows.h, rows.sign, qp.c, *scales, v, s, t, lam, cfg.u_reg, cfg.M, rows.exact, cfg.tol,
+            rows.Phi, rows.h, rows.sign, qp.c, qp.Q, *scales, v, s, t, lam, cfg.u_reg, cfg.M, rows.exact, cfg.tol,
             cfg.tol_feas)
         iterations += taken
         it += n
@@ -187,17 +192,17 @@ def _chunk(step, n: int):
     """n steps in a row as one function (cached, so that its CUDA graph is captured once per signature); returns
     the last step's convergence test and the number of steps each instance took."""
 
-    def steps(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, *params):
+    def steps(Phi, h, sign, c, Q, h_scale, c_scale, v, s, t, lam, *params):
         taken = torch.zeros(v.shape[0], dtype=torch.long, device=v.device)
         for _ in range(n):
-            v, s, t, lam, converged, rel_gap = step(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, *params)
+            v, s, t, lam, converged, rel_gap = step(Phi, h, sign, c, Q, h_scale, c_scale, v, s, t, lam, *params)
             taken += (~converged).long()
         return v, s, t, lam, converged, rel_gap, taken
 
     return steps
 
 
-def _step(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, u_reg: float, M: float, exact: bool, tol: float,
+def _step(Phi, h, sign, c, Q, h_scale, c_scale, v, s, t, lam, u_reg: float, M: float, exact: bool, tol: float,
           tol_feas: float):
     """One Mehrotra predictor-corrector step of every instance from (v, s, t, lam), and whether that point has
     converged (converged instances do not move). A pure tensor function, so torch.compile can fuse it."""
@@ -206,11 +211,16 @@ def _step(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, u_reg: float, M: floa
     r_p = rows.G(v, s) + t - h
     gv, gs = rows.G_T(lam)
     r_v = u_reg * v + c + gv
+    if Q is not None:  # the learned terminal cost's curvature (Q symmetric, shared by the batch)
+        Qv = v @ Q[0]
+        r_v = r_v + Qv
     two_M_s = 2.0 * M * s
     r_s = two_M_s + q_s + gs
     gap = (t * lam).flatten(1).sum(1)
     # convergence: relative primal and dual residuals below tol_feas and relative duality gap below tol
     obj = (c * v).sum(1) + 0.5 * u_reg * (v * v).sum(1) + 0.5 * (two_M_s * s).sum(1) + q_s * s.sum(1)
+    if Q is not None:
+        obj = obj + 0.5 * (Qv * v).sum(1)
     rel_gap = gap / (1.0 + obj.abs())
     pres = r_p.flatten(1).abs().amax(1) / h_scale
     # the dual residual relative to the terms it is made of (the slack multipliers are of order 2 M s)
@@ -219,7 +229,7 @@ def _step(Phi, h, sign, c, h_scale, c_scale, v, s, t, lam, u_reg: float, M: floa
     converged = (pres < tol_feas) & (dres < tol_feas) & (rel_gap < tol)
 
     W = lam / t
-    newton = _Newton(rows, W, u_reg, M)
+    newton = _Newton(rows, W, u_reg, M, Q)
     mu = gap / rows.m
     Wr_p = W * r_p
 

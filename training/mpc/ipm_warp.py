@@ -198,7 +198,7 @@ def _kernel(n_v: int, n_y: int):
 
     @wp.kernel(enable_backward=False, module="unique")
     def ipm_kernel(phi: wp.array3d(dtype=wp.float64), width: wp.array2d(dtype=wp.int32), y0: wp.array2d(dtype=wp.float64), c: wp.array2d(dtype=wp.float64),
-                   lower: wp.array1d(dtype=wp.float64), upper: wp.array1d(dtype=wp.float64), u_reg: wp.float64,
+                   quad: wp.array3d(dtype=wp.float64), has_quad: int, lower: wp.array1d(dtype=wp.float64), upper: wp.array1d(dtype=wp.float64), u_reg: wp.float64,
                    M: wp.float64, n_r: int, tol: wp.float64, tol_feas: wp.float64, max_iter: int,
                    rows: wp.array4d(dtype=wp.float64), vs: wp.array3d(dtype=wp.float64), ys: wp.array3d(dtype=wp.float64),
                    K: wp.array3d(dtype=wp.float64), converged: wp.array1d(dtype=wp.int32),
@@ -273,9 +273,15 @@ def _kernel(n_v: int, n_y: int):
                 v = vs[b, V, j]
                 gv_max = wp.max(gv_max, wp.abs(vs[b, GV, j]))
                 rv = u_reg * v + c[b, j] + vs[b, GV, j]
+                obj += c[b, j] * v + wp.float64(0.5) * u_reg * v * v
+                if has_quad == 1:  # the learned terminal cost's curvature (1/2) v^T Q v, Q shared by the batch
+                    qv = zero
+                    for i in range(NV):
+                        qv += quad[0, j, i] * vs[b, V, i]
+                    rv += qv
+                    obj += wp.float64(0.5) * qv * v
                 vs[b, RV, j] = rv
                 rv_max = wp.max(rv_max, wp.abs(rv))
-                obj += c[b, j] * v + wp.float64(0.5) * u_reg * v * v
             gs_max = zero
             tms_max = zero
             rs_max = zero
@@ -312,6 +318,8 @@ def _kernel(n_v: int, n_y: int):
                     for k in range(NY):  # only the leading width[k] columns of Phi's row k are nonzero (causality)
                         if width[pb, k] > i:
                             acc += phi[pb, k, i] * ys[b, PY, k] * phi[pb, k, j]
+                    if has_quad == 1:
+                        acc += quad[0, i, j]
                     K[b, i, j] = acc
                 K[b, i, i] = K[b, i, i] + u_reg + rows[b, W, 0, i] + rows[b, W, 1, i]
             info = cholesky(K, b)
@@ -406,6 +414,10 @@ def solve(qp: CondensedQP, threads: int | None = None, instance_minor: bool | No
     stream = wp.stream_from_torch(torch.cuda.current_stream(device)) if device.type == "cuda" else None
     with torch.no_grad():
         phi, width, y0, c = (x.detach().contiguous() for x in (qp.Phi, row_widths(qp.Phi), qp.y0, qp.c))
+        # the learned terminal cost's Q [1, n_v, n_v], or a placeholder the kernel does not read
+        quad = (torch.zeros(1, 1, 1, dtype=torch.float64, device=device) if qp.Q is None
+                else qp.Q.detach().expand(1, n_v, n_v).contiguous())
+        quad = (wp.from_torch(quad, return_ctype=True), int(qp.Q is not None))
         shared = phi.shape[0] == 1
         lower, upper = (wp.from_torch(x.detach().contiguous(), return_ctype=True) for x in (qp.lower, qp.upper))
         params = (cfg.u_reg, cfg.M, n_r, cfg.tol, cfg.tol_feas, cfg.max_iter)
@@ -414,8 +426,8 @@ def solve(qp: CondensedQP, threads: int | None = None, instance_minor: bool | No
             part = slice(lo, hi)
             per = (phi, width) if shared else (phi[part], width[part])
             wp.launch(ipm_kernel, dim=hi - lo, device=wp_device, stream=stream,
-                      inputs=[*(wp.from_torch(x, return_ctype=True) for x in (*per, y0[part], c[part])), lower,
-                              upper, *params],
+                      inputs=[*(wp.from_torch(x, return_ctype=True) for x in (*per, y0[part], c[part])), *quad,
+                              lower, upper, *params],
                       outputs=scratch_whole if hi - lo == B else [wp.from_torch(x[part], return_ctype=True)
                                                                   for x in scratch])
 

@@ -87,9 +87,9 @@ class KoopmanMPC(nn.Module):
             self.instance_stats = {k: torch.zeros(batch, dtype=torch.long, device=z0.device) for k in self.stats}
         if cfg.backend == "cvxpylayers":
             v, converged, iterations = backends.solve_cvxpylayers(m.A, m.B, m.C, z0, S0, prices, cfg, d=d,
-                                                                  layout=layout)
+                                                                  layout=layout, terminal=m.terminal)
         else:
-            qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg, d, layout=layout)
+            qp = condense(m.A, m.B, m.C, z0, S0, prices, cfg, d, layout=layout, terminal=m.terminal)
             solve = backends.solve_qpth if cfg.backend == "qpth" else backends.solve_ipm  # "ipm", "warp", "auto"
             v, converged, iterations = solve(qp)
             v = self._fallback(v, converged, qp, z0, S0, prices, d)
@@ -113,7 +113,7 @@ class KoopmanMPC(nn.Module):
         self.instance_stats["fallbacks"][bad.to(self.instance_stats["fallbacks"].device)] += 1
         cvx = lambda i: backends.solve_cvxpylayers(  # noqa: E731
             m.A, m.B, m.C, z0[i], None if S0 is None else S0[i], prices[i], cfg, d=None if d is None else d[i],
-            layout=self.layout)[0]
+            layout=self.layout, terminal=m.terminal)[0]
         if cfg.fallback == "cvxpylayers":
             return v.index_copy(0, bad, cvx(bad))
         v_bad = backends.solve_qpth(backends.subset(qp, bad))[0]

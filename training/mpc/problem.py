@@ -262,6 +262,9 @@ class CondensedQP:
     lower: torch.Tensor  # [n_y]
     upper: torch.Tensor  # [n_y]
     config: MPCConfig
+    # a further quadratic cost of the moves, (1/2) v^T Q v, Q [1, n_v, n_v] positive semidefinite and shared by the
+    # batch: the learned terminal cost's (training/models/terminal.py); None: none (SPEC 6's QP)
+    Q: Optional[torch.Tensor] = None
 
     @property
     def n_v(self) -> int:
@@ -352,12 +355,14 @@ _MODEL_TERMS: dict = {}
 
 def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Tensor, S0: torch.Tensor | None,
              prices: torch.Tensor, config: MPCConfig, d: torch.Tensor | None = None,
-             layout: Layout | None = None) -> CondensedQP:
+             layout: Layout | None = None, terminal=None) -> CondensedQP:
     """Build the condensed QP (differentiable in A, B, C, z0, S0, the prices and d).
 
     A [nz, nz], B [nz, n_u], C_out [n_x, nz] (shared by the batch), z0 [B, nz], S0 [B] (None for a process without
     storage), prices [B, 9] (EUR/MWh); d [B, n_x] an output disturbance added to the predicted scaled states at
     every k (offset-free MPC; None: none). layout: the process's (default the default process's, the CSTR).
+    terminal: a learned terminal cost of the plan's last latent state and storage (training.models.terminal; its
+    linear() and factor()), added to the objective, the target kept; None: none.
     """
     layout = layout or layout_of()
     dtype, device = z0.dtype, z0.device
@@ -378,6 +383,9 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
     per_move = prices * counts
     c = torch.stack([torch.zeros_like(prices) if w == 0 else per_move if w == 1.0 else w * per_move
                      for w in layout.cost_weights], -1).reshape(-1, layout.n_v)
+    Q = None
+    if terminal is not None:
+        c, Q = terminal_terms(A, B, z0, S0, c, terminal, layout)
     lower, upper = bounds(dtype, device, config, layout, layout.hours)
     if config.storage_weight != 1.0 and layout.storage_name is not None:
         # the storage rows in units of 1 / storage_weight: their slacks cost storage_weight^2 (and, with the exact
@@ -385,7 +393,36 @@ def condense(A: torch.Tensor, B: torch.Tensor, C_out: torch.Tensor, z0: torch.Te
         w = torch.ones(Phi.shape[1], dtype=dtype, device=device)
         w[layout.n_out * layout.n_transitions:] = config.storage_weight
         Phi, Y0, lower, upper = Phi * w[:, None], Y0 * w, lower * w, upper * w
-    return CondensedQP(Phi, Y0, c, lower, upper, config)
+    return CondensedQP(Phi, Y0, c, lower, upper, config, Q)
+
+
+def terminal_state_map(A: torch.Tensor, B: torch.Tensor, z0: torch.Tensor, S0: torch.Tensor | None,
+                       layout: Layout) -> tuple[torch.Tensor, torch.Tensor]:
+    """The plan's last point w_N = (z_N, S_N) (N = 35 at 9 h; S_N = 0 without a storage) as Gamma v + w0: Gamma
+    [nz + 1, n_v] (shared by the batch), w0 [B, nz + 1] (under zero moves)."""
+    dtype, device = z0.dtype, z0.device
+    N = layout.n_transitions
+    P = matrix_powers(A, N + 1)  # A^0 .. A^N
+    # z_N = A^N z0 + sum_{i<N} A^(N-1-i) B v_hour(i): the markov map's last row with the latent Markov terms A^m B
+    gamma_z = torch.einsum("jm,mab->ajb", markov_map(dtype, device, layout.hours)[N - 1], P[:-1] @ B
+                           ).reshape(A.shape[0], layout.n_v)
+    zN = z0 @ P[N].T
+    if layout.storage_name is None:
+        gamma_S, SN = torch.zeros_like(gamma_z[0]), torch.zeros_like(zN[:, 0])
+    else:
+        gamma_S = storage_matrix(layout, dtype, device, layout.hours)[N - 1]
+        SN = S0 + N * layout.storage_drift
+    return torch.cat([gamma_z, gamma_S[None]], 0), torch.cat([zN, SN[:, None]], 1)
+
+
+def terminal_terms(A, B, z0, S0, c, terminal, layout: Layout) -> tuple[torch.Tensor, torch.Tensor]:
+    """The learned terminal cost q^T w_N + (1/2)|F^T w_N|^2 in the moves: c + Gamma^T (q + F F^T w0) and
+    Q = (Gamma^T F)(Gamma^T F)^T [1, n_v, n_v] (the constant q^T w0 + (1/2)|F^T w0|^2 does not move the plan)."""
+    gamma, w0 = terminal_state_map(A, B, z0, S0, layout)
+    q, F = terminal.linear(), terminal.factor()
+    c = c + (q + (w0 @ F) @ F.T) @ gamma
+    R = gamma.T @ F  # [n_v, nz + 1]
+    return c, (R @ R.T).unsqueeze(0)
 
 
 def bounds(dtype, device, config: MPCConfig | None = None,
@@ -420,6 +457,8 @@ def dense(qp: CondensedQP) -> tuple[torch.Tensor, ...]:
     n_v = qp.n_v
     q_diag = torch.cat([torch.full((n_v,), cfg.u_reg), torch.full((n_s,), 2 * cfg.M)]).to(dtype=dtype, device=device)
     Q = torch.diag(q_diag).expand(B, -1, -1)
+    if qp.Q is not None:  # the learned terminal cost's curvature in the moves
+        Q = Q + torch.nn.functional.pad(qp.Q, (0, n_s, 0, n_s))
     p = torch.cat([qp.c, torch.full((B, n_s), cfg.M if cfg.penalty == "exact" else 0.0, dtype=dtype,
                                     device=device)], 1)
     I_v = torch.eye(n_v, dtype=dtype, device=device).expand(B, -1, -1)
