@@ -152,6 +152,9 @@ def test_shac_trains_the_terminal_cost_and_its_controller_has_it(init_model, tmp
     assert q.abs().max() > 0.5 * cfg.terminal_lr  # moved by its own learning rate (Adam: ~lr a step)
     assert [g["lr"] for g in trainer.actor_opt.param_groups] == [cfg.actor_lr, cfg.terminal_lr]
     assert KoopmanModel.load(tmp_path / "run" / "selected.pt").terminal is not None
+    from tensorboard.backend.event_processing.event_accumulator import EventAccumulator
+    tags = EventAccumulator(str(tmp_path / "run")).Reload().Tags()["scalars"]
+    assert "charts/terminal_storage_value" in tags and "charts/terminal_curvature" in tags
     resumed = train(cfg, tmp_path / "run", run=run, resume=True, log=quiet)  # (nothing left to run)
     assert torch.equal(resumed.model.terminal.q, trainer.model.terminal.q)
 

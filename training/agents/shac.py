@@ -303,6 +303,10 @@ class SHAC:
             **{f"time_{k}": v for k, v in timers.items()},
         })
         stats.update(self._episode_stats(w))
+        if (terminal := getattr(self.model, "terminal", None)) is not None:
+            with torch.no_grad():  # what the learned terminal cost has become: the storage's value, its curvature
+                stats["terminal_storage_value"] = float(-terminal.linear()[-1])  # per hour left at the plan's end
+                stats["terminal_curvature"] = float(terminal.factor().square().sum())  # |F|^2
         self.iteration += 1
         return stats
 
