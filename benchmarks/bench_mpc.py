@@ -4,6 +4,7 @@
     python benchmarks/bench_mpc.py --threads 1 --batches 1 64 --backends ipm warp   # the deployed controller's step
     python benchmarks/bench_mpc.py --device cuda --batches 1 64 512 4096 --backends ipm ipm-graphs ipm-eager
     python benchmarks/bench_mpc.py --hours 9 12 24 --batches 1 64 --backends ipm warp   # the known-price horizon
+    python benchmarks/bench_mpc.py --batches 1 64 --backends ipm ipm+terminal warp warp+terminal   # terminal cost
 
 Instances: a Koopman model (runs/sysid/default/model.pt if present, else a seeded untrained one), states within
 1.3 times the bounds, storage uniform in [0, 6], prices uniform in [20, 60]. The loss of the backward pass is the
@@ -12,10 +13,13 @@ sum of the first moves; gradients flow to the observation and the model. Times a
 torch IPM, qpth and cvxpylayers (those of them that ran), the share of converged instances and the IPM's
 iterations, and writes JSON (default runs/bench/bench_mpc_<device>.json). `--hours`: plans of that many hourly moves
 (known prices, MPCConfig.horizon_hours; issue 41), each row with its time against the same backend's at the first.
+`<backend>+terminal`: the same backend with a learned terminal cost in the model (training/models/terminal.py, its
+parameters drawn at 0.1; issue 41, step 5), its gradients included.
 """
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import pathlib
@@ -42,6 +46,16 @@ def instances(n, device, seed=0, hours=9):
 
 VARIANTS = {"ipm-eager": MPCConfig(backend="ipm", compile=False),
             "ipm-graphs": MPCConfig(backend="ipm", cuda_graphs=True)}
+
+
+def with_terminal_cost(model: KoopmanModel) -> KoopmanModel:
+    """A copy of the model with a learned terminal cost whose parameters are drawn at 0.1 (seeded)."""
+    m = copy.deepcopy(model).with_terminal_cost()
+    g = torch.Generator().manual_seed(1)
+    with torch.no_grad():
+        for p in m.terminal.parameters():
+            p.copy_(0.1 * torch.randn(p.shape, generator=g, dtype=p.dtype))
+    return m
 
 
 def timed(fn, device, reps):
@@ -76,6 +90,7 @@ def main() -> None:
     device = torch.device(a.device)
     path = pathlib.Path(a.model)
     model = (KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)).to(device)
+    terminal_model = with_terminal_cost(model)
     rows = []
     print(f"{'hours':>5} {'batch':>6} {'backend':<12} {'fwd [ms]':>10} {'fwd+bwd [ms]':>13} {'converged':>10} "
           f"{'iters':>9} {'vs ipm':>8} {'vs qpth':>8} {'vs cvxpylayers':>15} {f'vs {a.hours[0]} h':>8}")
@@ -84,17 +99,18 @@ def main() -> None:
         obs = instances(n, device, hours=hours)
         results = {}
         for backend in a.backends:
-            cfg = VARIANTS[backend] if backend in VARIANTS else MPCConfig(backend=backend)
+            name, terminal = backend.removesuffix("+terminal"), backend.endswith("+terminal")
+            cfg = VARIANTS[name] if name in VARIANTS else MPCConfig(backend=name)
             cfg = dataclasses.replace(cfg, horizon_hours=hours)
-            pol = KoopmanMPC(model, cfg)
-            reps = max(5, 256 // n) if backend.startswith("ipm") or backend == "warp" else 1
+            pol = KoopmanMPC(terminal_model if terminal else model, cfg)
+            reps = max(5, 256 // n) if name.startswith("ipm") or name == "warp" else 1
             with torch.no_grad():
                 t_fwd, (u, info) = timed(lambda: pol(obs), device, reps)
 
             def fwd_bwd():
                 ob = obs.clone().requires_grad_()
                 u, info = pol(ob)
-                torch.autograd.grad(u.sum(), [ob, *model.parameters()])
+                torch.autograd.grad(u.sum(), [ob, *pol.model.parameters()])
                 return u, info
 
             t_fb, _ = timed(fwd_bwd, device, reps)
