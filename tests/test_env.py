@@ -417,3 +417,31 @@ def test_a_reset_with_a_seed_restarts_the_plant_and_noise_draws():
     first_params, first_obs = env.plant_params.clone(), env.observation()
     steps(env, 3)
     assert torch.equal(env.reset(seed=9), first_obs) and torch.equal(env.plant_params, first_params)
+
+
+def test_own_noise_seeds_make_an_environments_noise_independent_of_its_batch():
+    """noise_seeds: each environment's measurement noise from its own generator: the same draws alone and at any
+    place in a batch, other seeds other draws, none for an environment without noise; a state_dict goes on alike."""
+    prices = synthetic_prices("test")
+
+    def noises(noise_list, seeds, steps=3):
+        env = CSTREnv(len(noise_list), prices, mode="test", seed=0, measurement_noises=noise_list, noise_seeds=seeds)
+        out = [env._noise.clone()]
+        for _ in range(steps):
+            env.step(torch.zeros(len(noise_list), 2, dtype=env.dtype))
+            out.append(env._noise.clone())
+        return torch.stack(out), env
+
+    alone, _ = noises([0.01], [7])
+    batch, env = noises([0.02, 0.0, 0.01], [5, None, 7])
+    assert torch.equal(batch[:, 2], alone[:, 0]) and (batch[:, 1] == 0).all()
+    assert not torch.equal(batch[:, 0] / 2, alone[:, 0])  # seed 5 draws other numbers than seed 7
+    state = env.state_dict()
+    after = [env.step(torch.zeros(3, 2, dtype=env.dtype)) and env._noise.clone() for _ in range(2)]
+    env.load_state_dict(state)
+    again = [env.step(torch.zeros(3, 2, dtype=env.dtype)) and env._noise.clone() for _ in range(2)]
+    assert all(torch.equal(a, b) for a, b in zip(after, again))
+    with pytest.raises(ValueError, match="noise_seeds\\[0\\] is None"):
+        CSTREnv(1, prices, mode="test", measurement_noises=[0.01], noise_seeds=[None])
+    with pytest.raises(ValueError, match="one entry per environment"):
+        CSTREnv(2, prices, mode="test", measurement_noises=[0.01, 0.01], noise_seeds=[1])

@@ -89,7 +89,12 @@ def test_the_committed_grids_load():
     for path in files:
         grid = load_grid(path)
         assert grid.cases[0].nominal and len(grid.rows) >= 10, path
-    assert len(load_grid("configs/robustness/grid.yaml").rows) == 174  # 133, the MLP policies' 40, the NMPC with offset-free
+    main_grid = load_grid("configs/robustness/grid.yaml")
+    assert len(main_grid.rows) == 174  # 133, the MLP policies' 40, the NMPC with offset-free
+    seeds = load_grid("configs/robustness/noise_seeds.yaml")  # grid.yaml's controllers, its noisy cases x 5 seeds
+    assert seeds.rows == main_grid.rows and len(seeds.cases) == 16
+    noisy = {c.name: c.noise for c in main_grid.cases if c.noise}
+    assert {k: len(v) for k, v in seeds.case_groups.items() if k in noisy} == dict.fromkeys(noisy, 5)
 
 
 def test_the_summary_and_the_difference_to_the_reference_are_the_rows_numbers():
@@ -159,3 +164,55 @@ def test_the_nmpc_row_goes_case_by_case_and_resumes_from_its_last_case(tmp_path,
     assert row["noisy"]["economic_cost"] != row["nominal"]["economic_cost"]
     report = (tmp_path / "res" / "table.md").read_text()  # the NMPC is the yardstick of the cost differences
     assert "## economic cost minus nmpc's on the same plant" in report and "| nmpc | +0.0000 | +0.0000 |" in report
+
+
+SEEDED_GRID = """
+name: tiny_seeds
+window: 2018-04-02..2018-04-02
+noise_seeds: [3, 4]
+cases:
+  - {{name: nominal}}
+  - {{name: noise 1%, noise: 0.01}}
+controllers:
+  - {{group: si, controller: si, checkpoints: ["{model}"], mpc: {{backend: ipm, compile: false}}}}
+"""
+
+
+def test_noise_seeds_evaluate_each_noisy_case_per_seed_independently_of_the_batch(tmp_path, init_model):
+    """A grid with noise_seeds: the noisy case once per seed, each draw its own (the same metrics alone as in the
+    grid's batch), the seeds' draws different, pooled in the report with the spread over seeds."""
+    from training.evaluation.evaluate import PlantCase, evaluate_cases
+    from warp_cstr.prices import resolve_prices
+
+    grid_file = tmp_path / "seeds.yaml"
+    grid_file.write_text(SEEDED_GRID.format(model=init_model))
+    grid = load_grid(grid_file)
+    assert [c.name for c in grid.cases] == ["nominal", "noise 1% (seed 3)", "noise 1% (seed 4)"]
+    assert grid.case_groups == {"nominal": ["nominal"], "noise 1%": ["noise 1% (seed 3)", "noise 1% (seed 4)"]}
+    run(grid_file, tmp_path)
+    (row,) = (tmp_path / "res" / "si").glob("*.json")
+    cases = json.loads(row.read_text())["cases"]
+    s3, s4 = cases["noise 1% (seed 3)"], cases["noise 1% (seed 4)"]
+    assert s3["noise_seed"] == 3 and s3["noise_draws"] == "own" and s3["economic_cost"] != s4["economic_cost"]
+    prices = resolve_prices("auto", grid.window)
+    settings = dict(checkpoint=str(init_model), mpc_overrides={"backend": "ipm", "compile": False})
+    ((alone, _),) = evaluate_cases("si", prices, [PlantCase("x", {}, 0.01, noise_seed=4)], **settings)
+    ((first, _),) = evaluate_cases("si", prices, [PlantCase("x", {}, 0.01, noise_seed=4), PlantCase("k", {"k": 1.1})],
+                                   only=[0], **settings)  # (the other case is left out: the draws are its own)
+    for key in ("economic_cost", "violation_pct", "violation_pct_gt_1e-3"):  # (the QP batch's round-off apart)
+        assert alone[key] == pytest.approx(s4[key], rel=1e-9, abs=1e-12) and first[key] == alone[key], key
+    summary = json.loads((tmp_path / "res" / "summary.json").read_text())["si"]["noise 1%"]
+    assert summary["seeds"] == 2 and summary["n"] == 1
+    assert summary["economic_cost_mean"] == pytest.approx((s3["economic_cost"] + s4["economic_cost"]) / 2)
+    assert summary["economic_cost_seed_sd"] == pytest.approx(abs(s3["economic_cost"] - s4["economic_cost"]) / 2 ** 0.5)
+    assert "## over the noise seeds" in (tmp_path / "res" / "table.md").read_text()
+
+
+@pytest.mark.parametrize("bad, match", [(["noise_seeds: [1, 1]"], "distinct"), (["noise_seeds: []"], "distinct"),
+                                        (["noise_seeds: [0]", "noise_seed: 0"], "not both")])
+def test_noise_seeds_are_checked(tmp_path, bad, match):
+    path = tmp_path / "g.yaml"
+    path.write_text("\n".join(bad) + "\ncases:\n  - {name: nominal}\ncontrollers:\n"
+                    "  - {group: steady, controller: steady}\n")
+    with pytest.raises(ConfigError, match=match):
+        load_grid(path)

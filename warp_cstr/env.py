@@ -189,11 +189,15 @@ class CSTREnv:
     before the reset.
     `plant_factors` and `measurement_noises` (one per environment) replace the config's plant_factor and
     measurement_noise environment by environment: several perturbed plants in one batch (evaluate.py's cases).
+    `noise_seeds` (one per environment, None for one without noise): each environment's measurement noise from a
+    generator of its own, seeded by its entry, so that its draws do not depend on the batch it is in (by default all
+    environments draw from one generator: the same batch in the same order sees the same noise).
     """
 
     def __init__(self, num_envs: int, prices: PriceSeries, config: Optional[EnvConfig] = None,
                  mode: str = "train", seed: Optional[int] = None, starts=None,
-                 plant_factors: Optional[Sequence[dict]] = None, measurement_noises: Optional[Sequence[float]] = None):
+                 plant_factors: Optional[Sequence[dict]] = None, measurement_noises: Optional[Sequence[float]] = None,
+                 noise_seeds: Optional[Sequence[Optional[int]]] = None):
         if not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if mode not in ("train", "validate", "test"):
@@ -230,12 +234,12 @@ class CSTREnv:
         self._generator = torch.Generator()
         if seed is None:
             self._generator.seed()
-        self._init_perturbations(plant_factors, measurement_noises, seed)
+        self._init_perturbations(plant_factors, measurement_noises, seed, noise_seeds)
         self.x = self.S = self.t = None  # set by reset()
         self.steps = 0  # hours into the current episode; all environments step in lockstep
         self.reset(seed)
 
-    def _init_perturbations(self, plant_factors, measurement_noises, seed) -> None:
+    def _init_perturbations(self, plant_factors, measurement_noises, seed, noise_seeds=None) -> None:
         """The fixed part of each environment's plant and noise. Their draws come from a generator of their own, so
         that a perturbed run draws the same start hours and storages as a nominal one of the same seed."""
         n, config = self.num_envs, self.config
@@ -260,7 +264,28 @@ class CSTREnv:
         if seed is None:
             self._perturbation_generator.seed()
         self._noise = None  # [n, 2] noise of the current measurement, or None
+        self._noise_generators = self._own_noise_generators(noise_seeds, noises)
         self._set_plants(self._fixed_params)
+
+    def _own_noise_generators(self, noise_seeds, noises) -> Optional[list]:
+        """One (seed, generator) per environment (None for one without noise), or None: the shared generator."""
+        if noise_seeds is None:
+            return None
+        seeds = list(noise_seeds)
+        if len(seeds) != self.num_envs:
+            raise ValueError(f"noise_seeds must hold one entry per environment ({self.num_envs}), got {len(seeds)}")
+        own = []
+        for i, (noise_seed, noise) in enumerate(zip(seeds, noises)):
+            if noise_seed is None:
+                if noise:
+                    raise ValueError(f"noise_seeds[{i}] is None, but environment {i} has measurement noise {noise}")
+                own.append(None)
+            elif isinstance(noise_seed, bool) or not isinstance(noise_seed, int) or noise_seed < 0:
+                raise ValueError(f"noise_seeds[{i}] must be a non-negative integer or None, got {noise_seed!r}")
+            else:
+                seed = _perturbation_seed(noise_seed)
+                own.append((seed, torch.Generator().manual_seed(seed)))
+        return own
 
     @property
     def perturbed(self) -> bool:
@@ -281,10 +306,16 @@ class CSTREnv:
 
     def _measure(self) -> None:
         """Draw the noise of the observation of the current state (none without measurement noise)."""
-        if self._noise_std is not None:
-            eps = torch.randn((self.num_envs, self.process.n_x), generator=self._perturbation_generator,
-                              dtype=self.dtype)
-            self._noise = self._noise_std * eps.to(self.device)
+        if self._noise_std is None:
+            return
+        n_x = self.process.n_x
+        if self._noise_generators is None:
+            eps = torch.randn((self.num_envs, n_x), generator=self._perturbation_generator, dtype=self.dtype)
+        else:  # each environment from its own generator (none drawn for one without noise)
+            eps = torch.stack([torch.zeros(n_x, dtype=self.dtype) if own is None else
+                               torch.randn(n_x, generator=own[1], dtype=self.dtype)
+                               for own in self._noise_generators])
+        self._noise = self._noise_std * eps.to(self.device)
 
     # --- state ----------------------------------------------------------------------------------------------
     def reset(self, seed: Optional[int] = None) -> torch.Tensor:
@@ -295,6 +326,10 @@ class CSTREnv:
             self._perturbation_generator.manual_seed(self._perturbation_seed)
         if self.mode == "validate":  # the same plants and noise at every validation
             self._perturbation_generator.manual_seed(self._perturbation_seed)
+        if self._noise_generators is not None and (seed is not None or self.mode == "validate"):
+            for own in self._noise_generators:  # (their own seeds, whatever the env's)
+                if own is not None:
+                    own[1].manual_seed(own[0])
         self._draw_plants()
         n = self.num_envs
         x = self._x_ss.expand(n, self.process.n_x).clone()
@@ -330,6 +365,9 @@ class CSTREnv:
             state.update(plant_params=self.plant_params.clone(),
                          perturbation_generator=self._perturbation_generator.get_state(),
                          noise=None if self._noise is None else self._noise.detach().cpu())
+            if self._noise_generators is not None:
+                state["noise_generators"] = [None if own is None else own[1].get_state()
+                                             for own in self._noise_generators]
         return state
 
     def load_state_dict(self, state: dict) -> None:
@@ -350,6 +388,9 @@ class CSTREnv:
             self._perturbation_generator.set_state(state["perturbation_generator"])
             noise = state.get("noise")
             self._noise = None if noise is None else noise.to(self.device, self.dtype)
+            for own, saved in zip(self._noise_generators or [], state.get("noise_generators") or []):
+                if own is not None and saved is not None:
+                    own[1].set_state(saved)
 
     def observation(self) -> torch.Tensor:
         """What the controller sees: the measured state (with its noise, if any), the storage and the prices."""

@@ -217,11 +217,14 @@ def policy_kind_of(controller) -> str | None:
 @dataclasses.dataclass(frozen=True)
 class PlantCase:
     """A plant to evaluate on: factors on SPEC 1's parameters (EnvConfig.plant_factor) and measurement noise (a
-    share of the range of c and T); the default is the nominal plant with exact measurements."""
+    share of the range of c and T); the default is the nominal plant with exact measurements. `noise_seed`: the
+    case's noise from a generator of its own with this seed, whatever batch it is in (None: the batch's draws, from
+    evaluate_cases' noise_seed)."""
 
     name: str = "nominal"
     plant: dict = dataclasses.field(default_factory=dict)
     noise: float = 0.0
+    noise_seed: int | None = None
 
     @property
     def nominal(self) -> bool:
@@ -251,12 +254,14 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
                    only: Sequence[int] | None = None, process: str | None = None):
     """:func:`evaluate` on several plants: [(metrics, rows)], one per case, all of them one batch of environments
     (the measurement noise of a case depends on the batch it is in: the same cases in the same order see the same
-    noise). The Koopman controllers and the steady one solve the batch at once (the per-step times and MPC counts
+    noise; a case with a noise_seed of its own draws its noise alone, and where every noisy case has one the
+    results do not depend on the batch). The Koopman controllers and the steady one solve the batch at once (the per-step times and MPC counts
     are then those of the batch); the NMPC, which solves one instance at a time, has one controller per case.
     `only` (indices of `cases`) returns those cases alone; the others still ride in the batch, so that each case
     sees the noise it sees in the whole batch (the noise is drawn for all environments, whatever their states), and
     the NMPC controls only those cases (the others run at the steady-state action): one case of an NMPC row at a
-    time, with the same results as the whole row."""
+    time, with the same results as the whole row (where the draws do not depend on the batch, the other cases are
+    left out)."""
     labels = list(labels or [None] * len(cases))
     chosen = list(range(len(cases))) if only is None else sorted(set(only))
     if not chosen or not all(isinstance(i, int) and 0 <= i < len(cases) for i in chosen):
@@ -270,8 +275,14 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
         raise ValueError(f"env.horizon_hours {env_config.horizon_hours} is not the controller's {hours} known prices")
     if prices.horizon < hours:  # the same window with the controller's look-ahead
         prices = prices.with_horizon(hours)
+    own_noise = any(c.noise_seed is not None for c in cases)
+    if own_noise and only is not None:  # the draws do not depend on the batch: the chosen cases alone
+        cases, labels, chosen = [cases[i] for i in chosen], [labels[i] for i in chosen], list(range(len(chosen)))
+    noise_seeds = [(noise_seed if c.noise_seed is None else c.noise_seed) if c.noise else None
+                   for c in cases] if own_noise else None
     env = CSTREnv(len(cases), prices, env_config, mode="test", seed=noise_seed,
-                  plant_factors=[c.plant for c in cases], measurement_noises=[c.noise for c in cases])
+                  plant_factors=[c.plant for c in cases], measurement_noises=[c.noise for c in cases],
+                  noise_seeds=noise_seeds)
     plant = env.process
     if kind == "nmpc":
         steady = make_controller("steady", None, env.dtype, process=process)[0]
@@ -323,7 +334,10 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
                         "time_per_step_p95_s": float(np.percentile(seconds, 95))})
         if not case.nominal:
             metrics.update({"case": case.name, "plant_factor": dict(case.plant), "measurement_noise": case.noise,
-                            "noise_seed": noise_seed if case.noise else None})
+                            "noise_seed": (noise_seed if case.noise_seed is None else case.noise_seed) if case.noise
+                            else None})
+            if case.noise and noise_seeds is not None:
+                metrics["noise_draws"] = "own"  # (its own generator: independent of the batch)
         if len(cases) > 1:
             metrics["batch_of_cases"] = len(cases)
         if isinstance(case_controller, KoopmanController):

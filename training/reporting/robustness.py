@@ -9,22 +9,36 @@ METRICS = (("economic_cost", "economic cost"), ("violation_pct", "violating hour
            ("violation_pct_gt_1e-3", "hours above 1e-3 [%]"))
 
 
-def summarise(case_names: list[str], groups: list[str], records: list[dict]) -> dict:
-    """{group: {case: {n, <metric>_mean, <metric>_sd, <metric>_max, clean (rows with no hour above 1e-3)}}}."""
+def summarise(case_names: list[str] | dict[str, list[str]], groups: list[str], records: list[dict]) -> dict:
+    """{group: {case: {n, <metric>_mean, <metric>_sd, <metric>_max, clean (rows with no hour above 1e-3)}}}.
+
+    `case_names` may map a case to the evaluated cases it stands for (a noisy case's one per noise seed, the grid's
+    noise_seeds): they are pooled, n counting the controller's rows and `clean` the (row, seed) pairs with no hour
+    above 1e-3 of the n x seeds; `seeds` says how many, and <metric>_seed_sd is the spread over the seeds of the
+    group's mean (the part of the spread that is the noise's draw, not the controllers')."""
+    groups_of = case_names if isinstance(case_names, dict) else {c: [c] for c in case_names}
     out: dict = {}
     for group in dict.fromkeys(groups):
         rows = [r for r in records if r["group"] == group]
         if not rows:
             continue
         out[group] = {}
-        for case in case_names:
-            ms = [r["cases"][case] for r in rows if case in r["cases"]]
-            s = {"n": len(ms), "clean": sum(m["violation_pct_gt_1e-3"] == 0 for m in ms)}
+        for case, evaluated in groups_of.items():
+            per_seed = [[r["cases"][e] for r in rows if e in r["cases"]] for e in evaluated]
+            ms = [m for seed in per_seed for m in seed]
+            if not ms:
+                continue
+            s = {"n": max(len(seed) for seed in per_seed), "clean": sum(m["violation_pct_gt_1e-3"] == 0 for m in ms)}
+            if len(evaluated) > 1:
+                s["seeds"] = sum(bool(seed) for seed in per_seed)
             for key, _ in METRICS:
                 values = [m[key] for m in ms]
                 s[f"{key}_mean"] = statistics.fmean(values)
                 s[f"{key}_sd"] = statistics.stdev(values) if len(values) > 1 else 0.0
                 s[f"{key}_max"] = max(values)
+                if len(evaluated) > 1:
+                    means = [statistics.fmean(m[key] for m in seed) for seed in per_seed if seed]
+                    s[f"{key}_seed_sd"] = statistics.stdev(means) if len(means) > 1 else 0.0
             out[group][case] = s
     return out
 
@@ -70,8 +84,16 @@ def table(summary: dict, case_names: list[str], name: str, window: str = "test",
     lines += ["## rows with no hour above 1e-3", "", "| group | " + " | ".join(case_names) + " |",
               "|---|" + "---|" * len(case_names)]
     for group, cases in summary.items():
-        lines.append(f"| {group} | " + " | ".join(f"{cases[c]['clean']}/{cases[c]['n']}" if c in cases else "-"
-                                                  for c in case_names) + " |")
+        lines.append(f"| {group} | " + " | ".join(f"{cases[c]['clean']}/{cases[c]['n'] * cases[c].get('seeds', 1)}"
+                                                  if c in cases else "-" for c in case_names) + " |")
+    seeded = [c for c in case_names if any("seeds" in cases.get(c, {}) for cases in summary.values())]
+    if seeded:
+        lines += ["", "## over the noise seeds: hours above 1e-3 [%], mean +- the spread over seeds of the group's "
+                  "mean (seeds)", "", "| group | " + " | ".join(seeded) + " |", "|---|" + "---|" * len(seeded)]
+        for group, cases in summary.items():
+            cells = [f"{cases[c]['violation_pct_gt_1e-3_mean']:.2f} +- {cases[c]['violation_pct_gt_1e-3_seed_sd']:.2f} "
+                     f"({cases[c]['seeds']})" if "seeds" in cases.get(c, {}) else "-" for c in seeded]
+            lines.append(f"| {group} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -129,13 +151,16 @@ def plot(records: list[dict], case_names: list[str], groups: list[str], path: pa
     plt.close(fig)
 
 
-def write_report(name: str, case_names: list[str], groups: list[str], records: list[dict],
+def write_report(name: str, case_names: list[str] | dict[str, list[str]], groups: list[str], records: list[dict],
                  results: pathlib.Path, figure: pathlib.Path | None, window: str = "test", source: str = "") -> None:
-    """table.md and summary.json in `results`, and the figure (if `figure`); prints the table."""
+    """table.md and summary.json in `results`, and the figure (if `figure`: one panel per evaluated case); prints
+    the table. `case_names` as summarise's."""
     if not records:
         print("robustness: no rows evaluated yet; nothing to report")
         return
     summary = summarise(case_names, groups, records)
+    evaluated = [e for es in case_names.values() for e in es] if isinstance(case_names, dict) else case_names
+    case_names = list(case_names)
     results.mkdir(parents=True, exist_ok=True)
     (results / "summary.json").write_text(json.dumps(summary, indent=1))
     nmpc = [r["group"] for r in records if r.get("spec", {}).get("controller") == "nmpc"]
@@ -145,5 +170,5 @@ def write_report(name: str, case_names: list[str], groups: list[str], records: l
     (results / "table.md").write_text(text)
     print(text)
     if figure is not None:
-        plot(records, case_names, groups, figure)
+        plot(records, evaluated, groups, figure)
         print(f"wrote {results / 'table.md'}, {results / 'summary.json'} and {figure}")

@@ -4,7 +4,10 @@
         [--runs-dir runs/robustness] [--only GROUP ...] [--report] [--dry-run]
 
 The grid file names the cases (a plant's factors on SPEC 1's parameters and a measurement noise) and groups of
-controllers (a kind, checkpoint globs, the slack penalty and MPC settings as evaluate.py's --mpc). Each row, one
+controllers (a kind, checkpoint globs, the slack penalty and MPC settings as evaluate.py's --mpc; `controllers_from`
+takes another grid file's). `noise_seeds: [0, 1, ...]` evaluates every noisy case once per seed, each draw from a
+generator of its own (independent of the batch), and the report pools the seeds (mean, spread over seeds and
+controllers, and the spread over seeds of the group's mean). Each row, one
 controller file, is evaluated on every case in one batch (``evaluation.evaluate.evaluate_cases``); its metrics go to
 ``<results-dir>/<group>/<run>.json`` (small, committed) as soon as the row is done, its trajectories (one CSV per
 case) to ``<runs-dir>/<group>/<run>/``. Started again, the grid skips the rows it has, after checking that each
@@ -38,7 +41,7 @@ from warp_cstr.env import check_noise, check_plant_factor
 from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, resolve_prices
 
-GRID_KEYS = {"name", "window", "noise_seed", "figure", "cases", "controllers"}
+GRID_KEYS = {"name", "window", "noise_seed", "noise_seeds", "figure", "cases", "controllers", "controllers_from"}
 CASE_KEYS = {"name", "plant", "noise"}
 GROUP_KEYS = {"group", "controller", "penalty", "checkpoints", "mpc"}
 
@@ -67,6 +70,26 @@ class Grid:
     cases: list[PlantCase]
     rows: list[Row]
     figure: str | None = None  # where the report's figure goes (default: beside the table)
+    # noise_seeds: every noisy case evaluated once per seed, each draw from a generator of its own (independent of
+    # the batch), as cases named "<case> (seed s)"; the report pools them under the case's name
+    noise_seeds: list[int] | None = None
+
+    @property
+    def case_groups(self) -> dict[str, list[str]]:
+        """{a case of the grid file: the evaluated cases it stands for} (itself, or one per noise seed)."""
+        groups: dict[str, list[str]] = {}
+        for c in self.cases:
+            groups.setdefault(base_case(c.name) if c.noise_seed is not None else c.name, []).append(c.name)
+        return groups
+
+
+def seeded_case(name: str, seed: int) -> str:
+    return f"{name} (seed {seed})"
+
+
+def base_case(name: str) -> str:
+    """The grid file's case of a seeded case's name."""
+    return re.sub(r" \(seed \d+\)$", "", name)
 
 
 def _check_keys(where: str, data, known: set) -> dict:
@@ -103,8 +126,25 @@ def load_grid(path: str | pathlib.Path) -> Grid:
         cases.append(PlantCase(name, plant, float(c.get("noise", 0.0))))
     if not cases:
         raise ConfigError(f"{where}: no cases")
+    noise_seeds = data.get("noise_seeds")
+    if noise_seeds is not None:
+        if "noise_seed" in data:
+            raise ConfigError(f"{where}: give noise_seed or noise_seeds, not both")
+        if (not isinstance(noise_seeds, list) or not noise_seeds or len(set(noise_seeds)) != len(noise_seeds)
+                or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in noise_seeds)):
+            raise ConfigError(f"{where}: noise_seeds must be a list of distinct non-negative integers, got "
+                              f"{noise_seeds!r}")
+        cases = [dataclasses.replace(c, name=seeded_case(c.name, seed), noise_seed=seed) if c.noise else c
+                 for c in cases for seed in (noise_seeds if c.noise else [None])]
     rows = []
-    for i, g in enumerate(data.get("controllers") or []):
+    groups = list(data.get("controllers") or [])
+    if data.get("controllers_from"):  # another grid file's controllers (before this file's own)
+        source = pathlib.Path(str(data["controllers_from"]))
+        other, _ = read_yaml(source)
+        if not isinstance(other, dict) or other.get("controllers_from"):
+            raise ConfigError(f"{where}: controllers_from {source}: a grid file with controllers of its own")
+        groups = list(other.get("controllers") or []) + groups
+    for i, g in enumerate(groups):
         g = _check_keys(f"{where}: controllers[{i}]", g, GROUP_KEYS)
         group, kind = g.get("group"), g.get("controller")
         if not group or kind not in CONTROLLERS:
@@ -124,7 +164,7 @@ def load_grid(path: str | pathlib.Path) -> Grid:
             raise ConfigError(f"{where}: group {group}: no checkpoint matches {patterns}")
         rows += [Row(group, pathlib.Path(f).parent.name, kind, f, g.get("penalty"), mpc) for f in files]
     return Grid(str(data.get("name", "robustness")), str(data.get("window", "test")), int(data.get("noise_seed", 0)),
-                cases, rows, str(data["figure"]) if data.get("figure") else None)
+                cases, rows, str(data["figure"]) if data.get("figure") else None, noise_seeds)
 
 
 def row_spec(grid: Grid, row: Row) -> dict:
@@ -133,7 +173,15 @@ def row_spec(grid: Grid, row: Row) -> dict:
     sha = hashlib.sha256(pathlib.Path(row.checkpoint).read_bytes()).hexdigest() if row.checkpoint else None
     return {"controller": row.controller, "checkpoint": row.checkpoint, "checkpoint_sha256": sha,
             "penalty": row.penalty, "mpc": row.mpc, "window": grid.window, "noise_seed": grid.noise_seed,
-            "cases": [dataclasses.asdict(c) for c in grid.cases]}
+            "cases": [_case_spec(c) for c in grid.cases]}
+
+
+def _case_spec(case: PlantCase) -> dict:
+    """A case as its row's spec records it (without a noise_seed of its own, as before noise_seeds existed)."""
+    spec = dataclasses.asdict(case)
+    if spec["noise_seed"] is None:
+        del spec["noise_seed"]
+    return spec
 
 
 def _write_json(path: pathlib.Path, data: dict) -> None:
@@ -277,7 +325,7 @@ def main(argv=None) -> None:
             print(f"[{i}/{len(todo)}] {row.name}: {len(cases)} plants in {time.perf_counter() - t0:.0f} s; nominal "
                   f"cost {cases[grid.cases[0].name]['economic_cost']:.4f}; most hours above 1e-3: "
                   f"{worst['violation_pct_gt_1e-3']:.2f} % ({worst.get('case', grid.cases[0].name)})", flush=True)
-    write_report(grid.name, [c.name for c in grid.cases], [r.group for r in grid.rows],
+    write_report(grid.name, grid.case_groups, [r.group for r in grid.rows],
                  [done[r.name] for r in grid.rows if r.name in done], results,
                  a.figure or (pathlib.Path(grid.figure) if grid.figure else results / "figure.png"), grid.window,
                  a.grid_file)
