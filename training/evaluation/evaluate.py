@@ -334,8 +334,8 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
                         "time_per_step_p95_s": float(np.percentile(seconds, 95))})
         if not case.nominal:
             metrics.update({"case": case.name, "plant_factor": dict(case.plant), "measurement_noise": case.noise,
-                            "noise_seed": (noise_seed if case.noise_seed is None else case.noise_seed) if case.noise
-                            else None})
+                            "noise_seed": (noise_seed if case.noise else None) if noise_seeds is None
+                            else noise_seeds[i]})  # (the seed its env drew from)
             if case.noise and noise_seeds is not None:
                 metrics["noise_draws"] = "own"  # (its own generator: independent of the batch)
         if len(cases) > 1:
