@@ -65,10 +65,15 @@ def test_the_report_puts_the_limit_last_and_gives_every_controllers_share_of_its
 
 @pytest.mark.skipif(__import__("shutil").which("gcc") is None, reason="needs a C compiler for CasADi's jit")
 def test_the_compiled_model_gives_the_same_limit(cstr_limit, tmp_path, monkeypatch):
-    monkeypatch.chdir(tmp_path)
+    work, temp = tmp_path / "cwd", tmp_path / "tmp"
+    work.mkdir(), temp.mkdir()
+    monkeypatch.chdir(work)
+    monkeypatch.setattr(__import__("tempfile"), "tempdir", str(temp))
     compiled = limit(synthetic_prices(WINDOW), get_process("cstr"), "hours", jit=True, log=lambda *_: None)[0]
     assert abs(compiled["nlp_economic_cost"] - cstr_limit[0]["nlp_economic_cost"]) < 1e-12
-    assert list(tmp_path.iterdir()) == []  # (CasADi's generated files go to a temporary folder, not the cwd)
+    # CasADi's generated files go to a temporary folder, not the cwd, and it is gone once the library is loaded
+    # (so that a run killed mid-solve leaves nothing behind either)
+    assert list(work.iterdir()) == [] and list(temp.iterdir()) == []
 
 
 def test_the_limit_of_a_stiff_process_uses_its_own_substeps():
@@ -78,3 +83,16 @@ def test_the_limit_of_a_stiff_process_uses_its_own_substeps():
     assert metrics["ipopt_status"] == "Solve_Succeeded" and abs(metrics["replay_minus_nlp"]) < 1e-9
     assert metrics["violation_pct"] == 0.0 and metrics["economic_cost"] < 1.0
     assert max(r["T_R"] for r in rows) <= 135.0 + 1e-6 and min(r["c_B"] for r in rows) >= 0.8 - 1e-6
+
+
+def test_the_command_compiles_where_a_compiler_is_found_unless_told_not_to(tmp_path, monkeypatch):
+    import json
+    import shutil
+
+    from training.studies.limit import main
+
+    monkeypatch.setenv("WARP_CSTR_PRICE_FILE", "none")
+    for flags, expected in (([], shutil.which("gcc") is not None), (["--no-jit"], False)):
+        out = tmp_path / ("default" if not flags else "off")
+        main(["--window", "2018-03-26T00..2018-03-26T11", "--prices", "synthetic", "--out", str(out), *flags])
+        assert json.loads((out / "metrics.json").read_text())["jit"] is expected

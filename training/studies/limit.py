@@ -1,6 +1,6 @@
 """The limit: the perfect-foresight optimum of a price window (issue 41, step 1).
 
-    python training/limit.py [--window test] [--prices auto] [--bounds hours|quarters] [--out results/reference/limit_test]
+    python training/limit.py [--window test] [--prices auto] [--bounds hours|quarters] [--no-jit] [--out results/reference/limit_test]
 
 The true model (the process's equations, RK4 as the simulator integrates them), every price of the window known,
 the same start as the test episode (steady state, empty storage), hard bounds (no violation) and the storage
@@ -17,7 +17,6 @@ training/report.py puts the limit into Table 1 beside the other references.
 from __future__ import annotations
 
 import argparse
-import atexit
 import json
 import os
 import pathlib
@@ -51,9 +50,9 @@ def quarter_hour_function(substeps: int, process: Process, jit: bool = False):
         return f
     xs, us = f.sx_in()
     # CasADi writes the generated C file and the compiled library into its work directory, the current one by
-    # default: a temporary folder instead (removed at exit), so that no run leaves jit_tmp*.c files behind
+    # default: a temporary folder instead, removed as soon as the library is loaded (the process keeps its mapping),
+    # so that no run leaves jit_tmp*.c files behind, not even one killed mid-solve (where atexit never runs)
     work = tempfile.mkdtemp(prefix="warp_cstr_jit_")
-    atexit.register(shutil.rmtree, work, ignore_errors=True)
     before = ca.GlobalOptions.getTempWorkDir()
     ca.GlobalOptions.setTempWorkDir(work + os.sep)
     try:
@@ -61,6 +60,7 @@ def quarter_hour_function(substeps: int, process: Process, jit: bool = False):
                            {"jit": True, "compiler": "shell", "jit_options": {"flags": ["-O1"], "verbose": False}})
     finally:
         ca.GlobalOptions.setTempWorkDir(before)
+        shutil.rmtree(work, ignore_errors=True)
 
 
 def solve_limit(prices: np.ndarray, process: Process, bounds: str = "hours", substeps: int | None = None,
@@ -177,14 +177,16 @@ def main(argv=None) -> None:
     p.add_argument("--process", default="cstr")
     p.add_argument("--bounds", choices=BOUNDS, default="hours",
                    help="where the states are bounded: at the hour ends (SPEC 8's violations) or every quarter hour")
-    p.add_argument("--jit", action="store_true", help="compile the model with the system's C compiler (gcc; about "
-                   "3x faster: the test episode's NLP takes tens of minutes without)")
+    p.add_argument("--jit", action=argparse.BooleanOptionalAction, default=None,
+                   help="compile the model with the system's C compiler (the same numbers, about 2-3x faster: the "
+                   "test episode's NLP takes over an hour without); default: on where gcc is found")
     p.add_argument("--out", type=pathlib.Path, default=None, help="default runs/limit/<window>_<bounds>")
     a = p.parse_intermixed_args(argv)
     try:
         process = get_process(a.process)
         prices = resolve_prices(a.prices, a.window)
-        metrics, rows = limit(prices, process, a.bounds, a.jit)
+        jit = a.jit if a.jit is not None else shutil.which("gcc") is not None
+        metrics, rows = limit(prices, process, a.bounds, jit)
     except (FileNotFoundError, ValueError, RuntimeError, PriceDataError) as e:
         sys.exit(f"limit: {e}")
     out = a.out or pathlib.Path("runs/limit") / f"{a.window.replace('..', '_')}_{a.bounds}"
