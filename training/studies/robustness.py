@@ -73,23 +73,12 @@ class Grid:
     # noise_seeds: every noisy case evaluated once per seed, each draw from a generator of its own (independent of
     # the batch), as cases named "<case> (seed s)"; the report pools them under the case's name
     noise_seeds: list[int] | None = None
-
-    @property
-    def case_groups(self) -> dict[str, list[str]]:
-        """{a case of the grid file: the evaluated cases it stands for} (itself, or one per noise seed)."""
-        groups: dict[str, list[str]] = {}
-        for c in self.cases:
-            groups.setdefault(base_case(c.name) if c.noise_seed is not None else c.name, []).append(c.name)
-        return groups
+    # {a case of the grid file: the evaluated cases it stands for} (itself, or one per noise seed)
+    case_groups: dict[str, list[str]] = dataclasses.field(default_factory=dict)
 
 
 def seeded_case(name: str, seed: int) -> str:
     return f"{name} (seed {seed})"
-
-
-def base_case(name: str) -> str:
-    """The grid file's case of a seeded case's name."""
-    return re.sub(r" \(seed \d+\)$", "", name)
 
 
 def _check_keys(where: str, data, known: set) -> dict:
@@ -134,6 +123,9 @@ def load_grid(path: str | pathlib.Path) -> Grid:
                 or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in noise_seeds)):
             raise ConfigError(f"{where}: noise_seeds must be a list of distinct non-negative integers, got "
                               f"{noise_seeds!r}")
+    case_groups = {c.name: [seeded_case(c.name, seed) for seed in noise_seeds] if noise_seeds and c.noise
+                   else [c.name] for c in cases}
+    if noise_seeds is not None:
         cases = [dataclasses.replace(c, name=seeded_case(c.name, seed), noise_seed=seed) if c.noise else c
                  for c in cases for seed in (noise_seeds if c.noise else [None])]
     rows = []
@@ -164,7 +156,7 @@ def load_grid(path: str | pathlib.Path) -> Grid:
             raise ConfigError(f"{where}: group {group}: no checkpoint matches {patterns}")
         rows += [Row(group, pathlib.Path(f).parent.name, kind, f, g.get("penalty"), mpc) for f in files]
     return Grid(str(data.get("name", "robustness")), str(data.get("window", "test")), int(data.get("noise_seed", 0)),
-                cases, rows, str(data["figure"]) if data.get("figure") else None, noise_seeds)
+                cases, rows, str(data["figure"]) if data.get("figure") else None, noise_seeds, case_groups)
 
 
 def row_spec(grid: Grid, row: Row) -> dict:
