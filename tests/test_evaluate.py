@@ -209,6 +209,17 @@ def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_p
     blob = json.loads(out.with_suffix(".json").read_text())
     (label, whole), = blob["whole_trajectory"].items()
     assert label.startswith("b: ") and whole["F_cheap_minus_dear"] == pytest.approx(C.F_ss)
+    import gzip
+    import shutil
+
+    zipped = tmp_path / "z"  # results/ keeps long trajectories gzipped: the folder or the file itself
+    zipped.mkdir()
+    with open(tmp_path / "b" / "trajectory.csv", "rb") as f, gzip.open(zipped / "trajectory.csv.gz", "wb") as g:
+        shutil.copyfileobj(f, g)
+    shutil.copy(tmp_path / "b" / "metrics.json", zipped)
+    for source in (zipped, zipped / "trajectory.csv.gz"):
+        plot_main([str(source), "--out", str(out)])
+        assert json.loads(out.with_suffix(".json").read_text())["whole_trajectory"] == {label: whole}
     with pytest.raises(SystemExit, match="no such file"):
         plot_main([str(tmp_path / "b" / "missing.csv"), "--out", str(out)])
     with pytest.raises(SystemExit, match="two curves are named 'same'"):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import gzip
 import json
 import pathlib
 import sys
@@ -52,13 +53,17 @@ def synthetic_note(metrics: list[dict]) -> str:
 
 
 def read_trajectory(folder: pathlib.Path) -> tuple[list[dict], dict]:
-    """trajectory.csv (or `folder` itself, a CSV file) as rows of floats (utc_timestamp kept as text) and
+    """trajectory.csv or trajectory.csv.gz (or `folder` itself, a CSV file, gzipped or not) as rows of floats (utc_timestamp kept as text) and
     metrics.json ({} if missing)."""
-    path = folder if folder.suffix == ".csv" else folder / "trajectory.csv"
+    path = folder if folder.suffixes[-1:] == [".csv"] or folder.suffixes[-2:] == [".csv", ".gz"] else (
+        folder / "trajectory.csv")
+    if not path.is_file() and path.parent == folder and (folder / "trajectory.csv.gz").is_file():
+        path = folder / "trajectory.csv.gz"  # (results/ keeps long trajectories compressed)
     if not path.is_file():
         raise FileNotFoundError(f"no trajectory.csv in {folder} (written by training/evaluate.py)"
                                 if path != folder else f"no such file: {folder}")
-    with open(path, newline="") as f:
+    opener = gzip.open if path.suffix == ".gz" else open
+    with opener(path, "rt", newline="") as f:
         rows = [{k: (v if k == "utc_timestamp" else float(v)) for k, v in r.items()} for r in csv.DictReader(f)]
     if not rows:
         raise ValueError(f"{path} has no rows")
