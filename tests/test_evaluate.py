@@ -165,6 +165,14 @@ def test_reference_rows_head_a_sweeps_table(tmp_path):
     rows = reference_rows(tmp_path, limit_last=True)
     assert len(rows) == 3 and rows[-1].startswith("| NMPC (true model, exact penalty) (vdv) | test_exact |")
     assert limit_of(references_found(tmp_path))["process"] == "vdv"
+    # a label evaluate.py made from MPC settings reads as its controller and the settings
+    (tmp_path / "m").mkdir()
+    (tmp_path / "m" / "metrics.json").write_text(json.dumps(
+        {"controller": "si", "label": "si_exact_backoff_S-0.02_backoff_c_B-0.2_offset_free-True", "process": "vdv",
+         "mpc_penalty": "exact", "economic_cost": 0.95, "window_start": "2018-03-26T00", "hours": 4536,
+         "mpc_overrides": {"backoff_c_B": 0.2, "backoff_S": 0.02, "offset_free": True}}))
+    assert any(r.startswith("| Koopman-SI, exact penalty, margins c_B 0.2, S 0.02, offset_free True (vdv) | "
+                            "test_exact |") for r in reference_rows(tmp_path))
 
 
 def test_violation_shares_above_thresholds_by_hand():

@@ -47,8 +47,11 @@ def test_the_report_puts_the_limit_last_and_gives_every_controllers_share_of_its
 
     metrics = cstr_limit[0]
     refs = tmp_path / "reference"
+    quarters = {**metrics, "label": "limit_quarters", "limit_bounds": "quarters",
+                "economic_cost": metrics["economic_cost"] + 0.01}  # (its folder sorts first: it is not Table 1's)
     for name, m in (("limit_test", metrics), ("steady_test", {**metrics, "controller": "steady", "label": "steady",
-                                                              "economic_cost": 1.0})):
+                                                              "economic_cost": 1.0}),
+                    ("limit_quarters_test", quarters)):
         (refs / name).mkdir(parents=True)
         (refs / name / "metrics.json").write_text(json.dumps(m))
     source = metrics["prices"]
@@ -59,8 +62,14 @@ def test_the_report_puts_the_limit_last_and_gives_every_controllers_share_of_its
                                     "evaluations": {"test": {"n": 2, "prices": source, "economic_cost": stat}}}}}
     text = sweep_table(summary, refs)
     rows = [line for line in text.splitlines() if line.startswith("| ")]
-    assert rows.index(next(r for r in rows if r.startswith("| the limit"))) == 3  # after steady, shac: the bottom row
+    names = [r.split(" | ")[0] for r in rows[1:]]  # (after the header)
+    # steady, the quarter-hour limit (a reference like any other), shac, then Table 1's limit as the bottom row
+    assert names[:4] == ["| steady state", "| the limit, bounded at every quarter hour", "| shac",
+                         "| the limit (perfect foresight, true model, no violation)"]
+    assert f"with the limit {metrics['economic_cost']:.4f} (hours bounds" in text
     assert "| shac | test | 50.0% |" in text and "| steady state | reference | 0.0% |" in text
+    share = (1 - quarters["economic_cost"]) / (1 - metrics["economic_cost"])
+    assert f"| the limit, bounded at every quarter hour | reference | {share:.1%} |" in text
 
 
 @pytest.mark.skipif(__import__("shutil").which("gcc") is None, reason="needs a C compiler for CasADi's jit")

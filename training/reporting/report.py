@@ -198,14 +198,26 @@ def references_found(root: pathlib.Path | None) -> dict[str, dict]:
 
 
 def limit_of(found: dict[str, dict]) -> dict | None:
-    """The limit among the references (training/limit.py's, of whichever process), or None."""
-    return next((m for m in found.values() if m.get("controller") == "limit"), None)
+    """The limit among the references (training/limit.py's, of whichever process), or None: the one with the states
+    bounded at the hour ends, where SPEC 8 counts violations (Table 1's), before one bounded at every quarter hour."""
+    limits = [m for m in found.values() if m.get("controller") == "limit"]
+    return min(limits, key=lambda m: m.get("limit_bounds", "hours") != "hours", default=None)
 
 
-def display_name(label: str) -> str:
-    """A reference's row name: NAMES' for the label, with its process after it where it is not the CSTR."""
+def display_name(label: str, metrics: dict | None = None) -> str:
+    """A reference's row name: NAMES' for the label, with its process after it where it is not the CSTR. A label
+    that evaluate.py made from MPC settings (si_exact_backoff_c_B-0.2_...) reads as its controller's name and the
+    settings of its metrics (Koopman-SI, exact penalty, margins c_B 0.2, ...)."""
     base, _, process = label.partition(" (")
-    return NAMES.get(base, base) + (f" ({process}" if process else "")
+    settings = (metrics or {}).get("mpc_overrides") or {}
+    known = max((k for k in NAMES if base.startswith(k + "_")), key=len, default=None) if settings else None
+    if known is None:
+        return NAMES.get(base, base) + (f" ({process}" if process else "")
+    margins = [f"{k[len('backoff_'):]} {v:g}" for k, v in settings.items() if k.startswith("backoff_")]
+    others = [f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in settings.items()
+              if not k.startswith("backoff_")]
+    return ", ".join([NAMES[known], *(["margins " + ", ".join(margins)] if margins else []), *others]) + (
+        f" ({process}" if process else "")
 
 
 def reference_rows(root: pathlib.Path | None, limit_last: bool = False) -> list[str]:
@@ -213,8 +225,9 @@ def reference_rows(root: pathlib.Path | None, limit_last: bool = False) -> list[
     steady state and the true-model NMPC), in ORDER; the limit (training/limit.py) left out with `limit_last` (it
     is the table's bottom row)."""
     found = references_found(root)
-    if limit_last:
-        found = {k: m for k, m in found.items() if m.get("controller") != "limit"}
+    if limit_last:  # (another limit, e.g. the one bounded at every quarter hour, stays a row of its own)
+        limit = limit_of(found)
+        found = {k: m for k, m in found.items() if m != limit}
     return reference_rows_of({k: found[k] for k in [k for k in ORDER if k in found] + sorted(set(found) - set(ORDER))})
 
 
@@ -227,7 +240,7 @@ def reference_rows_of(found: dict[str, dict]) -> list[str]:
                   else str(m.get("window_start", "-")))
         window += "_exact" if m.get("mpc_penalty") == "exact" else ""
         source = source_id(m.get("prices"), m.get("prices_sha256"))
-        rows.append(f"| {display_name(label)} | {window} | {source} | 1 | " + " | ".join(_evaluation_cells(one))
+        rows.append(f"| {display_name(label, m)} | {window} | {source} | 1 | " + " | ".join(_evaluation_cells(one))
                     + " | - | - |  |")
     return rows
 
@@ -243,9 +256,9 @@ def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -
              f"({limit.get('limit_bounds', 'hours')} bounds, {source}):", "",
              "| configuration | evaluation | share of the limit's saving |", "|---|---|---|"]
     for label, m in references.items():
-        if m.get("controller") != "limit" and m.get("window_start") == limit.get("window_start") and m.get(
+        if m != limit and m.get("window_start") == limit.get("window_start") and m.get(
                 "hours") == limit.get("hours") and source_id(m.get("prices"), m.get("prices_sha256")) in same:
-            lines.append(f"| {display_name(label)} | reference | {(1 - m['economic_cost']) / saving:.1%} |")
+            lines.append(f"| {display_name(label, m)} | reference | {(1 - m['economic_cost']) / saving:.1%} |")
     for name, c in sorted(summary["configs"].items()):
         for v, e in c["evaluations"].items():
             if v.startswith("test") and e and e.get("prices") in same and e.get("economic_cost"):
@@ -276,7 +289,7 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
     if limit is not None:
-        lines += reference_rows_of({k: m for k, m in references_found(references).items() if m.get("controller") == "limit"})
+        lines += reference_rows_of({k: m for k, m in references_found(references).items() if m == limit})
         lines += ["", limit_share_table(summary, references_found(references), limit)]
     validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
     if validated:
