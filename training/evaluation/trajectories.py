@@ -53,12 +53,13 @@ def synthetic_note(metrics: list[dict]) -> str:
 
 
 def read_trajectory(folder: pathlib.Path) -> tuple[list[dict], dict]:
-    """trajectory.csv or trajectory.csv.gz (or `folder` itself, a CSV file, gzipped or not) as rows of floats (utc_timestamp kept as text) and
-    metrics.json ({} if missing)."""
-    path = folder if folder.suffixes[-1:] == [".csv"] or folder.suffixes[-2:] == [".csv", ".gz"] else (
-        folder / "trajectory.csv")
-    if not path.is_file() and path.parent == folder and (folder / "trajectory.csv.gz").is_file():
-        path = folder / "trajectory.csv.gz"  # (results/ keeps long trajectories compressed)
+    """trajectory.csv or trajectory.csv.gz (or `folder` itself, a CSV file, gzipped or not) as rows of floats
+    (utc_timestamp kept as text) and metrics.json ({} if missing)."""
+    if folder.name.endswith((".csv", ".csv.gz")):
+        path = folder
+    else:  # (results/ keeps long trajectories compressed)
+        path = next((folder / name for name in ("trajectory.csv", "trajectory.csv.gz") if (folder / name).is_file()),
+                    folder / "trajectory.csv")
     if not path.is_file():
         raise FileNotFoundError(f"no trajectory.csv in {folder} (written by training/evaluate.py)"
                                 if path != folder else f"no such file: {folder}")

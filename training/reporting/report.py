@@ -225,10 +225,14 @@ def reference_rows(root: pathlib.Path | None, limit_last: bool = False) -> list[
     steady state and the true-model NMPC), in ORDER; the limit (training/limit.py) left out with `limit_last` (it
     is the table's bottom row)."""
     found = references_found(root)
-    if limit_last:  # (another limit, e.g. the one bounded at every quarter hour, stays a row of its own)
-        limit = limit_of(found)
-        found = {k: m for k, m in found.items() if m != limit}
-    return reference_rows_of({k: found[k] for k in [k for k in ORDER if k in found] + sorted(set(found) - set(ORDER))})
+    return reference_rows_of(in_order(found, leave_out=limit_of(found) if limit_last else None))
+
+
+def in_order(found: dict[str, dict], leave_out: dict | None = None) -> dict[str, dict]:
+    """The references in ORDER, then the others by label; without `leave_out` (Table 1's limit, its bottom row:
+    another limit, e.g. the one bounded at every quarter hour, stays a row of its own)."""
+    return {k: found[k] for k in [k for k in ORDER if k in found] + sorted(set(found) - set(ORDER))
+            if found[k] is not leave_out}
 
 
 def reference_rows_of(found: dict[str, dict]) -> list[str]:
@@ -256,7 +260,7 @@ def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -
              f"({limit.get('limit_bounds', 'hours')} bounds, {source}):", "",
              "| configuration | evaluation | share of the limit's saving |", "|---|---|---|"]
     for label, m in references.items():
-        if m != limit and m.get("window_start") == limit.get("window_start") and m.get(
+        if m is not limit and m.get("window_start") == limit.get("window_start") and m.get(
                 "hours") == limit.get("hours") and source_id(m.get("prices"), m.get("prices_sha256")) in same:
             lines.append(f"| {display_name(label, m)} | reference | {(1 - m['economic_cost']) / saving:.1%} |")
     for name, c in sorted(summary["configs"].items()):
@@ -268,11 +272,12 @@ def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -
 
 
 def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
-    limit = limit_of(references_found(references))
+    found = references_found(references)
+    limit = limit_of(found)
     lines = ["| configuration | evaluation | prices | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] "
              "| avg. size | time per step [ms] | train-dist. reward | train-dist. viols. [%] "
              "| paper: cost / viols. / size |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"] \
-        + reference_rows(references, limit_last=limit is not None)
+        + reference_rows_of(in_order(found, leave_out=limit))
     synthetic = False
     rank = lambda item: (list(PAPER_ALGORITHMS).index(item[1]["algorithm"]), item[0])  # noqa: E731  (SI, PPO, SHAC)
     for name, c in sorted(summary["configs"].items(), key=rank):
@@ -289,8 +294,8 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
             lines.append(f"| {name} | {v} | " + " | ".join(cells) +
                          f" | {_ms(ro['avg_reward'], '.4f')} | {_ms(ro['violation_pct'], '.2f')} | {paper_s} |")
     if limit is not None:
-        lines += reference_rows_of({k: m for k, m in references_found(references).items() if m == limit})
-        lines += ["", limit_share_table(summary, references_found(references), limit)]
+        lines += reference_rows_of({k: m for k, m in found.items() if m is limit})
+        lines += ["", limit_share_table(summary, found, limit)]
     validated = [(n, c["validation"]) for n, c in summary["configs"].items() if c["validation"]["n"]]
     if validated:
         lines += ["", "| configuration | seeds | validated at iteration | validation reward (own reward) "

@@ -123,11 +123,14 @@ def load_grid(path: str | pathlib.Path) -> Grid:
                 or not all(isinstance(x, int) and not isinstance(x, bool) and x >= 0 for x in noise_seeds)):
             raise ConfigError(f"{where}: noise_seeds must be a list of distinct non-negative integers, got "
                               f"{noise_seeds!r}")
-    case_groups = {c.name: [seeded_case(c.name, seed) for seed in noise_seeds] if noise_seeds and c.noise
-                   else [c.name] for c in cases}
-    if noise_seeds is not None:
-        cases = [dataclasses.replace(c, name=seeded_case(c.name, seed), noise_seed=seed) if c.noise else c
-                 for c in cases for seed in (noise_seeds if c.noise else [None])]
+    # each noisy case once per noise seed; case_groups remembers which evaluated cases a grid file's case became
+    expanded, case_groups = [], {}
+    for c in cases:
+        copies = ([dataclasses.replace(c, name=seeded_case(c.name, seed), noise_seed=seed) for seed in noise_seeds]
+                  if noise_seeds and c.noise else [c])
+        expanded += copies
+        case_groups[c.name] = [copy.name for copy in copies]
+    cases = expanded
     rows = []
     groups = list(data.get("controllers") or [])
     if data.get("controllers_from"):  # another grid file's controllers (before this file's own)
