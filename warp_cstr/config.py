@@ -98,6 +98,11 @@ def _convert(hint, value, where: str):
     return value
 
 
+def value_text(value) -> str:
+    """A setting's value as labels and row names print it: a float in %g (0.05, 1e-08), anything else as str."""
+    return f"{value:g}" if isinstance(value, float) else str(value)
+
+
 def to_dict(config) -> dict[str, Any]:
     """Plain nested dict (tuples as lists), ready for YAML."""
     def plain(v):

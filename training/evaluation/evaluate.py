@@ -57,6 +57,7 @@ from training.mpc.policy import KoopmanMPC
 from training.mpc.problem import MPCConfig
 from warp_cstr import CSTREnv, EnvConfig
 from warp_cstr import grid as G
+from warp_cstr.config import value_text
 from warp_cstr.env import check_noise, check_plant_factor
 from warp_cstr.interrupt import exit_on_interrupt
 from warp_cstr.prices import PriceDataError, PriceSeries, resolve_prices
@@ -170,7 +171,7 @@ def default_label(kind: str, penalty: str | None, settings: dict | None = None, 
     defaults = NMPCConfig() if kind == "nmpc" else MPCConfig()
     for key, value in sorted((settings or {}).items()):
         if key not in SOLVER_SETTINGS and getattr(defaults, key, object()) != value:
-            label += f"_{key}-{value:g}" if isinstance(value, float) else f"_{key}-{value}"
+            label += f"_{key}-{value_text(value)}"
     return label
 
 

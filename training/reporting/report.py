@@ -25,6 +25,7 @@ import statistics
 import numpy as np
 
 from training.reporting.curves import plot_mean_std
+from warp_cstr.config import value_text
 from warp_cstr.prices import source_id
 
 RUN_INFO = "sweep_run.json"  # (training/sweep.py)
@@ -213,9 +214,8 @@ def display_name(label: str, metrics: dict | None = None) -> str:
     known = max((k for k in NAMES if base.startswith(k + "_")), key=len, default=None) if settings else None
     if known is None:
         return NAMES.get(base, base) + (f" ({process}" if process else "")
-    margins = [f"{k[len('backoff_'):]} {v:g}" for k, v in settings.items() if k.startswith("backoff_")]
-    others = [f"{k} {v:g}" if isinstance(v, float) else f"{k} {v}" for k, v in settings.items()
-              if not k.startswith("backoff_")]
+    margins = [f"{k[len('backoff_'):]} {value_text(v)}" for k, v in settings.items() if k.startswith("backoff_")]
+    others = [f"{k} {value_text(v)}" for k, v in settings.items() if not k.startswith("backoff_")]
     return ", ".join([NAMES[known], *(["margins " + ", ".join(margins)] if margins else []), *others]) + (
         f" ({process}" if process else "")
 
