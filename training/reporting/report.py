@@ -249,6 +249,12 @@ def reference_rows_of(found: dict[str, dict]) -> list[str]:
     return rows
 
 
+def in_table_order(summary: dict) -> list[tuple[str, dict]]:
+    """The sweep's configurations as the table lists them: by algorithm (SI, PPO, SHAC), then by name."""
+    return sorted(summary["configs"].items(),
+                  key=lambda item: (list(PAPER_ALGORITHMS).index(item[1]["algorithm"]), item[0]))
+
+
 def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -> str:
     """Every controller's share of the limit's saving, (1 - cost) / (1 - limit), on the limit's window and prices
     (issue 41): the steady state has 0, the limit 1."""
@@ -259,11 +265,11 @@ def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -
     lines = [f"Share of the limit's saving, (1 - cost) / (1 - limit), with the limit {limit['economic_cost']:.4f} "
              f"({limit.get('limit_bounds', 'hours')} bounds, {source}):", "",
              "| configuration | evaluation | share of the limit's saving |", "|---|---|---|"]
-    for label, m in references.items():
+    for label, m in in_order(references).items():
         if m is not limit and m.get("window_start") == limit.get("window_start") and m.get(
                 "hours") == limit.get("hours") and source_id(m.get("prices"), m.get("prices_sha256")) in same:
             lines.append(f"| {display_name(label, m)} | reference | {(1 - m['economic_cost']) / saving:.1%} |")
-    for name, c in sorted(summary["configs"].items()):
+    for name, c in in_table_order(summary):
         for v, e in c["evaluations"].items():
             if v.startswith("test") and e and e.get("prices") in same and e.get("economic_cost"):
                 mean = e["economic_cost"]["mean"]
@@ -279,8 +285,7 @@ def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
              "| paper: cost / viols. / size |", "|---|---|---|---|---|---|---|---|---|---|---|---|---|"] \
         + reference_rows_of(in_order(found, leave_out=limit))
     synthetic = False
-    rank = lambda item: (list(PAPER_ALGORITHMS).index(item[1]["algorithm"]), item[0])  # noqa: E731  (SI, PPO, SHAC)
-    for name, c in sorted(summary["configs"].items(), key=rank):
+    for name, c in in_table_order(summary):
         ro = c["rollout"]
         for v, e in c["evaluations"].items() or {"-": None}.items():
             cells = ([e.get("prices", "-"), str(e["n"])] + _evaluation_cells(e.get) if e
