@@ -137,14 +137,18 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
     units = {v.name: v.unit for v in (*process.states, *process.inputs)}
     units.update({process.storage.name: process.storage.unit} if process.storage is not None else {})
     flow_ax.set_ylabel(", ".join(f"{name} [{units[name]}]" for name in priced) + " (priced)")
-    flow_ax.legend(loc="upper right", fontsize=7)
     for ax, (key, (lo, hi)) in zip(axes[1:], panels.items()):
         ax.axhline(lo, color="k", ls="--", lw=0.6)
         ax.axhline(hi, color="k", ls="--", lw=0.6)
         ax.set_ylabel(f"{key} [{units[key]}]")
     axes[-1].set_xlabel(f"hour of the window ({start} .. {start + hours - 1})")
-    fig.suptitle(title)
-    fig.tight_layout()
+    # the legend above the panels, not over the priced inputs (one row per three controllers), under the title
+    height, ncol = fig.get_figheight(), min(len(series), 3)
+    title_in, legend_in = (0.35 if title else 0.05), 0.2 * -(-len(series) // ncol)
+    fig.suptitle(title, y=1 - 0.08 / height)
+    fig.legend(*flow_ax.get_legend_handles_labels(), loc="upper center", ncol=ncol, fontsize=7, frameon=False,
+               bbox_to_anchor=(0.5, 1 - title_in / height))
+    fig.tight_layout(rect=(0, 0, 1, 1 - (title_in + legend_in) / height))
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
     plt.close(fig)
