@@ -116,6 +116,24 @@ def test_the_summary_and_the_difference_to_the_reference_are_the_rows_numbers():
     assert "| g | -0.0300 | -0.0100 |" in text and "| ref | +0.0000 | +0.0000 |" in text
 
 
+def test_like_for_like_names_the_groups_that_beat_the_nmpc_on_both_axes():
+    """Issue 38: per case, a group beats an NMPC group only if it is cheaper with no more hours above 1e-3; a
+    cheaper group that violates more is a trade, not a win, and the NMPC's own wins are counted."""
+    from training.reporting.robustness import summarise, table
+    m = lambda cost, above: {"economic_cost": cost, "violation_pct": above,  # noqa: E731
+                             "violation_pct_gt_1e-3": above}
+    records = [{"group": "nmpc", "cases": {"a": m(0.90, 1.0), "b": m(0.90, 1.0)}},
+               {"group": "cheap_safe", "cases": {"a": m(0.88, 1.0), "b": m(0.89, 0.5)}},
+               {"group": "cheaper_unsafe", "cases": {"a": m(0.85, 2.0), "b": m(0.87, 0.0)}},
+               {"group": "dear_unsafe", "cases": {"a": m(0.95, 3.0), "b": m(0.90, 1.0)}}]
+    summary = summarise(["a", "b"], ["nmpc", "cheap_safe", "cheaper_unsafe", "dear_unsafe"], records)
+    text = table(summary, ["a", "b"], "t", reference="nmpc", nmpc=["nmpc"])
+    # a: only cheap_safe beats it (equal hours count as no more); it beats dear_unsafe; b: both cheaper ones, the
+    # cheapest first; an equal cost is no win either way
+    assert "| a | 0.9000 / 1.00 [1] | cheap_safe |" in text
+    assert "| b | 0.9000 / 1.00 [0] | cheaper_unsafe, cheap_safe |" in text
+
+
 NMPC_GRID = """
 name: tiny_nmpc
 window: 2018-04-02..2018-04-02

@@ -44,9 +44,10 @@ def summarise(case_names: list[str] | dict[str, list[str]], groups: list[str], r
 
 
 def table(summary: dict, case_names: list[str], name: str, window: str = "test", source: str = "",
-          reference: str | None = None, no_mpc: list[str] | None = None) -> str:
+          reference: str | None = None, no_mpc: list[str] | None = None, nmpc: list[str] | None = None) -> str:
     """The grid's tables; `no_mpc`: the groups of MLP policies (policy=mlp), named in a note: they run without
-    margins or a slack penalty, since they have no MPC and no bounds to narrow."""
+    margins or a slack penalty, since they have no MPC and no bounds to narrow; `nmpc`: the NMPC's groups, each
+    compared like for like with every other group (like_for_like)."""
     where = "the test episode" if window == "test" else f"the window {window} (one episode)"
     lines = [f"# {name}: {where} on perturbed plants", "",
              "Mean over each group's controllers (n rows; `clean`: rows with no hour above 1e-3 of the range)."
@@ -64,6 +65,8 @@ def table(summary: dict, case_names: list[str], name: str, window: str = "test",
                      if c in cases and c in ref else "-" for c in case_names]
             lines.append(f"| {group} | " + " | ".join(cells) + " |")
         lines.append("")
+    if nmpc:
+        lines += like_for_like(summary, case_names, nmpc)
     for key, title in METRICS:
         lines += [f"## {title}", "", "| group | n | " + " | ".join(case_names) + " |",
                   "|---|---|" + "---|" * len(case_names)]
@@ -95,6 +98,37 @@ def table(summary: dict, case_names: list[str], name: str, window: str = "test",
                      f"({cases[c]['seeds']})" if "seeds" in cases.get(c, {}) else "-" for c in seeded]
             lines.append(f"| {group} | " + " | ".join(cells) + " |")
     return "\n".join(lines) + "\n"
+
+
+def beats(a: dict, b: dict) -> bool:
+    """a beats b on both axes: cheaper on the mean, and no more hours above 1e-3 (a case's summary cells)."""
+    return (a["economic_cost_mean"] < b["economic_cost_mean"]
+            and a["violation_pct_gt_1e-3_mean"] <= b["violation_pct_gt_1e-3_mean"])
+
+
+def like_for_like(summary: dict, case_names: list[str], nmpc: list[str]) -> list[str]:
+    """Per case and NMPC group (issue 38), the groups that beat it on both axes (beats: cheaper, no more hours above
+    1e-3), the cheapest first, and the number it beats on both; a group in neither list trades cost for hours."""
+    others = [g for g in summary if g not in nmpc]
+    lines = ["## like for like with the NMPC: the groups that beat an NMPC group on both axes (cheaper on the mean, "
+             "no more hours above 1e-3), cheapest first; [n]: how many of the other groups it beats on both", "",
+             "| case | " + " | ".join(f"{g}: cost / > 1e-3 | beaten by" for g in nmpc) + " |",
+             "|---|" + "---|---|" * len(nmpc)]
+    for case in case_names:
+        cells = []
+        for g in nmpc:
+            ref = summary.get(g, {}).get(case)
+            if ref is None:
+                cells += ["-", "-"]
+                continue
+            present = [o for o in others if case in summary[o]]
+            by = sorted((o for o in present if beats(summary[o][case], ref)),
+                        key=lambda o: summary[o][case]["economic_cost_mean"])
+            wins = sum(beats(ref, summary[o][case]) for o in present)
+            cells += [f"{ref['economic_cost_mean']:.4f} / {ref['violation_pct_gt_1e-3_mean']:.2f} [{wins}]",
+                      ", ".join(by) or "none"]
+        lines.append(f"| {case} | " + " | ".join(cells) + " |")
+    return lines + [""]
 
 
 def compact_table(summary: dict, case_names: list[str]) -> str:
@@ -166,7 +200,9 @@ def write_report(name: str, case_names: list[str] | dict[str, list[str]], groups
     nmpc = [r["group"] for r in records if r.get("spec", {}).get("controller") == "nmpc"]
     mlp = list(dict.fromkeys(r["group"] for r in records
                              if any(m.get("policy") == "mlp" for m in r.get("cases", {}).values())))
-    text = table(summary, case_names, name, window, source, reference=nmpc[0] if nmpc else None, no_mpc=mlp)
+    nmpc = list(dict.fromkeys(nmpc))
+    text = table(summary, case_names, name, window, source, reference=nmpc[0] if nmpc else None, no_mpc=mlp,
+                 nmpc=nmpc)
     (results / "table.md").write_text(text)
     print(text)
     if figure is not None:
