@@ -86,3 +86,48 @@ def test_an_si_run_of_another_process_gets_its_margins_by_the_same_rule(tmp_path
     assert "chosen back-off of states:" in out and len([line for line in out.splitlines() if line.startswith("| 0")]) == 2
     with pytest.raises(SystemExit, match="not a bounded variable of process vdv"):
         main([str(run), "--weeks", "1", "--variable", "c"])
+
+
+def test_a_killed_back_off_goes_on_from_the_runs_it_finished(tiny_si_model, tmp_path, monkeypatch):
+    """With --json, each finished run's rows are kept in <json>.partial: after a kill, a second call replays only
+    the runs left and writes what one uninterrupted call writes; a progress file of other settings is refused."""
+    import training.studies.backoff as backoff
+
+    runs = []
+    for seed in (0, 1):
+        run = tmp_path / f"shac_seed{seed}"
+        run.mkdir()
+        tiny_si_model.save(run / "validated.pt")
+        (run / "config.yaml").write_text(yaml.safe_dump({"prices": None, "env": {"episode_length": 24}}))
+        runs.append(str(run))
+    args = ["--values", "0", "0.3", "--weeks", "2"]
+    whole = tmp_path / "whole.json"
+    main([*runs, *args, "--json", str(whole)])
+    assert not (tmp_path / "whole.json.partial").exists()
+
+    replayed, real_replay = [], backoff.replay
+
+    def killed_after_one(run_dir, *a, **k):
+        if replayed:
+            raise KeyboardInterrupt
+        replayed.append(run_dir.name)
+        return real_replay(run_dir, *a, **k)
+
+    out = tmp_path / "b.json"
+    monkeypatch.setattr(backoff, "replay", killed_after_one)
+    with pytest.raises(SystemExit):
+        main([*runs, *args, "--json", str(out)])
+    assert not out.exists() and list(json.loads((tmp_path / "b.json.partial").read_text())["runs"]) == runs[:1]
+
+    def counted(run_dir, *a, **k):
+        replayed.append(run_dir.name)
+        return real_replay(run_dir, *a, **k)
+
+    replayed.clear()
+    monkeypatch.setattr(backoff, "replay", counted)
+    with pytest.raises(SystemExit, match=r"other settings \(values: \[0.0, 0.3\], now \[0.0, 0.2\]\)"):
+        main([*runs, "--values", "0", "0.2", "--weeks", "2", "--json", str(out)])
+    main([*runs, *args, "--json", str(out)])
+    assert replayed == ["shac_seed1"]  # only the run left
+    assert json.loads(out.read_text()) == json.loads(whole.read_text())
+    assert not (tmp_path / "b.json.partial").exists()

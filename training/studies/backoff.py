@@ -17,7 +17,8 @@ empty storage) instead of weeks: weekly episodes start with the storage at U[1, 
 `--variable` names any bounded variable of the run's process (the CSTR's c, T, S), `states` (alias `both`) all its
 bounded states at once, NAME_lower the extra margin at a state's lower bound only (`mpc.backoff_c_lower_extra`).
 The choice: the smallest back-off with no hour above 1e-3 in any run; if none has that, the one with the fewest
-such hours (the lower cost breaks ties). The test window is never used: evaluate the choice on it with
+such hours (the lower cost breaks ties). With --json, each run's rows are kept in <json>.partial as it finishes: a
+killed call, made again with the same arguments, goes on from them. The test window is never used: evaluate the choice on it with
 `python training/evaluate.py --controller shac --checkpoint RUN/validated.pt --penalty exact --mpc backoff_c=X`.
 """
 from __future__ import annotations
@@ -166,6 +167,36 @@ def choose(rows: list[dict]) -> float:
                                         sum(r["economic_cost"] for r in by_value[v])))
 
 
+def partial_file(out: pathlib.Path) -> pathlib.Path:
+    """Where a run with --json keeps the runs it finished, so that a killed one goes on from them."""
+    return out.with_name(out.name + ".partial")
+
+
+def finished_runs(partial: pathlib.Path, spec: dict) -> dict[str, list[dict]]:
+    """The rows of the runs finished before (by run directory) from `partial`, if it was written with the same
+    settings; other settings are refused by name (their rows would not be comparable)."""
+    if not partial.is_file():
+        return {}
+    try:
+        saved = json.loads(partial.read_text())
+        saved_spec, runs = saved["spec"], saved["runs"]
+    except (ValueError, KeyError, TypeError) as e:
+        raise ValueError(f"{partial} is not a back-off's progress file ({e}); remove it to start again") from None
+    differ = [k for k in sorted(set(spec) | set(saved_spec)) if spec.get(k) != saved_spec.get(k)]
+    if differ:
+        what = ", ".join(f"{k}: {saved_spec.get(k)!r}, now {spec.get(k)!r}" for k in differ)
+        raise ValueError(f"{partial} holds the runs of other settings ({what}); give another --json or remove it")
+    return runs
+
+
+def write_json(path: pathlib.Path, data: dict) -> None:
+    """Atomically (a kill leaves the old file or the new one, never half of one)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    tmp.replace(path)
+
+
 def table(rows: list[dict]) -> str:
     values = sorted({r["backoff"] for r in rows})
     lines = ["| back-off | runs | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] |", "|---|---|---|---|---|---|"]
@@ -177,7 +208,8 @@ def table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
-@exit_on_interrupt("backoff", "nothing was written")
+@exit_on_interrupt("backoff", "with --json, the runs it finished are kept in <json>.partial: run it again to go "
+                              "on from them")
 def main(argv=None) -> None:
     p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("runs", nargs="+", type=pathlib.Path, help="run directories (with selected.pt, validated.pt; an "
@@ -207,13 +239,26 @@ def main(argv=None) -> None:
         if a.variable is None:  # the first run's process's first bounded state (the CSTR's c)
             a.variable = layout_of(get_process(run_files(a.runs[0], a.controller, a.process)[2].process)
                                    ).output_names[0]
+        # what makes two runs' rows comparable: a progress file of other settings is refused
+        spec = {"variable": a.variable, "values": a.values, "controller": a.controller, "penalty": a.penalty,
+                "weeks": None if a.windows else a.weeks, "windows": a.windows, "settings": settings,
+                "process": a.process}
+        partial = partial_file(a.json) if a.json else None
+        done = finished_runs(partial, spec) if partial else {}
+        if done:
+            print(f"backoff: going on from {partial}: {sum(str(r) in done for r in a.runs)} of {len(a.runs)} runs "
+                  "finished before")
         for run_dir in a.runs:
-            if a.windows:
-                rows += replay_windows(run_dir, a.values, a.windows, a.controller, a.penalty, a.variable,
-                                       settings=settings, process=a.process)
-            else:
-                rows += replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable, settings=settings,
-                               process=a.process)
+            if str(run_dir) not in done:
+                if a.windows:
+                    done[str(run_dir)] = replay_windows(run_dir, a.values, a.windows, a.controller, a.penalty,
+                                                        a.variable, settings=settings, process=a.process)
+                else:
+                    done[str(run_dir)] = replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable,
+                                                settings=settings, process=a.process)
+                if partial:
+                    write_json(partial, {"spec": spec, "runs": done})
+            rows += done[str(run_dir)]
     except (FileNotFoundError, ValueError, PriceDataError) as e:
         sys.exit(f"backoff: {e}")
     chosen = choose(rows)
@@ -221,10 +266,10 @@ def main(argv=None) -> None:
     where = f"{len(a.windows)} training-price episodes" if a.windows else f"{a.weeks} weeks of training prices"
     print(f"chosen back-off of {a.variable}: {chosen:g} (on {where}, {len(a.runs)} runs)")
     if a.json:
-        a.json.parent.mkdir(parents=True, exist_ok=True)
-        a.json.write_text(json.dumps({"variable": a.variable, "controller": a.controller, "penalty": a.penalty,
-                                      "weeks": a.weeks, "windows": a.windows, "settings": settings, "chosen": chosen,
-                                      "rows": rows}, indent=2))
+        write_json(a.json, {"variable": a.variable, "controller": a.controller, "penalty": a.penalty,
+                            "weeks": a.weeks, "windows": a.windows, "settings": settings, "chosen": chosen,
+                            "rows": rows})
+        partial.unlink(missing_ok=True)
         print(f"wrote {a.json}")
 
 
