@@ -10,6 +10,7 @@
 from __future__ import annotations
 
 import functools
+import warnings
 
 import torch
 
@@ -119,8 +120,10 @@ def solve_cvxpylayers(A, B, C_out, z0, S0, prices, config: MPCConfig, solver_arg
                       layout: Layout | None = None, terminal=None):
     """The uncondensed QP through cvxpylayers; `terminal` the learned terminal cost (training.models.terminal)."""
     layout = layout or layout_of()
-    layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0], config.margins, config.storage_weight,
-                         d is not None, layout, terminal is not None)
+    with warnings.catch_warnings():  # torch's note on the sparse matrices cvxpylayers builds (once, noise in logs)
+        warnings.filterwarnings("ignore", message="Sparse invariant checks are implicitly disabled")
+        layer = _cvxpy_layer(config.M, config.penalty, config.u_reg, A.shape[0], config.margins,
+                             config.storage_weight, d is not None, layout, terminal is not None)
     Bsz = z0.shape[0]
     expand = lambda t: t.expand(Bsz, *t.shape)  # noqa: E731
     if C_out.shape[0] != layout.n_out:  # only the bounded outputs enter the QP
