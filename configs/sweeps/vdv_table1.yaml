@@ -9,6 +9,7 @@
 #
 # Step 3 done (2026-12-20): both algorithms' margins by backoff.py's rule on training prices, written below before
 # any test evaluation (results/vdv_backoff/README.md): c_B 0.1, T_R 0.1, S 0 for each.
+# Step 4 (then): evaluate.test on; the finished runs are evaluated, not trained again.
 #
 #   python training/sweep.py configs/sweeps/vdv_table1.yaml     # about 7 h on 2 cores; resumes where it stopped
 #   python training/report.py results/vdv_table1
@@ -16,7 +17,7 @@ name: vdv_table1
 threads: 1
 order: seed
 evaluate:
-  test: false
+  test: true
   window: test
   exact: true
   rollout: true
