@@ -9,6 +9,7 @@ what to do.
 from __future__ import annotations
 
 import io
+import json
 import os
 import pathlib
 import zipfile
@@ -27,15 +28,27 @@ def previous_path(path: str | pathlib.Path) -> pathlib.Path:
     return path.with_name(f"{path.stem}.prev{path.suffix}")
 
 
-def atomic_save(obj: Any, path: str | pathlib.Path, keep_previous: bool = False) -> None:
-    """Write `obj` to `path` atomically; with `keep_previous`, the file it replaces becomes previous_path(path)."""
-    path = pathlib.Path(path)
+def _written_beside(path: pathlib.Path, write: Callable[[Any], None]) -> pathlib.Path:
+    """<path>.tmp written by `write(binary file)` and fsync'ed, for a rename onto `path`."""
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as f:
-        torch.save(obj, f)
+        write(f)
         f.flush()
         os.fsync(f.fileno())
+    return tmp
+
+
+def atomic_write_json(data: Any, path: str | pathlib.Path, indent: int = 2) -> None:
+    """Write `data` as JSON to `path` atomically (a kill leaves the old file or the new one, never half of one)."""
+    path = pathlib.Path(path)
+    os.replace(_written_beside(path, lambda f: f.write(json.dumps(data, indent=indent).encode())), path)
+
+
+def atomic_save(obj: Any, path: str | pathlib.Path, keep_previous: bool = False) -> None:
+    """Write `obj` to `path` atomically; with `keep_previous`, the file it replaces becomes previous_path(path)."""
+    path = pathlib.Path(path)
+    tmp = _written_beside(path, lambda f: torch.save(obj, f))
     if keep_previous and path.exists():
         if intact(path):
             # a crash between the two renames leaves only the previous file, which load_checkpoint falls back to

@@ -197,10 +197,9 @@ def write_report(name: str, case_names: list[str] | dict[str, list[str]], groups
     case_names = list(case_names)
     results.mkdir(parents=True, exist_ok=True)
     (results / "summary.json").write_text(json.dumps(summary, indent=1))
-    nmpc = [r["group"] for r in records if r.get("spec", {}).get("controller") == "nmpc"]
+    nmpc = list(dict.fromkeys(r["group"] for r in records if r.get("spec", {}).get("controller") == "nmpc"))
     mlp = list(dict.fromkeys(r["group"] for r in records
                              if any(m.get("policy") == "mlp" for m in r.get("cases", {}).values())))
-    nmpc = list(dict.fromkeys(nmpc))
     text = table(summary, case_names, name, window, source, reference=nmpc[0] if nmpc else None, no_mpc=mlp,
                  nmpc=nmpc)
     (results / "table.md").write_text(text)

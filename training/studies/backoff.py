@@ -18,8 +18,8 @@ empty storage) instead of weeks: weekly episodes start with the storage at U[1, 
 bounded states at once, NAME_lower the extra margin at a state's lower bound only (`mpc.backoff_c_lower_extra`).
 The choice: the smallest back-off with no hour above 1e-3 in any run; if none has that, the one with the fewest
 such hours (the lower cost breaks ties). With --json, each run's rows are kept in <json>.partial as it finishes: a
-killed call, made again with the same arguments, goes on from them. The test window is never used: evaluate the choice on it with
-`python training/evaluate.py --controller shac --checkpoint RUN/validated.pt --penalty exact --mpc backoff_c=X`.
+killed call, made again with the same arguments, goes on from them. The test window is never used: evaluate the
+choice on it with `python training/evaluate.py --controller shac --checkpoint RUN/validated.pt --penalty exact --mpc backoff_c=X`.
 """
 from __future__ import annotations
 
@@ -34,6 +34,7 @@ import numpy as np
 import torch
 import yaml
 
+from training.common.checkpoint import atomic_write_json
 from training.evaluation.evaluate import evaluate, parse_settings, with_settings
 from training.evaluation.nmpc import NMPCBatch, NMPCConfig
 from training.evaluation.rollout import controller_kind, load_controller, run_episode
@@ -189,14 +190,6 @@ def finished_runs(partial: pathlib.Path, spec: dict) -> dict[str, list[dict]]:
     return runs
 
 
-def write_json(path: pathlib.Path, data: dict) -> None:
-    """Atomically (a kill leaves the old file or the new one, never half of one)."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(path)
-
-
 def table(rows: list[dict]) -> str:
     values = sorted({r["backoff"] for r in rows})
     lines = ["| back-off | runs | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] |", "|---|---|---|---|---|---|"]
@@ -257,7 +250,7 @@ def main(argv=None) -> None:
                     done[str(run_dir)] = replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable,
                                                 settings=settings, process=a.process)
                 if partial:
-                    write_json(partial, {"spec": spec, "runs": done})
+                    atomic_write_json({"spec": spec, "runs": done}, partial)
             rows += done[str(run_dir)]
     except (FileNotFoundError, ValueError, PriceDataError) as e:
         sys.exit(f"backoff: {e}")
@@ -266,9 +259,9 @@ def main(argv=None) -> None:
     where = f"{len(a.windows)} training-price episodes" if a.windows else f"{a.weeks} weeks of training prices"
     print(f"chosen back-off of {a.variable}: {chosen:g} (on {where}, {len(a.runs)} runs)")
     if a.json:
-        write_json(a.json, {"variable": a.variable, "controller": a.controller, "penalty": a.penalty,
-                            "weeks": a.weeks, "windows": a.windows, "settings": settings, "chosen": chosen,
-                            "rows": rows})
+        atomic_write_json({"variable": a.variable, "controller": a.controller, "penalty": a.penalty,
+                           "weeks": a.weeks, "windows": a.windows, "settings": settings, "chosen": chosen,
+                           "rows": rows}, a.json)
         partial.unlink(missing_ok=True)
         print(f"wrote {a.json}")
 

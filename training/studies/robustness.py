@@ -26,13 +26,13 @@ import dataclasses
 import glob
 import hashlib
 import json
-import os
 import pathlib
 import re
 import shutil
 import sys
 import time
 
+from training.common.checkpoint import atomic_write_json
 from training.evaluation.evaluate import CONTROLLERS, PlantCase, evaluate_cases, with_settings
 from training.mpc.problem import MPCConfig
 from training.reporting.robustness import write_report
@@ -179,13 +179,6 @@ def _case_spec(case: PlantCase) -> dict:
     return spec
 
 
-def _write_json(path: pathlib.Path, data: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(data, indent=1))
-    os.replace(tmp, path)  # atomic: a crash leaves the old file or none
-
-
 def _read_matching(path: pathlib.Path, wanted: dict, row: Row) -> dict:
     """A stored row or case file; one made with other settings than `wanted` is refused, naming what differs."""
     stored = json.loads(path.read_text())
@@ -252,8 +245,8 @@ def evaluate_row(grid: Grid, row: Row, prices, runs: pathlib.Path, results: path
         ((metrics, trajectory),) = evaluate_cases(row.controller, prices, grid.cases, row.checkpoint, only=[i],
                                                   **settings)
         _write_trajectory(out / f"{case_file(case.name)}.csv", trajectory)
-        _write_json(cases_dir(results, row) / f"{case_file(case.name)}.json",
-                    {"spec": spec, "case": case.name, "metrics": metrics})
+        atomic_write_json({"spec": spec, "case": case.name, "metrics": metrics},
+                          cases_dir(results, row) / f"{case_file(case.name)}.json", indent=1)
         done[case.name] = metrics
         print(f"  {row.name}, case {case.name}: {len(done)} of {len(grid.cases)} cases in "
               f"{time.perf_counter() - t0:.0f} s; cost {metrics['economic_cost']:.4f}, hours above 1e-3 "
@@ -313,7 +306,7 @@ def main(argv=None) -> None:
                 sys.exit(f"robustness: {row.name}: {e}")
             record = {"group": row.group, "run": row.run, "spec": row_spec(grid, row), "prices": prices.source,
                       "prices_sha256": prices.sha256, "cases": cases}
-            _write_json(results / row.group / f"{row.run}.json", record)
+            atomic_write_json(record, results / row.group / f"{row.run}.json", indent=1)
             shutil.rmtree(cases_dir(results, row), ignore_errors=True)  # the row holds its cases now
             done[row.name] = record
             worst = max(cases.values(), key=lambda m: m["violation_pct_gt_1e-3"])
