@@ -7,6 +7,7 @@ prices: auto
 prices_used: sha256:cf7336a8b177a1f88f7a88b0656dcbb847172847150197d5c694fe6e1d0107d0
 seed: 0
 process: cstr
+horizon_hours: 9
 num_envs: 4096
 horizon: 32
 iterations: 1000
@@ -29,6 +30,14 @@ critic_grad_norm: 1.0
 target_critic_alpha: 0.2
 checkpoint_every: 10
 max_nonfinite: 5
+policy: koopman_mpc
+terminal_cost: false
+terminal_lr: 0.01
+mlp:
+  hidden:
+  - 64
+  - 64
+  activation: elu
 env:
   alpha: 2.5e-05
   constraint_weight: 1.0
@@ -46,6 +55,7 @@ env:
   plant_spread: {}
   measurement_noise: 0.0
   process: cstr
+  horizon_hours: 9
 mpc:
   M: 10000.0
   penalty: quadratic
@@ -55,13 +65,14 @@ mpc:
   tol_feas: 1.0e-09
   max_iter: 40
   compile: true
-  cuda_graphs: false
+  cuda_graphs: true
   fallback: none
   backoff: {}
   backoff_lower_extra: {}
   storage_weight: 1.0
   offset_free: false
   offset_free_gain: 1.0
+  horizon_hours: 9
 validation:
   every: 50
   weeks: 8
