@@ -1,6 +1,7 @@
 """training/evaluate.py on a short window: each controller runs, metrics.json is what trajectory.csv gives, the
 steady-state controller costs exactly steady-state production, and the trajectory replays through the plant."""
 import csv
+import gzip
 import json
 
 import numpy as np
@@ -190,6 +191,45 @@ def test_violation_shares_above_thresholds_by_hand():
     assert (m["violation_pct_gt_1e-4"], m["violation_pct_gt_1e-3"], m["violation_pct_gt_1e-2"]) == (30.0, 20.0, 10.0)
     assert m["violation_pct_gt_1e-3_by_variable"] == {"c": 10.0, "T": 10.0, "S": 10.0}
     assert m["violation_pct_gt_1e-4_by_variable"] == {"c": 20.0, "T": 10.0, "S": 10.0}
+
+
+def test_trajectories_kept_without_prices_take_them_from_the_price_file(tmp_path, monkeypatch):
+    """results/ keeps trajectories without the prices (no open licence): --strip-prices drops the column, the
+    figure reads the same prices back from the price file (checked against the metrics' sha256), and its JSON
+    carries none."""
+    from training.evaluation.trajectories import main as plot_main
+    from training.evaluation.trajectories import read_trajectory
+    from warp_cstr.prices import file_sha256
+
+    price_file = tmp_path / "prices.csv"  # an OPSD-format file of made-up prices, 2018-03-25 .. 2018-03-28
+    stamps = np.arange(np.datetime64("2018-03-25T00", "h"), np.datetime64("2018-03-29T00", "h"))
+    price_file.write_text("utc_timestamp,price_eur_mwh\n" + "".join(
+        f"{t}:00Z,{30.0 + (i % 24) + 0.25 * i}\n" for i, t in enumerate(stamps)))
+    rows = [{"hour": h, "utc_timestamp": f"2018-03-26T{h:02d}:00Z", "price": 30.0 + h + 0.25 * (h + 24), "rho": 1.0,
+             "F": C.F_ss * (1 + (h < 12)), "c": C.X_SS[0], "T": C.X_SS[1], "S": 0.1 * h} for h in range(24)]
+    write_outputs(tmp_path / "run", {**metrics_from_rows(rows), "label": "run", "prices": str(price_file),
+                                     "prices_sha256": file_sha256(price_file)}, rows)
+    plot_main([str(tmp_path / "run"), "--strip-prices", str(tmp_path / "kept")])
+    kept = tmp_path / "kept" / "run"
+    with gzip.open(kept / "trajectory.csv.gz", "rt") as f:
+        assert "price" not in f.readline()
+    monkeypatch.setenv("WARP_CSTR_PRICE_FILE", "none")
+    with pytest.raises(ValueError, match="no price column"):
+        read_trajectory(kept)
+    back, _ = read_trajectory(kept, price_file)
+    assert [r["price"] for r in back] == [r["price"] for r in rows]
+    assert [r["F"] for r in back] == [r["F"] for r in rows]
+    out = tmp_path / "fig.png"
+    plot_main([str(kept), str(tmp_path / "run"), "--labels", "kept", "full", "--prices", str(price_file),
+               "--out", str(out)])
+    blob = json.loads(out.with_suffix(".json").read_text())
+    assert "price" not in blob and blob["whole_trajectory"]["kept"] == blob["whole_trajectory"]["full"]
+    other = tmp_path / "other.csv"
+    other.write_text(price_file.read_text().replace(",30.0\n", ",31.0\n", 1))
+    with pytest.raises(SystemExit, match="evaluated on prices of sha256"):
+        plot_main([str(kept), "--prices", str(other), "--out", str(out)])
+    with pytest.raises(SystemExit, match="--out is required"):
+        plot_main([str(kept)])
 
 
 def test_plot_trajectories_draws_several_controllers_and_refuses_bad_input(tmp_path):

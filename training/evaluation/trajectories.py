@@ -7,10 +7,17 @@ the storage with their bounds (the CSTR's: price and coolant flow F, c, T and S)
 
 Each EVAL_DIR holds a trajectory.csv (and a metrics.json, whose label, economic cost and violation share name the
 curve unless --labels is given); a CSV file may be given instead of its folder (the robustness grid's
-runs/robustness/<group>/<run>/<case>.csv). Writes the figure and, beside it, a .json with the plotted numbers, and
+runs/robustness/<group>/<run>/<case>.csv). Writes the figure and, beside it, a .json with the plotted numbers (the
+prices left out: the price data have no open licence, so nothing committed carries them), and
 prints per controller, over its whole trajectory, the storage it keeps, how often each input sits at a bound, where it
 keeps each state (scaled: -1 and 1 at the bounds) and how far it shifts each input between the cheaper and the dearer
 half of the hours (split at the median price).
+
+A trajectory without a price column (those kept under results/, written by --strip-prices) takes its hours' prices
+from the price file (--prices, default $WARP_CSTR_PRICE_FILE or the fetched file), checked against the file's
+sha256 in its metrics.json:
+
+    python training/plot_trajectories.py EVAL_DIR [EVAL_DIR ...] --strip-prices results/NAME/   # copies to commit
 """
 from __future__ import annotations
 
@@ -24,6 +31,7 @@ import sys
 import numpy as np
 
 from warp_cstr.grid import to_scaled
+from warp_cstr.prices import default_price_file, file_sha256, load_prices
 from warp_cstr.process import Process
 from warp_cstr.processes import get_process
 
@@ -52,9 +60,10 @@ def synthetic_note(metrics: list[dict]) -> str:
                                                       for m in metrics) else "")
 
 
-def read_trajectory(folder: pathlib.Path) -> tuple[list[dict], dict]:
+def read_trajectory(folder: pathlib.Path, price_file: pathlib.Path | None = None) -> tuple[list[dict], dict]:
     """trajectory.csv or trajectory.csv.gz (or `folder` itself, a CSV file, gzipped or not) as rows of floats
-    (utc_timestamp kept as text) and metrics.json ({} if missing)."""
+    (utc_timestamp kept as text; a missing price column read from `price_file`: with_prices) and metrics.json
+    ({} if missing)."""
     if folder.name.endswith((".csv", ".csv.gz")):
         path = folder
     else:  # (results/ keeps long trajectories compressed)
@@ -69,7 +78,40 @@ def read_trajectory(folder: pathlib.Path) -> tuple[list[dict], dict]:
     if not rows:
         raise ValueError(f"{path} has no rows")
     metrics_path = path.parent / "metrics.json"
-    return rows, json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
+    metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
+    return (rows if "price" in rows[0] else with_prices(rows, metrics, price_file, path)), metrics
+
+
+def with_prices(rows: list[dict], metrics: dict, price_file: pathlib.Path | None, path: pathlib.Path) -> list[dict]:
+    """`rows` with each hour's price read from the price file (a trajectory kept without its prices)."""
+    if str(metrics.get("prices", "")).startswith("synthetic"):
+        raise ValueError(f"{path} has no price column and ran on synthetic prices; plot it from its runs/ copy")
+    price_file = price_file or default_price_file()
+    if price_file is None:
+        raise ValueError(f"{path} has no price column (results/ keeps trajectories without the prices): give "
+                         "--prices FILE or set WARP_CSTR_PRICE_FILE")
+    expected = metrics.get("prices_sha256")
+    if expected and file_sha256(price_file) != expected:
+        raise ValueError(f"{path} was evaluated on prices of sha256 {expected[:12]}, not {price_file}'s")
+    stamps = [np.datetime64(r["utc_timestamp"].rstrip("Z"), "h") for r in rows]
+    if any(b - a != np.timedelta64(1, "h") for a, b in zip(stamps, stamps[1:])):
+        raise ValueError(f"{path}: its hours are not consecutive")
+    series = load_prices(price_file, (str(stamps[0]), str(stamps[-1])))
+    return [{**r, "price": float(p)} for r, p in zip(rows, series.prices[:len(rows)])]
+
+
+def strip_prices(folder: pathlib.Path, out: pathlib.Path) -> pathlib.Path:
+    """Copy an evaluation's trajectory (gzipped, without its price column) and metrics.json into `out`, to
+    commit: the price data have no open licence."""
+    rows, metrics = read_trajectory(folder)
+    out.mkdir(parents=True, exist_ok=True)
+    keys = [k for k in rows[0] if k != "price"]
+    with gzip.open(out / "trajectory.csv.gz", "wt", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    return out / "trajectory.csv.gz"
 
 
 def trajectory_stats(rows: list[dict], process: Process | None = None) -> dict:
@@ -124,7 +166,7 @@ def plot_trajectories(path: pathlib.Path, series: list[tuple[str, list[dict]]], 
         h = get("hour")
         if i == 0:
             price_ax.plot(h, get("price"), color="0.6", lw=0.8)
-            blob["hour"], blob["price"] = h.tolist(), get("price").tolist()
+            blob["hour"] = h.tolist()  # (not the prices: no open licence)
         for j, name in enumerate(priced):
             flow_ax.step(h, get(name), where="post", color=f"C{i}", lw=0.8, ls=("-", "--", ":")[j % 3],
                          label=label if j == 0 else None)
@@ -162,8 +204,22 @@ def main(argv=None) -> None:
     p.add_argument("--start", type=int, default=0, help="first hour of the window to show")
     p.add_argument("--hours", type=int, default=168)
     p.add_argument("--title", default="")
-    p.add_argument("--out", type=pathlib.Path, required=True)
+    p.add_argument("--out", type=pathlib.Path, default=None)
+    p.add_argument("--prices", type=pathlib.Path, default=None,
+                   help="price CSV for trajectories kept without prices (default: $WARP_CSTR_PRICE_FILE)")
+    p.add_argument("--strip-prices", type=pathlib.Path, default=None, metavar="DIR",
+                   help="copy each folder's trajectory without its prices (gzipped) and metrics.json to "
+                        "DIR/<folder name>/, to commit; draws nothing")
     a = p.parse_intermixed_args(argv)
+    if a.strip_prices is not None:
+        try:
+            for folder in a.folders:
+                print(f"wrote {strip_prices(folder, a.strip_prices / folder.name)}")
+        except (FileNotFoundError, ValueError) as e:
+            sys.exit(f"plot_trajectories: {e}")
+        return
+    if a.out is None:
+        sys.exit("plot_trajectories: --out is required (or --strip-prices DIR)")
     if a.labels is not None and len(a.labels) != len(a.folders):
         sys.exit(f"plot_trajectories: {len(a.labels)} labels for {len(a.folders)} folders")
     if a.start < 0 or a.hours < 1:
@@ -171,7 +227,7 @@ def main(argv=None) -> None:
     series, metrics = [], []
     try:
         for i, folder in enumerate(a.folders):
-            rows, m = read_trajectory(folder)
+            rows, m = read_trajectory(folder, a.prices)
             metrics.append(m)
             label = a.labels[i] if a.labels else (
                 f"{m.get('label', folder.name)}: {m['economic_cost']:.3f}, {m['violation_pct']:.1f} %"
