@@ -13,8 +13,9 @@ from conftest import die_with_parent
 ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def interrupt_when(cmd, ready: str, timeout: float = 120.0, after: float = 0.5):
-    """Start `cmd`, wait until its output shows `ready`, send SIGINT, and return (exit code, output after it)."""
+def interrupt_when(cmd, ready: str, timeout: float = 120.0, after: float = 0.5, sig=signal.SIGINT):
+    """Start `cmd`, wait until its output shows `ready`, send `sig` (SIGINT), and return (exit code, output after
+    it)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     proc = subprocess.Popen(cmd, preexec_fn=die_with_parent, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
     seen, t0 = [], time.monotonic()
@@ -27,7 +28,7 @@ def interrupt_when(cmd, ready: str, timeout: float = 120.0, after: float = 0.5):
         else:
             pytest.fail(f"the command ended before {ready!r}:\n{''.join(seen)}")
         time.sleep(after)  # inside the work (an IPOPT solve, a training epoch)
-        proc.send_signal(signal.SIGINT)
+        proc.send_signal(sig)
         rest = proc.stdout.read()
         return proc.wait(timeout=60), rest
     finally:
@@ -46,12 +47,26 @@ def test_ctrl_c_stops_an_nmpc_evaluation_and_writes_no_metrics(tmp_path):
     assert not (out / "metrics.json").exists()
 
 
-def test_ctrl_c_in_sysid_is_one_line(tmp_path):
+@pytest.mark.parametrize("sig, code_expected, word", [(signal.SIGINT, 130, "interrupted"),
+                                                       (signal.SIGTERM, 143, "terminated")])
+def test_ctrl_c_or_kill_in_sysid_is_one_line(tmp_path, sig, code_expected, word):
+    """SIGTERM too (`kill PID`: a background job started from a script has SIGINT ignored)."""
     code, rest = interrupt_when([sys.executable, "training/sysid.py", "num_seeds=1", "name=i",
                                  f"out_dir={tmp_path}", "data.num_trajectories=8", "data.hours=24",
                                  "data.num_train=6", "train.max_epochs=100000",
-                                 "train.patience=100000"], "epoch", after=1.0)
-    assert code == 130, rest
-    assert rest.strip().splitlines()[-1] == "sysid: interrupted; no new model was written", rest
+                                 "train.patience=100000"], "epoch", after=1.0, sig=sig)
+    assert code == code_expected, rest
+    assert rest.strip().splitlines()[-1] == f"sysid: {word}; no new model was written", rest
     assert "Traceback" not in rest, rest
     assert not (tmp_path / "i" / "model.pt").exists()
+
+
+def test_kill_during_an_nmpc_solve_is_delivered_after_it(tmp_path):
+    """A SIGTERM inside IPOPT is held back like Ctrl-C, then stops the evaluation cleanly (status 143)."""
+    out = tmp_path / "n"
+    code, rest = interrupt_when([sys.executable, "training/evaluate.py", "--controller", "nmpc", "--window",
+                                 "2018-03-26..2018-03-31", "--out", str(out)], "evaluate nmpc:", sig=signal.SIGTERM)
+    assert code == 143, rest
+    assert rest.strip().splitlines()[-1] == "evaluate: terminated; nothing was written", rest
+    assert "Traceback" not in rest, rest
+    assert not (out / "metrics.json").exists()

@@ -29,13 +29,18 @@ def previous_path(path: str | pathlib.Path) -> pathlib.Path:
 
 
 def _written_beside(path: pathlib.Path, write: Callable[[Any], None]) -> pathlib.Path:
-    """<path>.tmp written by `write(binary file)` and fsync'ed, for a rename onto `path`."""
+    """<path>.<pid>.tmp written by `write(binary file)` and fsync'ed, for a rename onto `path` (a name of this
+    process's own: two processes writing one file never share a temporary file; a failed write removes it)."""
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        write(f)
-        f.flush()
-        os.fsync(f.fileno())
+    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")
+    try:
+        with open(tmp, "wb") as f:
+            write(f)
+            f.flush()
+            os.fsync(f.fileno())
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
     return tmp
 
 
