@@ -70,3 +70,16 @@ def test_kill_during_an_nmpc_solve_is_delivered_after_it(tmp_path):
     assert rest.strip().splitlines()[-1] == "evaluate: terminated; nothing was written", rest
     assert "Traceback" not in rest, rest
     assert not (out / "metrics.json").exists()
+
+
+def test_sigterm_as_interrupt_raises_inside_and_restores_the_handler_after():
+    """What the sweep wraps its runs in (and exit_on_interrupt every command): a SIGTERM becomes Terminated, a
+    KeyboardInterrupt, inside the block only."""
+    from warp_cstr.interrupt import Terminated, sigterm_as_interrupt
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(Terminated), sigterm_as_interrupt():
+        signal.raise_signal(signal.SIGTERM)
+        time.sleep(1)  # (the handler runs before this returns)
+    assert signal.getsignal(signal.SIGTERM) is before
+    assert issubclass(Terminated, KeyboardInterrupt)

@@ -47,24 +47,34 @@ def deferred_interrupts() -> Iterator[None]:
         raise KeyboardInterrupt
 
 
+@contextlib.contextmanager
+def sigterm_as_interrupt() -> Iterator[None]:
+    """Within the block a SIGTERM raises Terminated (a KeyboardInterrupt), so that `kill PID` takes the same clean
+    way out as Ctrl-C; the previous handler is restored on leaving. Off the main thread the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    previous = signal.signal(signal.SIGTERM, _raise_terminated)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+
+
 def exit_on_interrupt(prog: str, what: str = "nothing was written") -> Callable:
     """Decorator of a command's main(): a KeyboardInterrupt ends it with `prog: interrupted; <what>` (status 130),
     a SIGTERM with `prog: terminated; <what>` (status 143)."""
     def wrap(main: Callable) -> Callable:
         @functools.wraps(main)
         def run(*args, **kwargs):
-            on_main = threading.current_thread() is threading.main_thread()
-            previous = signal.signal(signal.SIGTERM, _raise_terminated) if on_main else None
             try:
-                return main(*args, **kwargs)
+                with sigterm_as_interrupt():
+                    return main(*args, **kwargs)
             except Terminated:
                 print(f"{prog}: terminated; {what}", file=sys.stderr)
                 raise SystemExit(143) from None
             except KeyboardInterrupt:
                 print(f"{prog}: interrupted; {what}", file=sys.stderr)
                 raise SystemExit(130) from None
-            finally:
-                if on_main:
-                    signal.signal(signal.SIGTERM, previous)
         return run
     return wrap

@@ -50,6 +50,7 @@ from training.identification.sysid import SysIdConfig, make_default_model
 from training.reporting import report
 from training.reporting.curves import read_scalar
 from warp_cstr.config import ConfigError, from_dict, load_config, to_dict
+from warp_cstr.interrupt import sigterm_as_interrupt
 from warp_cstr.prices import resolve_prices
 
 ALGORITHMS = ("sysid", "shac", "ppo")
@@ -812,9 +813,11 @@ def main(argv=None) -> None:
                 sys.exit(f"sweep: {len(refused)} of {len(states)} run(s) would be refused; the first: "
                          f"{refused[0][1][len('refused: '):]}")
             return
-        # flushed: a sweep's output usually goes to a log file, which must show where it is
-        states = run_sweep(sweep, paths, a.address, a.max_parallel, a.status_every,
-                           log=lambda line: print(line, flush=True))
+        # flushed: a sweep's output usually goes to a log file, which must show where it is; `kill PID` stops it
+        # as Ctrl-C does (a sweep started in the background from a script has SIGINT ignored)
+        with sigterm_as_interrupt():
+            states = run_sweep(sweep, paths, a.address, a.max_parallel, a.status_every,
+                               log=lambda line: print(line, flush=True))
     except (ConfigError, FileNotFoundError, ValueError) as e:
         sys.exit(f"sweep: {e}")
     except KeyboardInterrupt:
