@@ -41,9 +41,9 @@ def deferred_interrupts() -> Iterator[None]:
     finally:
         for sig, handler in previous.items():
             signal.signal(sig, handler)
-    if signal.SIGTERM in caught:
+    if signal.SIGTERM in caught:  # (ignored, if it was ignored before)
         signal.raise_signal(signal.SIGTERM)
-    if caught:
+    if signal.SIGINT in caught:
         raise KeyboardInterrupt
 
 
