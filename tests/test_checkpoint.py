@@ -82,3 +82,24 @@ def test_a_damaged_checkpoint_never_becomes_the_backup(tmp_path, how):
     assert load_kind(previous_path(path), "k", "test")["step"] == 1
     assert load_kind(path, "k", "test")["step"] == 2
     assert (tmp_path / "checkpoint.pt.corrupt").is_file()  # set aside, not deleted
+
+
+def test_a_write_removes_what_killed_writers_left_behind(tmp_path):
+    import os
+    import subprocess
+    import sys
+
+    gone = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    dead = int(gone.stdout)  # a process that has exited
+    path = tmp_path / "checkpoint.pt"
+    old = tmp_path / f"checkpoint.pt.{dead}.tmp"          # a SIGKILLed writer's, an hour old: removed
+    recent = tmp_path / f"checkpoint.pt.{dead + 1}.tmp"   # too recent to judge (another host's writer?): kept
+    alive = tmp_path / f"checkpoint.pt.{os.getppid()}.tmp"  # a running process's: kept
+    other = tmp_path / "selected.pt.123.tmp"              # another file's: not this write's business
+    for f in (old, recent, alive, other):
+        f.write_bytes(b"partial")
+    for f in (old, alive, other):
+        os.utime(f, (0, 0))
+    atomic_save({"kind": "k", "step": 1}, path)
+    assert not old.exists() and recent.exists() and alive.exists() and other.exists()
+    assert load_kind(path, "k", "test")["step"] == 1

@@ -8,10 +8,12 @@ what to do.
 """
 from __future__ import annotations
 
+import glob
 import io
 import json
 import os
 import pathlib
+import time
 import zipfile
 from typing import Any, Callable
 
@@ -41,7 +43,37 @@ def _written_beside(path: pathlib.Path, write: Callable[[Any], None]) -> pathlib
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
+    _remove_stale_temporaries(path)
     return tmp
+
+
+STALE_AFTER_S = 3600.0
+
+
+def _remove_stale_temporaries(path: pathlib.Path) -> None:
+    """Remove what writers of `path` killed mid-write (SIGKILL, power cut) left behind: `<path>.<pid>.tmp` files of
+    processes no longer running and older than STALE_AFTER_S (the age guards a writer on another host sharing the
+    folder, whose pid means nothing here); a live writer's own file is never touched."""
+    for tmp in path.parent.glob(f"{glob.escape(path.name)}.*.tmp"):
+        pid = tmp.name[len(path.name) + 1:-len(".tmp")]
+        if not pid.isdigit() or int(pid) == os.getpid():
+            continue
+        try:
+            if time.time() - tmp.stat().st_mtime < STALE_AFTER_S or _running(int(pid)):
+                continue
+            tmp.unlink()
+        except OSError:  # gone meanwhile, or not ours to remove
+            pass
+
+
+def _running(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except (PermissionError, OverflowError):
+        return True
+    return True
 
 
 def atomic_write_json(data: Any, path: str | pathlib.Path, indent: int = 2) -> None:
