@@ -198,7 +198,7 @@ def test_trajectories_kept_without_prices_take_them_from_the_price_file(tmp_path
     figure reads the same prices back from the price file (checked against the metrics' sha256), and its JSON
     carries none."""
     from training.evaluation.trajectories import main as plot_main
-    from training.evaluation.trajectories import read_trajectory
+    from training.evaluation.trajectories import read_trajectory, strip_prices
     from warp_cstr.prices import file_sha256
 
     price_file = tmp_path / "prices.csv"  # an OPSD-format file of made-up prices, 2018-03-25 .. 2018-03-28
@@ -216,6 +216,10 @@ def test_trajectories_kept_without_prices_take_them_from_the_price_file(tmp_path
     monkeypatch.setenv("WARP_CSTR_PRICE_FILE", "none")
     with pytest.raises(ValueError, match="no price column"):
         read_trajectory(kept)
+    again = strip_prices(kept, tmp_path / "again")  # a stripped copy strips again without the prices, text as it was
+    assert gzip.open(again, "rt").read() == gzip.open(kept / "trajectory.csv.gz", "rt").read()
+    with gzip.open(again, "rt") as f:
+        assert f.readlines()[1].startswith("0,")  # the hour as written (an int), not re-formatted as "0.0"
     back, _ = read_trajectory(kept, price_file)
     assert [r["price"] for r in back] == [r["price"] for r in rows]
     assert [r["F"] for r in back] == [r["F"] for r in rows]

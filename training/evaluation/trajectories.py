@@ -60,10 +60,9 @@ def synthetic_note(metrics: list[dict]) -> str:
                                                       for m in metrics) else "")
 
 
-def read_trajectory(folder: pathlib.Path, price_file: pathlib.Path | None = None) -> tuple[list[dict], dict]:
-    """trajectory.csv or trajectory.csv.gz (or `folder` itself, a CSV file, gzipped or not) as rows of floats
-    (utc_timestamp kept as text; a missing price column read from `price_file`: with_prices) and metrics.json
-    ({} if missing)."""
+def trajectory_file(folder: pathlib.Path) -> pathlib.Path:
+    """The trajectory CSV of an evaluation folder (trajectory.csv, or trajectory.csv.gz as results/ keeps long
+    ones), or `folder` itself where it names a CSV file, gzipped or not."""
     if folder.name.endswith((".csv", ".csv.gz")):
         path = folder
     else:  # (results/ keeps long trajectories compressed)
@@ -72,13 +71,28 @@ def read_trajectory(folder: pathlib.Path, price_file: pathlib.Path | None = None
     if not path.is_file():
         raise FileNotFoundError(f"no trajectory.csv in {folder} (written by training/evaluate.py)"
                                 if path != folder else f"no such file: {folder}")
-    opener = gzip.open if path.suffix == ".gz" else open
-    with opener(path, "rt", newline="") as f:
+    return path
+
+
+def _open_text(path: pathlib.Path):
+    return (gzip.open if path.suffix == ".gz" else open)(path, "rt", newline="")
+
+
+def _metrics_beside(path: pathlib.Path) -> dict:
+    metrics_path = path.parent / "metrics.json"
+    return json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
+
+
+def read_trajectory(folder: pathlib.Path, price_file: pathlib.Path | None = None) -> tuple[list[dict], dict]:
+    """trajectory.csv or trajectory.csv.gz (or `folder` itself, a CSV file, gzipped or not) as rows of floats
+    (utc_timestamp kept as text; a missing price column read from `price_file`: with_prices) and metrics.json
+    ({} if missing)."""
+    path = trajectory_file(folder)
+    with _open_text(path) as f:
         rows = [{k: (v if k == "utc_timestamp" else float(v)) for k, v in r.items()} for r in csv.DictReader(f)]
     if not rows:
         raise ValueError(f"{path} has no rows")
-    metrics_path = path.parent / "metrics.json"
-    metrics = json.loads(metrics_path.read_text()) if metrics_path.is_file() else {}
+    metrics = _metrics_beside(path)
     return (rows if "price" in rows[0] else with_prices(rows, metrics, price_file, path)), metrics
 
 
@@ -103,14 +117,17 @@ def with_prices(rows: list[dict], metrics: dict, price_file: pathlib.Path | None
 def strip_prices(folder: pathlib.Path, out: pathlib.Path) -> pathlib.Path:
     """Copy an evaluation's trajectory (gzipped, without its price column) and metrics.json into `out`, to
     commit: the price data have no open licence."""
-    rows, metrics = read_trajectory(folder)
+    path = trajectory_file(folder)  # copied as text: no price file needed, the numbers written as they were
+    with _open_text(path) as f:
+        reader = csv.DictReader(f)
+        keys = [k for k in reader.fieldnames or [] if k != "price"]
+        rows = list(reader)
     out.mkdir(parents=True, exist_ok=True)
-    keys = [k for k in rows[0] if k != "price"]
     with gzip.open(out / "trajectory.csv.gz", "wt", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=keys, extrasaction="ignore", lineterminator="\n")
         writer.writeheader()
         writer.writerows(rows)
-    (out / "metrics.json").write_text(json.dumps(metrics, indent=2) + "\n")
+    (out / "metrics.json").write_text(json.dumps(_metrics_beside(path), indent=2) + "\n")
     return out / "trajectory.csv.gz"
 
 
