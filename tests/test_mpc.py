@@ -514,7 +514,7 @@ def test_storage_backoff_narrows_the_planned_storage_in_every_formulation(model)
 
 
 def test_auto_backend_takes_warp_for_small_cpu_batches_and_the_torch_ipm_for_large(model):
-    from training.mpc.problem import AUTO_WARP_BATCH_PER_THREAD, auto_takes_warp
+    from training.mpc.problem import AUTO_WARP_BATCH_PER_THREAD, AUTO_WARP_MAX_MOVES, auto_takes_warp
 
     threads = torch.get_num_threads()
     x, S0, prices = instances(AUTO_WARP_BATCH_PER_THREAD * threads + 8, seed=7)
@@ -526,9 +526,12 @@ def test_auto_backend_takes_warp_for_small_cpu_batches_and_the_torch_ipm_for_lar
     assert not torch.equal(whole["warp"], whole["ipm"])  # (the two differ in round-off, so the check can tell)
     # the limit grows with the threads (the Warp IPM launches once per thread); never on a GPU
     cpu = torch.device("cpu")
-    assert auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads, cpu)
-    assert not auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads + 1, cpu)
-    assert not auto_takes_warp(1, torch.device("cuda"))
+    assert auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads, cpu, 18)
+    assert not auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads + 1, cpu, 18)
+    assert not auto_takes_warp(1, torch.device("cuda"), 18)
+    # longer plans than 12 hours' take the kernel only for one instance per thread (its cost grows faster)
+    assert auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads, cpu, n_v=AUTO_WARP_MAX_MOVES)
+    assert auto_takes_warp(threads, cpu, n_v=48) and not auto_takes_warp(threads + 1, cpu, n_v=48)
     assert MPCConfig().backend == "auto"
 
 

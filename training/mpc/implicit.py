@@ -18,7 +18,7 @@ def _solver(qp: CondensedQP):
     """The forward solver: this module's torch IPM, or the same iteration as one Warp kernel (backend "warp", and
     "auto" for the small CPU batches where it is the faster one: problem.auto_takes_warp)."""
     backend = qp.config.backend
-    if backend == "warp" or (backend == "auto" and auto_takes_warp(qp.batch, qp.y0.device)):
+    if backend == "warp" or (backend == "auto" and auto_takes_warp(qp.batch, qp.y0.device, qp.n_v)):
         from . import ipm_warp  # (lazy: imports Warp, which the torch IPM does not need)
         return ipm_warp.solve
     return solve

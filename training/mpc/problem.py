@@ -114,11 +114,17 @@ BACKENDS = ("ipm", "warp", "auto", "qpth", "cvxpylayers")
 # thread), else the torch IPM. Measured (docs/mpc.md): one thread, warp ahead to 48, level at 64, behind at 128; two
 # threads, ahead at 128.
 AUTO_WARP_BATCH_PER_THREAD = 64
+# ... for QPs of up to this many moves (the CSTR's 12-hour plan). The kernel's cost grows faster with the plan's
+# length than the torch IPM's (batch 64, against 9 h: 2.1x at 12 h and 12.4x at 24 h, the torch IPM's 1.2x and
+# 3.9x): at 24 h (48 moves) it is 2.5 times slower at batch 64 and still 1.2 times faster at batch 1 (docs/mpc.md,
+# "The known-price horizon as a setting"), so longer plans take it only for one instance per thread.
+AUTO_WARP_MAX_MOVES = 24
 
 
-def auto_takes_warp(batch: int, device: torch.device) -> bool:
-    """Whether backend "auto" solves a batch with the Warp IPM (else the torch IPM)."""
-    return device.type == "cpu" and batch <= AUTO_WARP_BATCH_PER_THREAD * torch.get_num_threads()
+def auto_takes_warp(batch: int, device: torch.device, n_v: int) -> bool:
+    """Whether backend "auto" solves a batch of QPs of `n_v` moves with the Warp IPM (else the torch IPM)."""
+    per_thread = AUTO_WARP_BATCH_PER_THREAD if n_v <= AUTO_WARP_MAX_MOVES else 1
+    return device.type == "cpu" and batch <= per_thread * torch.get_num_threads()
 
 
 @dataclasses.dataclass
