@@ -141,8 +141,15 @@ def test_report_shows_the_price_source_and_never_averages_across_sources(tmp_pat
         report_main(["--runs", str(tmp_path), "--in-place"])
 
 
+def reference_rows(root, limit_last=False):
+    """The rows that single evaluations under `root` give a sweep's table, as sweep_table makes them."""
+    from training.reporting.report import in_order, limit_of, reference_rows_of, references_found
+
+    found = references_found(root)
+    return reference_rows_of(in_order(found, leave_out=limit_of(found) if limit_last else None))
+
+
 def test_reference_rows_head_a_sweeps_table(tmp_path):
-    from training.reporting.report import reference_rows
 
     for name, label, penalty in (("n", "nmpc_exact", "exact"), ("s", "steady", "quadratic")):
         (tmp_path / name).mkdir()

@@ -220,14 +220,6 @@ def display_name(label: str, metrics: dict | None = None) -> str:
         f" ({process}" if process else "")
 
 
-def reference_rows(root: pathlib.Path | None, limit_last: bool = False) -> list[str]:
-    """Table rows for single evaluations outside the sweep (evaluate.py's metrics.json under `root`, e.g. the
-    steady state and the true-model NMPC), in ORDER; the limit (training/limit.py) left out with `limit_last` (it
-    is the table's bottom row)."""
-    found = references_found(root)
-    return reference_rows_of(in_order(found, leave_out=limit_of(found) if limit_last else None))
-
-
 def in_order(found: dict[str, dict], leave_out: dict | None = None) -> dict[str, dict]:
     """The references in ORDER, then the others by label; without `leave_out` (Table 1's limit, its bottom row:
     another limit, e.g. the one bounded at every quarter hour, stays a row of its own)."""
