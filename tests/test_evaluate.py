@@ -159,6 +159,9 @@ def test_reference_rows_head_a_sweeps_table(tmp_path):
              "avg_violation_size": 1.6e-9, "time_per_step_median_s": 0.04, "window_start": "2018-03-26T00",
              "hours": 4536}))
     rows = reference_rows(tmp_path)
+    from training.reporting.report import sweep_table
+
+    assert sweep_table({"configs": {}}, tmp_path).splitlines()[2:] == rows  # under the header, as the helper says
     assert rows[0].startswith("| steady state | test | unknown | 1 | 0.887 | 0.50 | 0.00 | 0.00 | 1.6e-09 | 40.0 |")
     assert rows[1].startswith("| NMPC (true model, exact penalty) | test_exact | unknown | 1 |") and len(rows) == 2
     assert reference_rows(None) == []

@@ -71,15 +71,21 @@ def _running(pid: int) -> bool:
         os.kill(pid, 0)
     except ProcessLookupError:
         return False
-    except (PermissionError, OverflowError):
-        return True
+    except (PermissionError, OverflowError):  # another user's process, or no pid this system could have
+        pass
     return True
 
 
-def atomic_write_json(data: Any, path: str | pathlib.Path, indent: int = 2) -> None:
-    """Write `data` as JSON to `path` atomically (a kill leaves the old file or the new one, never half of one)."""
+def atomic_write(path: str | pathlib.Path, write: Callable[[Any], None]) -> None:
+    """Write `path` atomically with `write(binary file)` (a kill leaves the old file or the new one, never half of
+    one)."""
     path = pathlib.Path(path)
-    os.replace(_written_beside(path, lambda f: f.write(json.dumps(data, indent=indent).encode())), path)
+    os.replace(_written_beside(path, write), path)
+
+
+def atomic_write_json(data: Any, path: str | pathlib.Path, indent: int = 2) -> None:
+    """Write `data` as JSON to `path` atomically."""
+    atomic_write(path, lambda f: f.write(json.dumps(data, indent=indent).encode()))
 
 
 def atomic_save(obj: Any, path: str | pathlib.Path, keep_previous: bool = False) -> None:

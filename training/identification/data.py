@@ -14,13 +14,13 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
-import os
 import pathlib
 from typing import Optional
 
 import numpy as np
 import torch
 
+from training.common.checkpoint import atomic_write
 from warp_cstr import grid as G
 from warp_cstr import integrate
 from warp_cstr.plant import check_substeps
@@ -146,12 +146,9 @@ def generate(config: DataConfig) -> SysIdData:
 
 
 def save(data: SysIdData, path: str | pathlib.Path) -> None:
-    path = pathlib.Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    # a name of this process's own: two runs of a sweep that make the same data at once must not share it
-    tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp.npz")
-    np.savez(tmp, x=data.x, u=data.u, valid=data.valid, config=json.dumps(data.config.generating(), sort_keys=True))
-    tmp.replace(path)
+    # (atomic, through a temporary file of this process's own: two runs of a sweep may make the same data at once)
+    atomic_write(path, lambda f: np.savez(f, x=data.x, u=data.u, valid=data.valid,
+                                          config=json.dumps(data.config.generating(), sort_keys=True)))
 
 
 def load(path: str | pathlib.Path, config: DataConfig) -> SysIdData:
