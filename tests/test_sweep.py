@@ -511,6 +511,38 @@ time.sleep(600)
     assert not _ray_processes() - before
 
 
+@pytest.mark.skipif(not pathlib.Path("/proc/self/cmdline").exists(), reason="needs Linux /proc")
+def test_kill_stops_a_sweep_with_its_own_line_not_rays(init_model, tmp_path):
+    """`kill PID` of a running sweep takes the same clean way out as Ctrl-C (one line, its Ray gone), although
+    ray.init installs a SIGTERM handler of its own (a C stack dump, then sys.exit(15)) after the sweep's."""
+    before = _ray_processes()
+    long_run = [o for o in TINY_SHAC if not o.startswith("iterations=")] + ["iterations=1000000"]  # never ends here
+    sweep_file = tmp_path / "kill.yaml"
+    sweep_file.write_text(json.dumps({"name": "kill", "groups": [{"name": "k", "algorithm": "shac", "seeds": [0],
+                                                                  "overrides": long_run + [f"init_model={init_model}"]}]}))
+    proc = subprocess.Popen(sweep_cmd(sweep_file, tmp_path), preexec_fn=die_with_parent, cwd=ROOT, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    try:
+        seen, deadline = [], time.monotonic() + 120
+        for line in proc.stdout:
+            seen.append(line)
+            if "running" in line:
+                break
+            assert time.monotonic() < deadline, "".join(seen)
+        proc.send_signal(signal.SIGTERM)
+        rest = proc.stdout.read()
+        code = proc.wait(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert code == 1 and rest.strip().splitlines()[-1].startswith("sweep: interrupted; start it again"), rest
+    assert "SIGTERM received" not in rest and "Traceback" not in rest, rest
+    deadline = time.monotonic() + 60
+    while _ray_processes() - before and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not _ray_processes() - before
+
+
 def test_a_sweep_trained_first_is_tested_later_with_its_margins_without_training_again(init_model, tmp_path):
     """issue 37's order: train with the test evaluation off, choose margins on training prices, then write them and
     the test evaluation into the sweep file: the finished runs are evaluated, not trained again."""

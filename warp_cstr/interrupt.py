@@ -61,6 +61,23 @@ def sigterm_as_interrupt() -> Iterator[None]:
         signal.signal(signal.SIGTERM, previous)
 
 
+@contextlib.contextmanager
+def handlers_kept() -> Iterator[None]:
+    """SIGINT's and SIGTERM's handlers as they were before the block, put back after it. For a library that installs
+    its own: `ray.init` makes SIGTERM print a C stack dump and `sys.exit(15)`, which would take `kill PID` past the
+    sweep's clean stop (and its one line). Off the main thread the block runs as it is."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        yield
+    finally:
+        for sig, handler in saved.items():
+            if handler is not None:  # (None: installed outside Python; nothing to put back)
+                signal.signal(sig, handler)
+
+
 def exit_on_interrupt(prog: str, what: str = "nothing was written") -> Callable:
     """Decorator of a command's main(): a KeyboardInterrupt ends it with `prog: interrupted; <what>` (status 130),
     a SIGTERM with `prog: terminated; <what>` (status 143)."""

@@ -50,7 +50,7 @@ from training.identification.sysid import SysIdConfig, make_default_model
 from training.reporting import report
 from training.reporting.curves import read_scalar
 from warp_cstr.config import ConfigError, from_dict, load_config, to_dict
-from warp_cstr.interrupt import sigterm_as_interrupt
+from warp_cstr.interrupt import handlers_kept, sigterm_as_interrupt
 from warp_cstr.prices import resolve_prices
 
 ALGORITHMS = ("sysid", "shac", "ppo")
@@ -694,7 +694,8 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
     started_here = not ray.is_initialized()
     if started_here:
         kw = dict(address=address) if address else dict(num_cpus=os.cpu_count(), include_dashboard=False)
-        ray.init(**kw, log_to_driver=False)
+        with handlers_kept():  # Ray's own SIGTERM handler would bypass the clean stop of `kill PID`
+            ray.init(**kw, log_to_driver=False)
     try:
         # one fresh worker process per run (max_calls=1): a run imports the code as it is when the run starts
         remote_opts = dict(num_cpus=sweep.threads, num_gpus=sweep.gpus, max_retries=1, max_calls=1)
