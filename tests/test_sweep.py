@@ -186,6 +186,22 @@ def _one_shac_group(tmp_path, target, seeds=1):
     return [(r, *resolve(r, sweep, paths.runs)) for r in expand(sweep)], sweep, paths
 
 
+def test_the_status_table_gives_a_running_runs_time_left_at_its_pace():
+    """After a minute of training seen, a running run's line says how long it has left at the pace since."""
+    from training.studies.sweep import Run, note_progress, status_table
+
+    runs = [Run(sweep="s", name=n, config="shac", algorithm="shac", seed=0, overrides=()) for n in ("a", "b")]
+    states = {"a": {"state": "running", "phase": "train", "iteration": 850, "total": 1000}, "b": {"state": "queued"}}
+    note_progress(states["a"], now=0.0)
+    assert "850/1000\n" in status_table(states, runs, now=30.0) + "\n"  # too soon for a pace
+    states["a"]["iteration"] = 880  # 30 iterations in 2 minutes: 120 left take 8
+    note_progress(states["a"], now=120.0)  # (the first sighting stays)
+    table = status_table(states, runs, now=120.0)
+    assert "train 880/1000, ~8 min left" in table and "queued" in table.splitlines()[2], table
+    states["a"].update(iteration=881, total=100000)
+    assert "~106.6 h left" in status_table(states, runs, now=120.0)
+
+
 def test_a_sweep_runs_from_the_initial_model_it_recorded(tmp_path, tiny_si_model):
     from training.studies.sweep import ensure_init_models
 

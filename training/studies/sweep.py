@@ -665,7 +665,26 @@ def dry_run(sweep: Sweep, paths: Paths) -> list[tuple[Run, str]]:
     return states
 
 
-def status_table(states: dict[str, dict], runs: list[Run]) -> str:
+def note_progress(s: dict, now: float) -> None:
+    """Remember when a running run's training was first seen here and at which iteration, for time_left."""
+    if s.get("phase") == "train" and s.get("iteration") is not None and "first_seen" not in s:
+        s["first_seen"] = (now, s["iteration"])
+
+
+def time_left(s: dict, now: float) -> str:
+    """`, ~N min left` at the pace since the run was first seen training (after a minute and an iteration)."""
+    if "first_seen" not in s or s.get("iteration") is None or s.get("total") is None:
+        return ""
+    t0, it0 = s["first_seen"]
+    done = s["iteration"] - it0
+    if now - t0 < 60 or done < 1:
+        return ""
+    minutes = (s["total"] - s["iteration"]) * (now - t0) / done / 60
+    return f", ~{minutes:.0f} min left" if minutes < 120 else f", ~{minutes / 60:.1f} h left"
+
+
+def status_table(states: dict[str, dict], runs: list[Run], now: Optional[float] = None) -> str:
+    now = time.monotonic() if now is None else now
     counts: dict[str, int] = {}
     lines = []
     for run in runs:
@@ -674,8 +693,8 @@ def status_table(states: dict[str, dict], runs: list[Run]) -> str:
         detail = ""
         if s["state"] == "running":
             it = s.get("iteration")
-            detail = s.get("phase", "") + (f" {it}/{s['total']}" if it is not None and s.get("phase") == "train"
-                                           else "")
+            detail = s.get("phase", "") + (f" {it}/{s['total']}{time_left(s, now)}"
+                                           if it is not None and s.get("phase") == "train" else "")
         elif s["state"] == "failed":
             detail = f"log: {s['log']}"
         lines.append(f"  {run.name:<40} {s['state']:<9} {detail}")
@@ -758,6 +777,7 @@ def run_sweep(sweep: Sweep, paths: Paths = Paths(), address: Optional[str] = Non
                 for name, s in ray.get(board.snapshot.remote()).items():
                     if states[name]["state"] == "running":
                         states[name].update(s)
+                        note_progress(states[name], time.monotonic())
             if ready or time.monotonic() - last_print >= status_every or not (pending or in_flight):
                 log(status_table(states, runs))
                 last_print = time.monotonic()
