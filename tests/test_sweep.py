@@ -494,14 +494,20 @@ def _ray_processes(workers: bool = False) -> set[int]:
     return found
 
 
+def endless_sweep(tmp_path, init_model) -> pathlib.Path:
+    """A sweep file of one tiny SHAC run that never ends here (a million iterations)."""
+    long_run = [o for o in TINY_SHAC if not o.startswith("iterations=")] + ["iterations=1000000"]
+    sweep_file = tmp_path / "long.yaml"
+    sweep_file.write_text(json.dumps({"name": "long", "groups": [{"name": "l", "algorithm": "shac", "seeds": [0],
+                                                                  "overrides": long_run + [f"init_model={init_model}"]}]}))
+    return sweep_file
+
+
 @pytest.mark.skipif(not pathlib.Path("/proc/self/cmdline").exists(), reason="needs Linux /proc")
 def test_killing_the_test_process_leaves_no_sweep_running(init_model, tmp_path):
     """Issue 42, 9: a test run killed mid-sweep (SIGKILL to pytest) leaves no sweep.py and no Ray behind."""
     before = _ray_processes()
-    long_run = [o for o in TINY_SHAC if not o.startswith("iterations=")] + ["iterations=1000000"]  # never ends here
-    sweep_file = tmp_path / "long.yaml"
-    sweep_file.write_text(json.dumps({"name": "long", "groups": [{"name": "l", "algorithm": "shac", "seeds": [0],
-                                                                  "overrides": long_run + [f"init_model={init_model}"]}]}))
+    sweep_file = endless_sweep(tmp_path, init_model)
     parent = f"""
 import subprocess, sys, time
 sys.path.insert(0, {str(ROOT / "tests")!r})
@@ -532,10 +538,7 @@ def test_kill_stops_a_sweep_with_its_own_line_not_rays(init_model, tmp_path):
     """`kill PID` of a running sweep takes the same clean way out as Ctrl-C (one line, its Ray gone), although
     ray.init installs a SIGTERM handler of its own (a C stack dump, then sys.exit(15)) after the sweep's."""
     before = _ray_processes()
-    long_run = [o for o in TINY_SHAC if not o.startswith("iterations=")] + ["iterations=1000000"]  # never ends here
-    sweep_file = tmp_path / "kill.yaml"
-    sweep_file.write_text(json.dumps({"name": "kill", "groups": [{"name": "k", "algorithm": "shac", "seeds": [0],
-                                                                  "overrides": long_run + [f"init_model={init_model}"]}]}))
+    sweep_file = endless_sweep(tmp_path, init_model)
     proc = subprocess.Popen(sweep_cmd(sweep_file, tmp_path), preexec_fn=die_with_parent, cwd=ROOT, text=True,
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
     try:
