@@ -1,7 +1,7 @@
 name: ppo_seed2
-out_dir: /work/wt_h12c/runs/sweeps/horizon12
+out_dir: /work/wt_h12d/runs/sweeps/horizon12
 threads: 1
-init_model: /work/wt_h12c/runs/sweeps/horizon12/ppo_seed2/init_model.pt
+init_model: /work/wt_h12d/runs/sweeps/horizon12/ppo_seed2/init_model.pt
 make_sysid_if_missing: false
 prices: auto
 prices_used: sha256:cf7336a8b177a1f88f7a88b0656dcbb847172847150197d5c694fe6e1d0107d0
