@@ -51,11 +51,13 @@ def main() -> None:
             model = None  # (SHAC draws the network from its seed)
         else:
             model = KoopmanModel.load(path) if path.is_file() else KoopmanModel(seed=0)
-        trainer = SHAC(cfg, model, resolve_prices(rc.prices, log=lambda *_: None), log=lambda *_: None)
+        prices = resolve_prices(rc.prices, "train", log=lambda *_: None, horizon=cfg.horizon_hours)
+        trainer = SHAC(cfg, model, prices, log=lambda *_: None)
         trainer.iterate()  # warm-up
         stats = [trainer.iterate() for _ in range(a.iterations)]
         row = {"num_envs": n, "device": a.device, "policy": cfg.policy,
                "backend": cfg.mpc.backend if cfg.policy == "koopman_mpc" else "-", "horizon": cfg.horizon,
+               "horizon_hours": cfg.horizon_hours,
                "iteration_s": statistics.median(s["iteration_s"] for s in stats),
                **{k: statistics.median(s[f"time_{k}"] for s in stats) for k in PHASES},
                "sps": statistics.median(s["sps"] for s in stats),

@@ -24,7 +24,8 @@
 #   call 4: the whole SHAC run at 4,096 environments: benchmarks/gpu_shac_run.sh
 # The steps' limits add up to more than one call's 600 s: PARTS picks some (default all), e.g. PARTS="check" in
 # call 3 and PARTS="qp graphs shac" in a call right after it (the machine and /tmp/site stay while it is warm;
-# one call brings back 8 files at most).
+# one call brings back 8 files at most). PARTS="hours-check" and "hours" (not in the default): the known-price
+# horizon (issue 41) at 9, 12 and 24 h with the 12-hour SI model: the device check, the QP layer, a SHAC iteration.
 set -uo pipefail
 PARTS=" ${PARTS:-check qp graphs shac} "
 part() { [[ $PARTS == *" $1 "* ]]; }
@@ -63,3 +64,15 @@ part graphs && step profile_mpc_cuda 60 python benchmarks/profile_mpc.py --devic
 # SHAC iterations by phase (no qpth there: fallback none)
 part shac && step bench_shac_cuda 200 python benchmarks/bench_shac.py --device cuda --num-envs 512 4096 --backends warp ipm \
     --iterations 2 mpc.fallback=none --json "$OUT/bench_shac_cuda.json"
+# the known-price horizon: 9, 12 and 24 h (the 12-hour SI model; a Koopman model serves any plan length)
+H12=results/horizon12_sysid/si_seed0/model.pt
+part hours-check && for rows in "ipm warp" "ipm-graphs warp"; do
+    step "check_mpc_device_hours_${rows/ /_then_}" 240 python benchmarks/check_mpc_device.py --device cuda \
+        --batch 512 --rows $rows --hours 9 12 24 --model $H12
+done
+part hours && step bench_mpc_cuda_hours 240 python benchmarks/bench_mpc.py --device cuda --hours 9 12 24 \
+    --batches 64 4096 --backends ipm warp --model $H12 --json "$OUT/bench_mpc_cuda_hours.json"
+part hours && for hours in 9 12; do
+    step "bench_shac_cuda_${hours}h" 150 python benchmarks/bench_shac.py --device cuda --num-envs 4096 --backends ipm \
+        --iterations 2 --model $H12 horizon_hours=$hours mpc.fallback=none --json "$OUT/bench_shac_cuda_${hours}h.json"
+done
