@@ -186,6 +186,29 @@ def test_reference_rows_head_a_sweeps_table(tmp_path):
                             "test_exact |") for r in reference_rows(tmp_path))
 
 
+def test_references_of_several_folders_head_one_table_and_a_label_twice_is_refused(tmp_path):
+    """`report.py --references results/reference results/horizon/test`: the rows of both folders; one label in
+    two folders would be one row hiding the other, so it is refused with both places."""
+    from training.reporting.report import main as report_main
+    from training.reporting.report import references_found
+
+    def write(folder, label, cost):
+        (tmp_path / folder / label).mkdir(parents=True)
+        (tmp_path / folder / label / "metrics.json").write_text(json.dumps(
+            {"controller": label.split("_")[0], "label": label, "mpc_penalty": "exact", "economic_cost": cost,
+             "window_start": "2018-03-26T00", "hours": 4536}))
+
+    write("a", "nmpc_exact", 0.887)
+    write("b", "nmpc_exact_hours-12", 0.874)
+    assert list(references_found([tmp_path / "a", tmp_path / "b"])) == ["nmpc_exact", "nmpc_exact_hours-12"]
+    assert list(references_found(tmp_path / "a")) == ["nmpc_exact"]
+    write("c", "nmpc_exact", 0.9)
+    with pytest.raises(ValueError, match="two references are labelled nmpc_exact: .*a/nmpc_exact.* and .*c/nmpc_exact"):
+        references_found([tmp_path / "a", tmp_path / "c"])
+    with pytest.raises(SystemExit, match="--references .*nowhere is not a folder"):
+        report_main(["results/smoke", "--references", str(tmp_path / "a"), str(tmp_path / "nowhere")])
+
+
 def test_violation_shares_above_thresholds_by_hand():
     """SPEC 8 beyond the paper: shares of hours violating by more than 1e-4, 1e-3 and 1e-2 of the range."""
     c_span, T_span = C.X_UB[0] - C.X_LB[0], C.X_UB[1] - C.X_LB[1]

@@ -2,7 +2,7 @@
 numbers (SPEC section 8).
 
     python training/report.py results/SWEEP     # or runs/sweeps/SWEEP: a sweep's summary (training/sweep.py)
-                              [--references results/reference] [--json PATH] [--out DIR | --in-place]
+                              [--references results/reference ...] [--json PATH] [--out DIR | --in-place]
     python training/report.py [--runs runs/eval] [--window-start 2018-03-26T00] [--out runs/eval/table1.md]
 
 A sweep's summary has one row per configuration and evaluation (the selected controller on the test window, with
@@ -21,6 +21,7 @@ import argparse
 import json
 import pathlib
 import statistics
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -186,15 +187,20 @@ def _evaluation_cells(stat) -> list[str]:
             _ms(stat("avg_violation_size"), ".1e"), _ms(stat("time_per_step_median_s"), ".1f", 1e3)]
 
 
-def references_found(root: pathlib.Path | None) -> dict[str, dict]:
-    """{label: metrics} of the single evaluations under `root` (evaluate.py's and training/limit.py's metrics.json);
-    a process other than the CSTR named after the label, "nmpc_exact (vdv)", as the sweep rows are."""
-    found = {}
-    for path in sorted(root.rglob("metrics.json")) if root is not None else []:
+def references_found(roots: pathlib.Path | Sequence[pathlib.Path] | None) -> dict[str, dict]:
+    """{label: metrics} of the single evaluations under `roots` (one folder or several: evaluate.py's and
+    training/limit.py's metrics.json); a process other than the CSTR named after the label, "nmpc_exact (vdv)", as
+    the sweep rows are. A label found twice is refused with both places (one row would hide the other)."""
+    roots = [] if roots is None else [roots] if isinstance(roots, pathlib.Path) else list(roots)
+    found, where = {}, {}
+    for path in (p for root in roots for p in sorted(root.rglob("metrics.json"))):
         m = json.loads(path.read_text())
         if "controller" in m:
             label, process = m.get("label", m["controller"]), m.get("process", "cstr")
-            found[label if process == "cstr" else f"{label} ({process})"] = m
+            label = label if process == "cstr" else f"{label} ({process})"
+            if label in found:
+                raise ValueError(f"two references are labelled {label}: {where[label]} and {path}")
+            found[label], where[label] = m, path
     return found
 
 
@@ -269,7 +275,7 @@ def limit_share_table(summary: dict, references: dict[str, dict], limit: dict) -
     return "\n".join(lines)
 
 
-def sweep_table(summary: dict, references: pathlib.Path | None = None) -> str:
+def sweep_table(summary: dict, references: pathlib.Path | Sequence[pathlib.Path] | None = None) -> str:
     found = references_found(references)
     limit = limit_of(found)
     lines = ["| configuration | evaluation | prices | seeds | economic cost | viols. [%] | > 1e-4 [%] | > 1e-3 [%] "
@@ -343,7 +349,7 @@ def sweep_curves(root: pathlib.Path, out_dir: pathlib.Path) -> list[pathlib.Path
 
 
 def report_sweep(root: pathlib.Path, out_dir: pathlib.Path | None = None, json_copy: pathlib.Path | None = None,
-                 references: pathlib.Path | None = None) -> str:
+                 references: pathlib.Path | Sequence[pathlib.Path] | None = None) -> str:
     out_dir = out_dir or root
     summary = sweep_summary(root)
     text = sweep_table(summary, references)
@@ -385,17 +391,23 @@ def main(argv=None) -> None:
                    help="write beside what is summarised (a sweep's folder, e.g. results/table1, or --runs)")
     p.add_argument("--json", type=pathlib.Path, default=None,
                    help="a sweep's summary (with every seed's metrics) also to this file, e.g. results/table1.json")
-    p.add_argument("--references", type=pathlib.Path, default=None,
-                   help="a folder of single evaluations (evaluate.py's metrics.json) whose rows head a sweep's table, "
-                        "e.g. results/reference (the steady state and the true-model NMPC)")
+    p.add_argument("--references", type=pathlib.Path, nargs="+", default=None,
+                   help="folders of single evaluations (evaluate.py's and limit.py's metrics.json) whose rows head a "
+                        "sweep's table, e.g. results/reference (the steady state, the true-model NMPC, the limit) "
+                        "results/horizon/test (the NMPC at 12 and 24 h)")
     a = p.parse_intermixed_args(argv)
-    if a.references is not None and not a.references.is_dir():
-        raise SystemExit(f"report: --references {a.references} is not a folder")
+    for folder in a.references or []:
+        if not folder.is_dir():
+            raise SystemExit(f"report: --references {folder} is not a folder")
     if a.in_place and a.out is not None:
         raise SystemExit("report: give --out DIR or --in-place, not both")
     if a.root is not None and any(a.root.glob(f"*/{RUN_INFO}")):
         out_dir = a.root if a.in_place else a.out or default_out(a.root)
-        print(report_sweep(a.root, out_dir, a.json, a.references) + (f"; the summary also to {a.json}" if a.json else ""))
+        try:
+            text = report_sweep(a.root, out_dir, a.json, a.references)
+        except ValueError as e:  # (two references of one label)
+            raise SystemExit(f"report: {e}") from None
+        print(text + (f"; the summary also to {a.json}" if a.json else ""))
         return
     if a.root is not None:
         a.runs = a.root
