@@ -1,10 +1,14 @@
 import os
 import pathlib
+import signal
+import subprocess
+import time
 
 import pytest
 
 from warp_cstr.prices import DEFAULT_PRICE_FILE
 
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 # $WARP_CSTR_PRICE_FILE, else ../shared/data/ (the package's own lookup, so that tests and runs agree); "none"
 # (CI's second pass) hides it
 PRICE_FILE = pathlib.Path(os.environ.get("WARP_CSTR_PRICE_FILE") or DEFAULT_PRICE_FILE)
@@ -100,3 +104,27 @@ def window_gradient_check(trainer, eps: float, seed: int = 3) -> tuple[float, fl
                 p.copy_(b + sign * eps * d)
         values.append(float(window_loss().detach()))
     return analytic, (values[0] - values[1]) / (2 * eps)
+
+
+def interrupt_when(cmd, ready: str, timeout: float = 120.0, after: float = 0.5, sig=signal.SIGINT):
+    """Start `cmd`, wait until its output shows `ready`, send `sig` (SIGINT), and return (exit code, output after
+    it)."""
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(cmd, preexec_fn=die_with_parent, cwd=ROOT, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, env=env)
+    seen, t0 = [], time.monotonic()
+    try:
+        for line in proc.stdout:
+            seen.append(line)
+            if ready in line:
+                break
+            assert time.monotonic() - t0 < timeout, "".join(seen)
+        else:
+            pytest.fail(f"the command ended before {ready!r}:\n{''.join(seen)}")
+        time.sleep(after)  # inside the work (an IPOPT solve, a training epoch)
+        proc.send_signal(sig)
+        rest = proc.stdout.read()
+        return proc.wait(timeout=60), rest
+    finally:
+        if proc.poll() is None:
+            proc.kill()

@@ -1,39 +1,11 @@
 """Ctrl-C stops a command with one line and leaves no result behind (issue 42, point 1). Each test sends SIGINT
 to a real subprocess once it is well into its work."""
-import os
-import pathlib
 import signal
-import subprocess
 import sys
 import time
 
 import pytest
-from conftest import die_with_parent
-
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-
-
-def interrupt_when(cmd, ready: str, timeout: float = 120.0, after: float = 0.5, sig=signal.SIGINT):
-    """Start `cmd`, wait until its output shows `ready`, send `sig` (SIGINT), and return (exit code, output after
-    it)."""
-    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(cmd, preexec_fn=die_with_parent, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env)
-    seen, t0 = [], time.monotonic()
-    try:
-        for line in proc.stdout:
-            seen.append(line)
-            if ready in line:
-                break
-            assert time.monotonic() - t0 < timeout, "".join(seen)
-        else:
-            pytest.fail(f"the command ended before {ready!r}:\n{''.join(seen)}")
-        time.sleep(after)  # inside the work (an IPOPT solve, a training epoch)
-        proc.send_signal(sig)
-        rest = proc.stdout.read()
-        return proc.wait(timeout=60), rest
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+from conftest import interrupt_when
 
 
 def test_ctrl_c_stops_an_nmpc_evaluation_and_writes_no_metrics(tmp_path):

@@ -10,7 +10,7 @@ import sys
 import time
 
 import pytest
-from conftest import die_with_parent, quiet
+from conftest import die_with_parent, interrupt_when, quiet
 
 from training.models.koopman import KoopmanModel
 from training.reporting import report
@@ -536,24 +536,10 @@ time.sleep(600)
 @pytest.mark.skipif(not pathlib.Path("/proc/self/cmdline").exists(), reason="needs Linux /proc")
 def test_kill_stops_a_sweep_with_its_own_line_not_rays(init_model, tmp_path):
     """`kill PID` of a running sweep takes the same clean way out as Ctrl-C (one line, its Ray gone), although
-    ray.init installs a SIGTERM handler of its own (a C stack dump, then sys.exit(15)) after the sweep's."""
+    ray.init installs a SIGTERM handler of its own (a C stack dump, then an abort) after the sweep's."""
     before = _ray_processes()
-    sweep_file = endless_sweep(tmp_path, init_model)
-    proc = subprocess.Popen(sweep_cmd(sweep_file, tmp_path), preexec_fn=die_with_parent, cwd=ROOT, text=True,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, env={**os.environ, "PYTHONUNBUFFERED": "1"})
-    try:
-        seen, deadline = [], time.monotonic() + 120
-        for line in proc.stdout:
-            seen.append(line)
-            if "running" in line:
-                break
-            assert time.monotonic() < deadline, "".join(seen)
-        proc.send_signal(signal.SIGTERM)
-        rest = proc.stdout.read()
-        code = proc.wait(timeout=60)
-    finally:
-        if proc.poll() is None:
-            proc.kill()
+    code, rest = interrupt_when(sweep_cmd(endless_sweep(tmp_path, init_model), tmp_path), "running",
+                                sig=signal.SIGTERM)
     assert code == 1 and rest.strip().splitlines()[-1].startswith("sweep: interrupted; start it again"), rest
     assert "SIGTERM received" not in rest and "Traceback" not in rest, rest
     deadline = time.monotonic() + 60

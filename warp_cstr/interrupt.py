@@ -64,8 +64,8 @@ def sigterm_as_interrupt() -> Iterator[None]:
 @contextlib.contextmanager
 def handlers_kept() -> Iterator[None]:
     """SIGINT's and SIGTERM's handlers as they were before the block, put back after it. For a library that installs
-    its own: `ray.init` makes SIGTERM print a C stack dump and `sys.exit(15)`, which would take `kill PID` past the
-    sweep's clean stop (and its one line). Off the main thread the block runs as it is."""
+    its own: after `ray.init` a SIGTERM prints a C stack dump and aborts the process, past the sweep's clean
+    stop (and its one line). Off the main thread the block runs as it is."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
