@@ -37,6 +37,8 @@ def test_a_back_off_moves_the_predicted_c_away_from_its_bounds(tiny_si_model, tm
         main([str(run), "--controller", "selected"])
     with pytest.raises(SystemExit, match=r"\[0, 1\)"):
         main([str(run), "--values", "1.2"])
+    with pytest.raises(SystemExit, match="--jobs must be at least 1, got 0"):
+        main([str(run), "--jobs", "0"])
 
 
 def test_training_windows_replay_as_test_style_episodes_and_the_test_window_is_refused(tiny_si_model, tmp_path):
@@ -88,9 +90,10 @@ def test_an_si_run_of_another_process_gets_its_margins_by_the_same_rule(tmp_path
         main([str(run), "--weeks", "1", "--variable", "c"])
 
 
-def test_a_killed_back_off_goes_on_from_the_runs_it_finished(tiny_si_model, tmp_path, monkeypatch):
+def test_a_killed_back_off_goes_on_from_the_runs_it_finished_and_jobs_give_the_same_rows(tiny_si_model, tmp_path, monkeypatch):
     """With --json, each finished run's rows are kept in <json>.partial: after a kill, a second call replays only
-    the runs left and writes what one uninterrupted call writes; a progress file of other settings is refused."""
+    the runs left and writes what one uninterrupted call writes; a progress file of other settings is refused.
+    --jobs 2 (a process per run) writes the same file as one process."""
     import training.studies.backoff as backoff
 
     runs = []
@@ -104,6 +107,9 @@ def test_a_killed_back_off_goes_on_from_the_runs_it_finished(tiny_si_model, tmp_
     whole = tmp_path / "whole.json"
     main([*runs, *args, "--json", str(whole)])
     assert not (tmp_path / "whole.json.partial").exists()
+    in_two = tmp_path / "jobs2.json"  # two worker processes, one run each: the same file
+    main([*runs, *args, "--jobs", "2", "--json", str(in_two)])
+    assert json.loads(in_two.read_text()) == json.loads(whole.read_text())
 
     replayed, real_replay = [], backoff.replay
 

@@ -2,7 +2,7 @@
 
     python training/backoff.py results/table1/shac_seed* [--values 0 0.01 0.02 0.05 0.1] [--weeks 26]
         [--controller validated|selected] [--penalty exact|quadratic] [--variable NAME|states|NAME_lower]
-        [--windows START..END ...] [--mpc KEY=VALUE ...] [--json results/backoff/validation.json]
+        [--windows START..END ...] [--mpc KEY=VALUE ...] [--jobs N] [--json results/backoff/validation.json]
 
 What is left of the SHAC controllers' violations on the test episode are isolated hours of c outside its bounds
 by more than 1e-3 of the range: the Koopman model's prediction error. A back-off keeps the predicted c a share
@@ -18,7 +18,8 @@ empty storage) instead of weeks: weekly episodes start with the storage at U[1, 
 bounded states at once, NAME_lower the extra margin at a state's lower bound only (`mpc.backoff_c_lower_extra`).
 The choice: the smallest back-off with no hour above 1e-3 in any run; if none has that, the one with the fewest
 such hours (the lower cost breaks ties). With --json, each run's rows are kept in <json>.partial as it finishes: a
-killed call, made again with the same arguments, goes on from them. The test window is never used: evaluate the
+killed call, made again with the same arguments, goes on from them. `--jobs N` replays N runs at once, each
+in its own process (the rows are the same). The test window is never used: evaluate the
 choice on it with `python training/evaluate.py --controller shac --checkpoint RUN/validated.pt --penalty exact --mpc backoff_c=X`.
 """
 from __future__ import annotations
@@ -26,6 +27,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import multiprocessing
 import pathlib
 import statistics
 import sys
@@ -168,6 +170,31 @@ def choose(rows: list[dict]) -> float:
                                         sum(r["economic_cost"] for r in by_value[v])))
 
 
+def replay_run(task: tuple[pathlib.Path, dict, int]) -> tuple[pathlib.Path, list[dict]]:
+    """One run's rows for a back-off's `spec` (main's settings), with `threads` torch threads: a task of
+    replayed_runs, so a top-level function (a spawned worker process imports it)."""
+    run_dir, spec, threads = task
+    torch.set_num_threads(threads)
+    common = dict(settings=spec["settings"], process=spec["process"])
+    if spec["windows"]:
+        return run_dir, replay_windows(run_dir, spec["values"], spec["windows"], spec["controller"], spec["penalty"],
+                                       spec["variable"], **common)
+    return run_dir, replay(run_dir, spec["values"], spec["weeks"], spec["controller"], spec["penalty"],
+                           spec["variable"], **common)
+
+
+def replayed_runs(tasks: list, jobs: int):
+    """replay_run's results as the runs finish: in this process one after another (jobs 1), else in `jobs` spawned
+    processes (the runs are independent; each one's rows are the same as in one process). The workers are
+    stopped with this process's interrupt, so a kill leaves only the runs finished before it."""
+    if jobs == 1 or len(tasks) <= 1:
+        yield from map(replay_run, tasks)
+        return
+    # spawn, not fork: Warp and torch's thread pools do not survive a fork
+    with multiprocessing.get_context("spawn").Pool(min(jobs, len(tasks))) as pool:  # exit: terminate()
+        yield from pool.imap_unordered(replay_run, tasks)
+
+
 def partial_file(out: pathlib.Path) -> pathlib.Path:
     """Where a run with --json keeps the runs it finished, so that a killed one goes on from them."""
     return out.with_name(out.name + ".partial")
@@ -220,13 +247,16 @@ def main(argv=None) -> None:
                    "margin at its lower bound); default: the process's first bounded state (the CSTR's c)")
     p.add_argument("--mpc", nargs="+", default=[], metavar="KEY=VALUE",
                    help="further MPC settings for every value, e.g. storage_weight=10")
-    p.add_argument("--threads", type=int, default=1)
+    p.add_argument("--threads", type=int, default=1, help="torch threads of each replay")
+    p.add_argument("--jobs", type=int, default=1, help="runs replayed at once, each in its own process (on 2 cores: "
+                   "--jobs 2 with --threads 1)")
     p.add_argument("--json", type=pathlib.Path, default=None)
     a = p.parse_intermixed_args(argv)
     torch.set_num_threads(a.threads)
     if any(not 0.0 <= v < 1.0 for v in a.values):
         sys.exit(f"backoff: --values must lie in [0, 1), got {a.values}")
-    rows = []
+    if a.jobs < 1:
+        sys.exit(f"backoff: --jobs must be at least 1, got {a.jobs}")
     try:
         settings = parse_settings(a.mpc)
         if a.variable is None:  # the first run's process's first bounded state (the CSTR's c)
@@ -241,17 +271,13 @@ def main(argv=None) -> None:
         if done:
             print(f"backoff: going on from {partial}: {sum(str(r) in done for r in a.runs)} of {len(a.runs)} runs "
                   "finished before")
-        for run_dir in a.runs:
-            if str(run_dir) not in done:
-                if a.windows:
-                    done[str(run_dir)] = replay_windows(run_dir, a.values, a.windows, a.controller, a.penalty,
-                                                        a.variable, settings=settings, process=a.process)
-                else:
-                    done[str(run_dir)] = replay(run_dir, a.values, a.weeks, a.controller, a.penalty, a.variable,
-                                                settings=settings, process=a.process)
-                if partial:
-                    atomic_write_json({"spec": spec, "runs": done}, partial)
-            rows += done[str(run_dir)]
+        todo = [run_dir for run_dir in a.runs if str(run_dir) not in done]
+        tasks = [(run_dir, spec, a.threads) for run_dir in todo]
+        for run_dir, run_rows in replayed_runs(tasks, a.jobs):
+            done[str(run_dir)] = run_rows
+            if partial:
+                atomic_write_json({"spec": spec, "runs": done}, partial)
+        rows = [r for run_dir in a.runs for r in done[str(run_dir)]]
     except (FileNotFoundError, ValueError, PriceDataError) as e:
         sys.exit(f"backoff: {e}")
     chosen = choose(rows)
