@@ -72,7 +72,7 @@ part hours-check && for rows in "ipm warp" "ipm-graphs warp"; do
 done
 part hours && step bench_mpc_cuda_hours 240 python benchmarks/bench_mpc.py --device cuda --hours 9 12 24 \
     --batches 64 4096 --backends ipm warp --model $H12 --json "$OUT/bench_mpc_cuda_hours.json"
-part hours && for hours in 9 12; do
+part hours && for hours in 9 12 24; do
     step "bench_shac_cuda_${hours}h" 150 python benchmarks/bench_shac.py --device cuda --num-envs 4096 --backends ipm \
         --iterations 2 --model $H12 horizon_hours=$hours mpc.fallback=none --json "$OUT/bench_shac_cuda_${hours}h.json"
 done
