@@ -4,6 +4,8 @@
 # training/backoff.py's rule (as for Table 1: c and T on 26 training weeks, then S on the two training seasons) and
 # written here (`margins:`) before `evaluate.test` is turned on (the finished runs are then evaluated, not trained
 # again). Beside them on the test episode: the true-model NMPC at 12 h (results/horizon/, 0.8742, exact penalty).
+# Margins chosen (2026-12-24, training prices only, before any test evaluation): SHAC c, T 0.1 (no grid value clean
+# on the weeks; the fewest hours above 1e-3) and S 0.1; PPO c, T 0.05 and S 0.02.
 # Goals (the issue's): SHAC with its margins has no hour above 1e-3 of the range in any of its 20 controllers, and
 # its mean cost (exact penalty) is below the 12-hour NMPC's and at most 0.872.
 #
@@ -21,7 +23,9 @@ groups:
     algorithm: shac
     seeds: 10
     overrides: [horizon_hours=12, init_model=results/horizon12_sysid/si_seed0/model.pt]
+    margins: {c: 0.1, T: 0.1, S: 0.1}  # results/horizon12_backoff/README.md (training prices, 2026-12-24)
   - name: ppo
     algorithm: ppo
     seeds: 3
     overrides: [horizon_hours=12, init_model=results/horizon12_sysid/si_seed0/model.pt]
+    margins: {c: 0.05, T: 0.05, S: 0.02}  # results/horizon12_backoff/README.md (training prices, 2026-12-24)
