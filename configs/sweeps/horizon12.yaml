@@ -14,7 +14,7 @@ name: horizon12
 threads: 1
 order: seed
 evaluate:
-  test: false
+  test: true  # turned on 2026-12-24, after the margins below were committed (the runs are evaluated, not trained)
   window: test
   exact: true
   rollout: true
