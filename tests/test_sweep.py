@@ -494,6 +494,19 @@ def _ray_processes(workers: bool = False) -> set[int]:
     return found
 
 
+def ray_left(before: set, pid: int | None = None, timeout: float = 60) -> set:
+    """The Ray processes started since `before` that are still there after waiting up to `timeout` s for them, and
+    for the process `pid` where given (a zombie counts as gone), to go."""
+    def pid_alive():
+        stat = pathlib.Path(f"/proc/{pid}/stat")
+        return pid is not None and stat.exists() and b"Z" not in stat.read_bytes().split()[2:3]
+    deadline = time.monotonic() + timeout
+    while (pid_alive() or _ray_processes() - before) and time.monotonic() < deadline:
+        time.sleep(0.5)
+    assert not pid_alive(), f"process {pid} still runs"
+    return _ray_processes() - before
+
+
 def endless_sweep(tmp_path, init_model) -> pathlib.Path:
     """A sweep file of one tiny SHAC run that never ends here (a million iterations)."""
     long_run = [o for o in TINY_SHAC if not o.startswith("iterations=")] + ["iterations=1000000"]
@@ -526,11 +539,7 @@ time.sleep(600)
     assert _ray_processes() - before  # its local Ray is up
     runner.kill()  # as if pytest were killed
     runner.wait()
-    deadline = time.monotonic() + 60
-    while (pathlib.Path(f"/proc/{sweep_pid}").exists() or _ray_processes() - before) and time.monotonic() < deadline:
-        time.sleep(0.5)
-    assert not pathlib.Path(f"/proc/{sweep_pid}").exists() or b"Z" in pathlib.Path(f"/proc/{sweep_pid}/stat").read_bytes().split()[2:3]
-    assert not _ray_processes() - before
+    assert not ray_left(before, pid=sweep_pid)
 
 
 @pytest.mark.skipif(not pathlib.Path("/proc/self/cmdline").exists(), reason="needs Linux /proc")
@@ -542,10 +551,7 @@ def test_kill_stops_a_sweep_with_its_own_line_not_rays(init_model, tmp_path):
                                 sig=signal.SIGTERM)
     assert code == 1 and rest.strip().splitlines()[-1].startswith("sweep: interrupted; start it again"), rest
     assert "SIGTERM received" not in rest and "Traceback" not in rest, rest
-    deadline = time.monotonic() + 60
-    while _ray_processes() - before and time.monotonic() < deadline:
-        time.sleep(0.5)
-    assert not _ray_processes() - before
+    assert not ray_left(before)
 
 
 def test_a_sweep_trained_first_is_tested_later_with_its_margins_without_training_again(init_model, tmp_path):
