@@ -90,7 +90,8 @@ def test_an_si_run_of_another_process_gets_its_margins_by_the_same_rule(tmp_path
         main([str(run), "--weeks", "1", "--variable", "c"])
 
 
-def test_a_killed_back_off_goes_on_from_the_runs_it_finished_and_jobs_give_the_same_rows(tiny_si_model, tmp_path, monkeypatch):
+def test_a_killed_back_off_goes_on_from_the_runs_it_finished_and_jobs_give_the_same_rows(tiny_si_model, tmp_path,
+                                                                                        monkeypatch):
     """With --json, each finished run's rows are kept in <json>.partial: after a kill, a second call replays only
     the runs left and writes what one uninterrupted call writes; a progress file of other settings is refused.
     --jobs 2 (a process per run) writes the same file as one process."""
