@@ -529,9 +529,10 @@ def test_auto_backend_takes_warp_for_small_cpu_batches_and_the_torch_ipm_for_lar
     assert auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads, cpu, 18)
     assert not auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads + 1, cpu, 18)
     assert not auto_takes_warp(1, torch.device("cuda"), 18)
-    # longer plans than 12 hours' take the kernel only for one instance per thread (its cost grows faster)
-    assert auto_takes_warp(AUTO_WARP_BATCH_PER_THREAD * threads, cpu, n_v=AUTO_WARP_MAX_MOVES)
-    assert auto_takes_warp(threads, cpu, n_v=48) and not auto_takes_warp(threads + 1, cpu, n_v=48)
+    # longer plans than 9 hours' take the kernel only for one instance per thread (its cost grows faster)
+    assert AUTO_WARP_MAX_MOVES == 18
+    for n_v in (24, 48):  # 12 h and 24 h
+        assert auto_takes_warp(threads, cpu, n_v=n_v) and not auto_takes_warp(threads + 1, cpu, n_v=n_v)
     assert MPCConfig().backend == "auto"
 
 

@@ -114,11 +114,11 @@ BACKENDS = ("ipm", "warp", "auto", "qpth", "cvxpylayers")
 # thread), else the torch IPM. Measured (docs/mpc.md): one thread, warp ahead to 48, level at 64, behind at 128; two
 # threads, ahead at 128.
 AUTO_WARP_BATCH_PER_THREAD = 64
-# ... for QPs of up to this many moves (the CSTR's 12-hour plan). The kernel's cost grows faster with the plan's
-# length than the torch IPM's (batch 64, against 9 h: 2.1x at 12 h and 12.4x at 24 h, the torch IPM's 1.2x and
-# 3.9x): at 24 h (48 moves) it is 2.5 times slower at batch 64 and still 1.2 times faster at batch 1 (docs/mpc.md,
-# "The known-price horizon as a setting"), so longer plans take it only for one instance per thread.
-AUTO_WARP_MAX_MOVES = 24
+# ... for QPs of up to this many moves (the CSTR's 9-hour plan). The kernel's cost grows faster with the plan's
+# length than the torch IPM's: measured idle at batch 64 and one thread (docs/mpc.md, "The known-price horizon as a
+# setting"), 1.11x faster than the torch IPM at 9 h, 1.40x slower at 12 h (24 moves), 2.5x slower at 24 h; at batch 1
+# it stays ahead (2.5x, 4.0x, 1.2x). So longer plans take it only for one instance per thread (the deployed step).
+AUTO_WARP_MAX_MOVES = 18
 
 
 def auto_takes_warp(batch: int, device: torch.device, n_v: int) -> bool:
