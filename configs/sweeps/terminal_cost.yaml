@@ -11,6 +11,8 @@
 # Trained with the test evaluation off; the margins are then chosen on training prices by training/backoff.py's rule,
 # as for Table 1's SHAC (c on 26 training weeks, then S on the two training seasons, over the ten validated.pt),
 # written here (`margins:`) and committed before `evaluate.test` is turned on.
+# Margins so far (2026-12-24, training prices only, before any test evaluation): c 0.1 (no grid value clean on the
+# weeks; the fewest hours above 1e-3: results/terminal_cost_backoff/README.md); S: in flight.
 # Goals, judged once on the test episode (exact penalty, with the margins, both selections): no hour above 1e-3 of
 # the range in any of the 20 controllers, and a mean economic cost at least 0.002 below Table 1's SHAC with its
 # margins (0.885 selected.pt, 0.884 validated.pt). Whatever comes out is written in docs/results.md as it came out.
