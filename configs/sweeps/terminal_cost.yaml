@@ -11,8 +11,9 @@
 # Trained with the test evaluation off; the margins are then chosen on training prices by training/backoff.py's rule,
 # as for Table 1's SHAC (c on 26 training weeks, then S on the two training seasons, over the ten validated.pt),
 # written here (`margins:`) and committed before `evaluate.test` is turned on.
-# Margins so far (2026-12-24, training prices only, before any test evaluation): c 0.1 (no grid value clean on the
-# weeks; the fewest hours above 1e-3: results/terminal_cost_backoff/README.md); S: in flight.
+# Margins (2026-12-24, training prices only, before any test evaluation; results/terminal_cost_backoff/README.md):
+# c 0.1 (no grid value clean on the 26 weeks; 0.1 leaves the fewest hours above 1e-3), S 0.05 (the smallest clean
+# value on the two training seasons).
 # Goals, judged once on the test episode (exact penalty, with the margins, both selections): no hour above 1e-3 of
 # the range in any of the 20 controllers, and a mean economic cost at least 0.002 below Table 1's SHAC with its
 # margins (0.885 selected.pt, 0.884 validated.pt). Whatever comes out is written in docs/results.md as it came out.
@@ -32,3 +33,4 @@ groups:
     seeds: 10
     overrides: [terminal_cost=true, mpc.backend=ipm,
                 init_model=results/table1/init_models/6f6de124e4b912f65d6db6f77200997fe4f2eb7d5a5a82d0bd086ba26402249b.pt]
+    margins: {c: 0.1, S: 0.05}  # results/terminal_cost_backoff/README.md (training prices, 2026-12-24)
