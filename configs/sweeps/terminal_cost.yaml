@@ -23,7 +23,7 @@ name: terminal_cost
 threads: 1
 order: seed
 evaluate:
-  test: false
+  test: true  # turned on 2026-12-24, after the margins below were committed (the runs are evaluated, not trained)
   window: test
   exact: true
   rollout: true
