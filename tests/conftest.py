@@ -106,11 +106,19 @@ def window_gradient_check(trainer, eps: float, seed: int = 3) -> tuple[float, fl
     return analytic, (values[0] - values[1]) / (2 * eps)
 
 
+def _as_from_a_terminal() -> None:
+    """preexec_fn of interrupt_when: SIGINT back to its default, as a command started at a terminal has it. A test
+    run started in the background from a script (`nohup bash .ci/run &`) inherits SIGINT ignored, and Python then
+    installs no KeyboardInterrupt handler, so the Ctrl-C tests would test the launcher, not the command."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+    die_with_parent()
+
+
 def interrupt_when(cmd, ready: str, timeout: float = 120.0, after: float = 0.5, sig=signal.SIGINT):
     """Start `cmd`, wait until its output shows `ready`, send `sig` (SIGINT), and return (exit code, output after
     it)."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    proc = subprocess.Popen(cmd, preexec_fn=die_with_parent, cwd=ROOT, stdout=subprocess.PIPE,
+    proc = subprocess.Popen(cmd, preexec_fn=_as_from_a_terminal, cwd=ROOT, stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True, env=env)
     seen, t0 = [], time.monotonic()
     try:
