@@ -353,6 +353,9 @@ def test_default_outputs_are_unique_labels_name_the_settings_and_nothing_is_repl
                        f"b-selected_shac_exact_{window}"]
     margins = json.loads((tmp_path / "runs" / "eval" / folders[1] / "metrics.json").read_text())
     assert margins["label"] == "shac_exact_backoff_c-0.05"
+    main(base + ["--checkpoint", str(tmp_path / "b" / "selected.pt"), "--out", "absolute"])
+    named = json.loads((tmp_path / "absolute" / "metrics.json").read_text())["checkpoint"]
+    assert named == "b/selected.pt", named  # an absolute path below the working directory is written relative
     with pytest.raises(SystemExit, match="already holds an evaluation; pass --overwrite"):
         main(base + ["--checkpoint", "a/selected.pt"])
     main(base + ["--checkpoint", "a/selected.pt", "--overwrite"])

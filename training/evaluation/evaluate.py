@@ -21,7 +21,8 @@ existing evaluation is replaced only with --overwrite):
                   (distance outside the bound over the variable's feasible range, averaged over the violations;
                   null if none), violation_pct_gt_1e-4, _gt_1e-3, _gt_1e-2 (the share of steps violating by more
                   than that share of the range; with _by_variable: per c, T, S), hours, controller time per step
-                  (median and 95th percentile), prices (the file or synthetic(seed)) and prices_sha256 (the file's)
+                  (median and 95th percentile), checkpoint (relative to the working directory when below it), prices
+                  (the file or synthetic(seed)) and prices_sha256 (the file's)
   trajectory.csv  one row per hour: hour, utc_timestamp, price, the inputs (applied during the hour), the states and
                   the storage (at its end); the CSTR's: rho, F, c, T, S
   trajectory.png  price against coolant flow, the states with their bounds, the storage (first two weeks)
@@ -182,6 +183,17 @@ def default_out(metrics: dict, window: str) -> pathlib.Path:
     return pathlib.Path("runs/eval") / f"{source}{metrics['label']}_{window.replace('..', '_')}"
 
 
+def path_from_here(path) -> str | None:
+    """`path` relative to the working directory where it lies below it (a sweep's absolute run folder becomes
+    runs/sweeps/...), else as given: committed metrics then name no machine's folders."""
+    if path is None:
+        return None
+    try:
+        return str(pathlib.Path(path).resolve().relative_to(pathlib.Path.cwd().resolve()))
+    except ValueError:
+        return str(path)
+
+
 def with_settings(mpc: MPCConfig, settings: dict | None) -> MPCConfig:
     """`mpc` with the fields in `settings` replaced; an unknown field is refused by name, and MPCConfig checks the
     values."""
@@ -330,7 +342,8 @@ def evaluate_cases(kind: str, prices: PriceSeries, cases: list[PlantCase], check
         metrics.update({"process": plant.name, "controller": kind, "mpc_penalty": mpc_penalty,
                         "label": label or default_label(kind, mpc_penalty, mpc_overrides,
                                                         policy_kind_of(case_controller)) + case.label(),
-                        "checkpoint": checkpoint, "prices": prices.source, "prices_sha256": prices.sha256,
+                        "checkpoint": path_from_here(checkpoint), "prices": prices.source,
+                        "prices_sha256": prices.sha256,
                         "window_start": str(prices.start), "time_per_step_median_s": float(np.median(seconds)),
                         "time_per_step_p95_s": float(np.percentile(seconds, 95))})
         if not case.nominal:
