@@ -117,7 +117,8 @@ AUTO_WARP_BATCH_PER_THREAD = 64
 # ... for QPs of up to this many moves (the CSTR's 9-hour plan). The kernel's cost grows faster with the plan's
 # length than the torch IPM's (docs/mpc.md, "The known-price horizon as a setting"; batch 64, one thread): idle,
 # 1.11x faster than the torch IPM at 9 h and 1.40x slower at 12 h (24 moves); beside a sweep, 2.5x slower at 24 h.
-# At batch 1 it stays ahead (2.5x, 4.0x, 1.2x). So longer plans take it only for one instance per thread (the deployed step).
+# At batch 1 it stays ahead (2.5x, 4.0x, 1.2x). So longer plans take it only for one instance per thread (the
+# deployed step).
 AUTO_WARP_MAX_MOVES = 18
 
 
